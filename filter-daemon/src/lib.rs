@@ -1,0 +1,27 @@
+//! Leash filter: the CBF-QP tether safety filter as a pure library (no I/O, no allocation per
+//! tick), usable in-process by an autopilot, the simulator and the benchmarks.
+//!
+//! ```
+//! use filter_daemon::{FilterConfig, SafetyFilter};
+//! use client_sdk::prelude::*;
+//!
+//! let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+//! let state = VehicleState { position_m: [12.0, 0.0, 2.0], velocity_mps: [3.0, 0.0, 0.0], ..Default::default() };
+//! let nominal = NominalCommand { accel_mps2: [4.0, 0.0, 0.0], ..Default::default() };
+//! let safe = filter.filter(&state, &nominal);
+//! assert_eq!(safe.status(), Some(CommandStatus::Modified));
+//! assert!(safe.accel_mps2[0] < 0.0, "the filter brakes toward the winch");
+//! ```
+//!
+//! The barrier formulation, the gain rule and the operating envelope are in `BARRIER.md`.
+
+pub mod barrier;
+pub mod config;
+pub mod filter;
+pub mod gains;
+pub mod qp;
+pub mod validate;
+
+pub use config::{ConfigError, FilterConfig};
+pub use filter::{FilterOutcome, SafetyFilter};
+pub use gains::BarrierGains;
