@@ -203,7 +203,10 @@ mod tests {
         (psi1(&p1, &v1) - psi1(&p0, &v0)) / (2.0 * dt) + k * psi1(&p, &v)
     }
 
-    fn samples() -> Vec<(Vector3<f64>, Vector3<f64>, Vector3<f64>, Vector3<f64>)> {
+    /// (position, velocity, input, drift) samples.
+    type Sample = (Vector3<f64>, Vector3<f64>, Vector3<f64>, Vector3<f64>);
+
+    fn samples() -> Vec<Sample> {
         vec![
             (
                 Vector3::new(3.0, -4.0, 5.0),

@@ -6,10 +6,14 @@ use crate::barrier::LinearRow;
 use crate::config::MAX_KEEP_OUT_ZONES;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    DefaultInfo, DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus,
+    SupportedConeT,
 };
 use client_sdk::constraint_bit;
 use nalgebra::{Matrix2, Vector2, Vector3};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
 
 /// Index of the tether row among the linear rows.
 pub const ROW_TETHER: usize = 0;
@@ -152,10 +156,8 @@ pub fn solve_exact(
         (denom > 1e-12).then(|| u0 - wa * (r.residual(&u0) / denom))
     };
     for &i in &cand[..n_cand] {
-        if let Some(u) = project(&rows[i]) {
-            if feasible(&u) {
-                return Some(u);
-            }
+        if let Some(u) = project(&rows[i]).filter(|u| feasible(u)) {
+            return Some(u);
         }
     }
     // Two active rows: the candidates, or one candidate with the row its projection violates.
@@ -188,8 +190,9 @@ pub fn solve_exact(
     let ui = project(&rows[i])?;
     for (j, r) in rows.iter().enumerate() {
         if j != i && r.residual(&ui) > 0.0 {
-            if let Some(u) = pair_with(i, j) {
-                return Some(u);
+            let u = pair_with(i, j);
+            if u.is_some() {
+                return u;
             }
         }
     }
@@ -200,6 +203,9 @@ pub fn solve_exact(
 /// a 4-dimensional thrust cone and a 3-dimensional tilt cone.
 pub struct ClarabelQp {
     solver: DefaultSolver<f64>,
+    clock: Instant,
+    deadline_ns: Arc<AtomicU64>,
+    time_limit_ns: u64,
     n_linear: usize,
     q: Vec<f64>,
     b: Vec<f64>,
@@ -278,14 +284,25 @@ impl ClarabelQp {
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
             .max_iter(max_iter)
-            .time_limit(time_limit_s)
             .build()
             .map_err(|e| e.to_string())?;
         let q = vec![0.0; 3];
-        let solver =
+        let mut solver =
             DefaultSolver::new(&p, &q, &a, &b, &cone_spec, settings).map_err(|e| e.to_string())?;
+        // Clarabel's own `time_limit` sums timers across solves and fires early on a reused
+        // workspace, so the per-solve wall-time bound is a termination callback on our clock.
+        let clock = Instant::now();
+        let deadline_ns = Arc::new(AtomicU64::new(u64::MAX));
+        let deadline = Arc::clone(&deadline_ns);
+        solver.set_termination_callback(move |_info: &DefaultInfo<f64>| {
+            clock.elapsed().as_nanos() as u64 > deadline.load(Ordering::Relaxed)
+        });
+        let time_limit_ns = (time_limit_s * 1e9) as u64;
         Ok(Self {
             solver,
+            clock,
+            deadline_ns,
+            time_limit_ns,
             n_linear,
             q,
             b,
@@ -322,6 +339,9 @@ impl ClarabelQp {
         if updated.is_err() {
             return QpOutcome::Failed { iterations: 0 };
         }
+        let now_ns = self.clock.elapsed().as_nanos() as u64;
+        self.deadline_ns
+            .store(now_ns.saturating_add(self.time_limit_ns), Ordering::Relaxed);
         self.solver.solve();
         let iterations = self.solver.info.iterations;
         match self.solver.solution.status {

@@ -1,0 +1,124 @@
+//! After construction and a warm-up, `SafetyFilter::filter` performs no heap allocation, on every
+//! path: passthrough, exact fast path, Clarabel, infeasible, and every fallback.
+
+mod common;
+use client_sdk::prelude::*;
+use common::{Rng, envelope_state, nominal_command};
+use filter_daemon::{FilterConfig, SafetyFilter};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+struct CountingAlloc;
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+fn inputs(filter: &SafetyFilter) -> Vec<(VehicleState, NominalCommand)> {
+    let mut rng = Rng::new(7);
+    let mut v: Vec<_> = (0..2000)
+        .map(|_| (envelope_state(filter, &mut rng), nominal_command(&mut rng)))
+        .collect();
+    // Infeasible: far outside the sphere, racing outward.
+    v.push((
+        VehicleState {
+            position_m: [20.0, 0.0, 5.0],
+            velocity_mps: [10.0, 0.0, 0.0],
+            ..Default::default()
+        },
+        NominalCommand {
+            accel_mps2: [5.0, 0.0, 0.0],
+            ..Default::default()
+        },
+    ));
+    // Bad inputs of every kind.
+    v.push((
+        VehicleState {
+            position_m: [f64::NAN, 0.0, 1.0],
+            ..Default::default()
+        },
+        NominalCommand::default(),
+    ));
+    v.push((
+        VehicleState {
+            velocity_mps: [1e308, 0.0, 0.0],
+            ..Default::default()
+        },
+        NominalCommand::default(),
+    ));
+    v.push((
+        VehicleState {
+            tether_length_m: -1.0,
+            ..Default::default()
+        },
+        NominalCommand::default(),
+    ));
+    v.push((
+        VehicleState::default(),
+        NominalCommand {
+            accel_mps2: [f64::INFINITY, 0.0, 0.0],
+            ..Default::default()
+        },
+    ));
+    v.push((
+        VehicleState::default(),
+        NominalCommand {
+            yaw_rad: 1e308,
+            ..Default::default()
+        },
+    ));
+    v
+}
+
+#[test]
+fn steady_state_filter_does_not_allocate() {
+    let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let inputs = inputs(&filter);
+    let mut checksum = 0.0;
+    for (s, n) in &inputs {
+        checksum += filter.filter(s, n).accel_mps2[0];
+    }
+    ALLOCS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    let mut clarabel_ticks = 0;
+    for _ in 0..3 {
+        for (s, n) in &inputs {
+            let out = filter.filter(s, n);
+            clarabel_ticks += (out.iterations > 0) as u32;
+            checksum += out.accel_mps2[0];
+        }
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    let allocs = ALLOCS.load(Ordering::SeqCst);
+    assert!(checksum.is_finite());
+    assert!(
+        clarabel_ticks > 100,
+        "the Clarabel path must be exercised, got {clarabel_ticks}"
+    );
+    assert_eq!(
+        allocs,
+        0,
+        "{allocs} allocations in {} ticks ({clarabel_ticks} with Clarabel)",
+        3 * inputs.len()
+    );
+}
