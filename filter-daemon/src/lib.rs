@@ -17,6 +17,7 @@
 
 pub mod barrier;
 pub mod config;
+pub mod envelope;
 pub mod filter;
 pub mod gains;
 pub mod qp;

@@ -38,7 +38,11 @@ fn fly(
     duration_s: f64,
     filter_on: bool,
 ) -> Run {
-    let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let mut cfg = FilterConfig::default();
+    // A deadline-bound solve can time out when the test machine is loaded; wall time is not
+    // under test here (the benchmarks measure it), feasibility and safety are.
+    cfg.solver.time_limit_us = 1_000_000;
+    let mut filter = SafetyFilter::new(cfg).unwrap();
     let cfg = filter.config().clone();
     let (m, drag) = (cfg.vehicle.mass_kg, cfg.vehicle.drag_coeff_nspm);
     let mut p = Vector3::new(0.0, 0.0, 2.0);
@@ -72,7 +76,10 @@ fn fly(
             let out = filter.filter(&state, &nom);
             match FilterOutcome::of(&out) {
                 FilterOutcome::Modified => run.modified += 1,
-                FilterOutcome::Fallback(_) => run.fallbacks += 1,
+                FilterOutcome::Fallback(reason) => {
+                    run.fallbacks += 1;
+                    eprintln!("t = {t:.3} s: fallback {reason:?} at p = {p}, v = {v}");
+                }
                 FilterOutcome::Passthrough => {}
             }
             Vector3::from(out.accel_mps2)
