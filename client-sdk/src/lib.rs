@@ -7,14 +7,21 @@
 //! assert_eq!(state.contract_version, CONTRACT_VERSION);
 //! ```
 
+pub mod client;
+pub mod clock;
 pub mod contract;
 pub mod service_names;
+pub mod transport;
 
+pub use client::{Client, ClientBuilder, ClientError};
+pub use clock::monotonic_ns;
 pub use contract::*;
 pub use service_names::{ServiceNames, VehicleId, VehicleIdError};
 
 /// The common surface in one import.
 pub mod prelude {
+    pub use crate::client::{Client, ClientBuilder, ClientError};
+    pub use crate::clock::monotonic_ns;
     pub use crate::contract::{
         CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
         LatencySummary, NominalCommand, VehicleState, constraint_bit,

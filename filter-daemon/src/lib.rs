@@ -17,10 +17,12 @@
 
 pub mod barrier;
 pub mod config;
+pub mod daemon;
 pub mod envelope;
 pub mod filter;
 pub mod gains;
 pub mod qp;
+pub mod replay;
 pub mod validate;
 
 pub use config::{ConfigError, FilterConfig};

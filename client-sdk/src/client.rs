@@ -1,0 +1,311 @@
+//! The `Client` an autopilot links: publish state and nominal commands, receive the filtered
+//! command, and learn within one deadline when the daemon is gone.
+
+use crate::clock::monotonic_ns;
+use crate::contract::{CONTRACT_VERSION, FilteredCommand, NominalCommand, VehicleState};
+use crate::service_names::{VehicleId, VehicleIdError};
+use crate::transport::{TransportError, VehicleServices, event_ids};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::time::{Duration, Instant};
+
+/// What can go wrong on the client side.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ClientError {
+    /// No filtered command answered within the deadline: the daemon is dead, stalled or absent.
+    /// The autopilot must fail safe (brake and hold) now.
+    #[error("filter daemon unavailable: no answer within {waited:?}")]
+    DaemonUnavailable {
+        /// How long the client waited.
+        waited: Duration,
+    },
+    /// Another process already publishes on this vehicle's state or nominal topic.
+    #[error("another process already publishes {topic} for this vehicle (single-writer rule)")]
+    WriterTaken {
+        /// The topic.
+        topic: String,
+    },
+    /// The vehicle id is not valid.
+    #[error(transparent)]
+    InvalidVehicle(#[from] VehicleIdError),
+    /// No vehicle id was given to the builder.
+    #[error("Client::builder() needs .vehicle(id)")]
+    MissingVehicle,
+    /// iceoryx2 refused an operation.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+}
+
+/// Builds a [`Client`].
+#[derive(Debug, Clone)]
+pub struct ClientBuilder {
+    vehicle: Option<String>,
+    deadline: Duration,
+    spin: bool,
+}
+
+impl ClientBuilder {
+    /// The vehicle to serve.
+    pub fn vehicle(mut self, id: &str) -> Self {
+        self.vehicle = Some(id.to_owned());
+        self
+    }
+
+    /// Longest wait for a filtered command before [`ClientError::DaemonUnavailable`]
+    /// (default 20 ms).
+    pub fn deadline(mut self, deadline: Duration) -> Self {
+        self.deadline = deadline;
+        self
+    }
+
+    /// Busy-poll for the answer instead of sleeping on the event (for a dedicated core).
+    pub fn spin(mut self, spin: bool) -> Self {
+        self.spin = spin;
+        self
+    }
+
+    /// Opens the vehicle's services (creating them if the daemon is not up yet) and the ports.
+    pub fn create(self) -> Result<Client, ClientError> {
+        let vehicle = VehicleId::new(self.vehicle.as_deref().ok_or(ClientError::MissingVehicle)?)?;
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| TransportError::new("node", e))?;
+        // A crashed earlier client may still hold the single publisher slot.
+        node.try_cleanup_dead_nodes();
+        let services = VehicleServices::open_or_create(&node, &vehicle)?;
+        let writer = |topic: &str, e: iceoryx2::port::publisher::PublisherCreateError| match e {
+            iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                ClientError::WriterTaken {
+                    topic: topic.to_owned(),
+                }
+            }
+            other => TransportError::new(topic, other).into(),
+        };
+        let names = &services.names;
+        let state_pub = services
+            .state
+            .publisher_builder()
+            .create()
+            .map_err(|e| writer(&names.state, e))?;
+        let nominal_pub = services
+            .nominal
+            .publisher_builder()
+            .create()
+            .map_err(|e| writer(&names.nominal, e))?;
+        let notifier = |svc: &crate::transport::EventService, name: &str| {
+            svc.notifier_builder()
+                .default_event_id(event_ids::SAMPLE)
+                .create()
+                .map_err(|e| ClientError::from(TransportError::new(name, e)))
+        };
+        let state_notifier = notifier(&services.state_event, &names.state)?;
+        let nominal_notifier = notifier(&services.nominal_event, &names.nominal)?;
+        let filtered_sub = services
+            .filtered
+            .subscriber_builder()
+            .create()
+            .map_err(|e| TransportError::new(&names.filtered, e))?;
+        let filtered_listener = services
+            .filtered_event
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::new(&names.filtered, e))?;
+        Ok(Client {
+            state_pub,
+            nominal_pub,
+            state_notifier,
+            nominal_notifier,
+            filtered_sub,
+            filtered_listener,
+            services,
+            node,
+            deadline: self.deadline,
+            spin: self.spin,
+            state_seq: 0,
+            nominal_seq: 0,
+        })
+    }
+}
+
+/// An autopilot's connection to `filter-daemon` for one vehicle.
+///
+/// ```no_run
+/// use client_sdk::prelude::*;
+/// use std::time::Duration;
+///
+/// let mut client = Client::builder().vehicle("uav1").deadline(Duration::from_millis(20)).create()?;
+/// let state = VehicleState { position_m: [1.0, 2.0, 3.0], ..Default::default() };
+/// let nominal = NominalCommand { accel_mps2: [0.5, 0.0, 0.0], ..Default::default() };
+/// match client.filter(&state, &nominal, Duration::from_millis(20)) {
+///     Ok(cmd) if !cmd.is_fallback() => { /* fly cmd.accel_mps2 */ }
+///     Ok(cmd) => { /* the daemon flagged a fallback: cmd brakes, cmd.reason() says why */ }
+///     Err(ClientError::DaemonUnavailable { .. }) => { /* brake and hold on our own */ }
+///     Err(e) => return Err(e.into()),
+/// }
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub struct Client {
+    // Ports are declared before the node and services so that they drop first.
+    state_pub: Publisher<ipc::Service, VehicleState, ()>,
+    nominal_pub: Publisher<ipc::Service, NominalCommand, ()>,
+    state_notifier: Notifier<ipc::Service>,
+    nominal_notifier: Notifier<ipc::Service>,
+    filtered_sub: Subscriber<ipc::Service, FilteredCommand, ()>,
+    filtered_listener: Listener<ipc::Service>,
+    services: VehicleServices,
+    node: Node<ipc::Service>,
+    deadline: Duration,
+    spin: bool,
+    state_seq: u64,
+    nominal_seq: u64,
+}
+
+impl std::fmt::Debug for Client {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Client")
+            .field("vehicle", &self.services.vehicle)
+            .field("deadline", &self.deadline)
+            .field("state_seq", &self.state_seq)
+            .field("nominal_seq", &self.nominal_seq)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Client {
+    /// Starts a builder.
+    pub fn builder() -> ClientBuilder {
+        ClientBuilder {
+            vehicle: None,
+            deadline: Duration::from_millis(20),
+            spin: false,
+        }
+    }
+
+    /// The vehicle this client serves.
+    pub fn vehicle(&self) -> &VehicleId {
+        &self.services.vehicle
+    }
+
+    /// The configured answer deadline.
+    pub fn deadline(&self) -> Duration {
+        self.deadline
+    }
+
+    /// True while a daemon publishes filtered commands for this vehicle.
+    pub fn daemon_connected(&self) -> bool {
+        self.services
+            .filtered
+            .dynamic_config()
+            .number_of_publishers()
+            > 0
+    }
+
+    /// Publishes a state sample, zero-copy. The client assigns `seq` (strictly increasing), the
+    /// contract version, and `stamp_ns` when it is 0. Returns the sequence number used.
+    pub fn publish_state(&mut self, state: &VehicleState) -> Result<u64, ClientError> {
+        self.state_seq += 1;
+        let mut s = *state;
+        s.seq = self.state_seq;
+        s.contract_version = CONTRACT_VERSION;
+        if s.stamp_ns == 0 {
+            s.stamp_ns = monotonic_ns();
+        }
+        let name = &self.services.names.state;
+        let sample = self
+            .state_pub
+            .loan_uninit()
+            .map_err(|e| TransportError::new(name, e))?;
+        sample
+            .write_payload(s)
+            .send()
+            .map_err(|e| TransportError::new(name, e))?;
+        self.state_notifier
+            .notify()
+            .map_err(|e| TransportError::new(name, e))?;
+        Ok(s.seq)
+    }
+
+    /// Publishes a nominal command, zero-copy, like [`Client::publish_state`].
+    pub fn publish_nominal(&mut self, nominal: &NominalCommand) -> Result<u64, ClientError> {
+        self.nominal_seq += 1;
+        let mut n = *nominal;
+        n.seq = self.nominal_seq;
+        n.contract_version = CONTRACT_VERSION;
+        if n.stamp_ns == 0 {
+            n.stamp_ns = monotonic_ns();
+        }
+        let name = &self.services.names.nominal;
+        let sample = self
+            .nominal_pub
+            .loan_uninit()
+            .map_err(|e| TransportError::new(name, e))?;
+        sample
+            .write_payload(n)
+            .send()
+            .map_err(|e| TransportError::new(name, e))?;
+        self.nominal_notifier
+            .notify()
+            .map_err(|e| TransportError::new(name, e))?;
+        Ok(n.seq)
+    }
+
+    /// Waits up to `timeout` for the next filtered command (the newest if several are queued).
+    pub fn recv_filtered(&mut self, timeout: Duration) -> Result<FilteredCommand, ClientError> {
+        self.wait_for(timeout, |_| true)
+    }
+
+    /// One round trip: publishes `state` and `nominal`, and waits up to `timeout` for the
+    /// filtered command that answers this nominal command.
+    pub fn filter(
+        &mut self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+        timeout: Duration,
+    ) -> Result<FilteredCommand, ClientError> {
+        self.publish_state(state)?;
+        let seq = self.publish_nominal(nominal)?;
+        self.wait_for(timeout, |cmd| cmd.nominal_seq == seq)
+    }
+
+    fn wait_for(
+        &mut self,
+        timeout: Duration,
+        mut wanted: impl FnMut(&FilteredCommand) -> bool,
+    ) -> Result<FilteredCommand, ClientError> {
+        let start = Instant::now();
+        let name = &self.services.names.filtered;
+        loop {
+            let mut found = None;
+            while let Some(sample) = self
+                .filtered_sub
+                .receive()
+                .map_err(|e| TransportError::new(name, e))?
+            {
+                if wanted(&sample) {
+                    found = Some(*sample);
+                }
+            }
+            if let Some(cmd) = found {
+                return Ok(cmd);
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Err(ClientError::DaemonUnavailable { waited });
+            }
+            if !self.spin {
+                self.filtered_listener
+                    .timed_wait(|_| {}, timeout - waited)
+                    .map_err(|e| TransportError::new(name, e))?;
+            }
+        }
+    }
+
+    /// The iceoryx2 node, e.g. to run dead-node cleanup.
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+}

@@ -1,0 +1,158 @@
+//! The daemon's configuration file: service-loop settings plus the filter's.
+
+use crate::config::{ConfigError, FilterConfig};
+use client_sdk::VehicleId;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Service-loop settings (`[daemon]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct DaemonParams {
+    /// Vehicles served when `--vehicle` is not given.
+    pub vehicles: Vec<String>,
+    /// A state older than this when a nominal command arrives is stale, ms.
+    pub max_state_age_ms: f64,
+    /// A state stamped more than this in the future is stale too, ms.
+    pub max_future_skew_ms: f64,
+    /// No nominal command for this long starts the watchdog fallback, ms.
+    pub watchdog_timeout_ms: f64,
+    /// Rate of watchdog fallback commands while the inputs are missing, Hz.
+    pub fallback_rate_hz: f64,
+    /// Tick latency budget (receipt to publication); slower ticks count as deadline misses, µs.
+    pub tick_budget_us: u64,
+    /// Period of the latency summary in the log and on diagnostics, s.
+    pub summary_period_s: f64,
+    /// Period of peer tracking and dead-node cleanup, ms.
+    pub housekeeping_period_ms: f64,
+}
+
+impl Default for DaemonParams {
+    fn default() -> Self {
+        Self {
+            vehicles: vec!["uav1".to_owned()],
+            max_state_age_ms: 20.0,
+            max_future_skew_ms: 5.0,
+            watchdog_timeout_ms: 50.0,
+            fallback_rate_hz: 100.0,
+            tick_budget_us: 250,
+            summary_period_s: 5.0,
+            housekeeping_period_ms: 100.0,
+        }
+    }
+}
+
+/// The whole file: `[daemon]` and `[filter]` with the filter's own sections below it.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct DaemonConfig {
+    /// Service loop.
+    pub daemon: DaemonParams,
+    /// The filter.
+    pub filter: FilterConfig,
+}
+
+fn range(key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
+    ConfigError::OutOfRange {
+        key: key.into(),
+        value: value.to_string(),
+        allowed: allowed.into(),
+    }
+}
+
+fn positive(key: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 && v <= max {
+        Ok(())
+    } else {
+        Err(range(key, v, &format!("0 < value ≤ {max} {unit}")))
+    }
+}
+
+impl DaemonConfig {
+    /// Parses and validates TOML text.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// Checks every key; the filter section is checked under the `filter.` prefix.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let d = &self.daemon;
+        if d.vehicles.is_empty() || d.vehicles.len() > 64 {
+            return Err(range(
+                "daemon.vehicles",
+                format!("{} ids", d.vehicles.len()),
+                "1 to 64 vehicle ids",
+            ));
+        }
+        for (i, v) in d.vehicles.iter().enumerate() {
+            VehicleId::new(v).map_err(|e| {
+                range(
+                    &format!("daemon.vehicles[{i}]"),
+                    format!("{v:?}"),
+                    &e.to_string(),
+                )
+            })?;
+        }
+        positive(
+            "daemon.max-state-age-ms",
+            d.max_state_age_ms,
+            10_000.0,
+            "ms",
+        )?;
+        positive(
+            "daemon.max-future-skew-ms",
+            d.max_future_skew_ms,
+            10_000.0,
+            "ms",
+        )?;
+        positive(
+            "daemon.watchdog-timeout-ms",
+            d.watchdog_timeout_ms,
+            10_000.0,
+            "ms",
+        )?;
+        positive(
+            "daemon.fallback-rate-hz",
+            d.fallback_rate_hz,
+            10_000.0,
+            "Hz",
+        )?;
+        if !(1..=1_000_000).contains(&d.tick_budget_us) {
+            return Err(range(
+                "daemon.tick-budget-us",
+                d.tick_budget_us,
+                "1 ..= 1000000 µs",
+            ));
+        }
+        positive("daemon.summary-period-s", d.summary_period_s, 3600.0, "s")?;
+        positive(
+            "daemon.housekeeping-period-ms",
+            d.housekeeping_period_ms,
+            60_000.0,
+            "ms",
+        )?;
+        self.filter.validate().map_err(|e| match e {
+            ConfigError::OutOfRange {
+                key,
+                value,
+                allowed,
+            } => ConfigError::OutOfRange {
+                key: format!("filter.{key}"),
+                value,
+                allowed,
+            },
+            other => other,
+        })
+    }
+}

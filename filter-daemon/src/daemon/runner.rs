@@ -1,0 +1,315 @@
+//! The daemon's main loop: event mode (WaitSet, no spinning) or spin mode (busy polling).
+
+use super::config::DaemonConfig;
+use super::vehicle::VehicleWorker;
+use client_sdk::{DaemonState, VehicleId, monotonic_ns};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// How the loop waits for input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopMode {
+    /// Sleep in a WaitSet until a peer notifies, a deadline passes or a timer fires.
+    Event,
+    /// Busy-poll every subscriber; for a dedicated core.
+    Spin,
+}
+
+/// Options from the command line.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Vehicles to serve (already validated).
+    pub vehicles: Vec<VehicleId>,
+    /// Event or spin.
+    pub mode: LoopMode,
+    /// Where to write the HdrHistogram interval log, if anywhere.
+    pub histogram_log: Option<PathBuf>,
+}
+
+/// A running daemon.
+pub struct Daemon {
+    // Workers hold ports and drop before the node.
+    workers: Vec<VehicleWorker>,
+    node: Node<ipc::Service>,
+    config: DaemonConfig,
+    histogram_log: Option<BufWriter<File>>,
+    log_path: Option<PathBuf>,
+    started_ns: u64,
+    last_summary_ns: u64,
+    last_housekeeping_ns: u64,
+}
+
+impl std::fmt::Debug for Daemon {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Daemon")
+            .field("workers", &self.workers)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Daemon {
+    /// Cleans up the resources of dead iceoryx2 nodes (a crashed earlier daemon or client), then
+    /// opens every vehicle's services and ports.
+    pub fn new(config: DaemonConfig, options: &RunOptions) -> anyhow::Result<Self> {
+        let node = NodeBuilder::new()
+            .name(&NodeName::new("leash-filter-daemon").map_err(|e| anyhow::anyhow!("{e:?}"))?)
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("cannot create the iceoryx2 node: {e:?}"))?;
+        let cleaned = node.try_cleanup_dead_nodes();
+        if cleaned.cleanups + cleaned.failed_cleanups > 0 {
+            tracing::warn!(
+                cleaned = cleaned.cleanups,
+                failed = cleaned.failed_cleanups,
+                "removed resources of dead iceoryx2 nodes"
+            );
+        }
+        let mut workers = Vec::with_capacity(options.vehicles.len());
+        for id in &options.vehicles {
+            let worker = VehicleWorker::new(&node, id.clone(), &config.filter, &config.daemon)
+                .map_err(|e| anyhow::anyhow!("vehicle {id}: {e}"))?;
+            tracing::info!(vehicle = %id, "serving");
+            workers.push(worker);
+        }
+        let mut histogram_log = None;
+        if let Some(path) = &options.histogram_log {
+            match File::create(path) {
+                Ok(f) => {
+                    let mut w = BufWriter::new(f);
+                    match super::latency::LatencyStats::write_header(&mut w) {
+                        Ok(()) => histogram_log = Some(w),
+                        Err(e) => {
+                            tracing::error!(path = %path.display(), error = %e, "histogram log unwritable; continuing without it")
+                        }
+                    }
+                }
+                Err(e) => {
+                    tracing::error!(path = %path.display(), error = %e, "histogram log unwritable; continuing without it")
+                }
+            }
+        }
+        let now = monotonic_ns();
+        Ok(Self {
+            workers,
+            node,
+            config,
+            histogram_log,
+            log_path: options.histogram_log.clone(),
+            started_ns: now,
+            last_summary_ns: now,
+            last_housekeeping_ns: 0,
+        })
+    }
+
+    /// The workers, one per vehicle.
+    pub fn workers(&mut self) -> &mut [VehicleWorker] {
+        &mut self.workers
+    }
+
+    /// Runs until SIGINT or SIGTERM, then announces "stopping" and logs the final summary.
+    pub fn run(&mut self, mode: LoopMode) -> anyhow::Result<()> {
+        let result = match mode {
+            LoopMode::Event => self.run_event(),
+            LoopMode::Spin => self.run_spin(),
+        };
+        self.shutdown();
+        result
+    }
+
+    fn run_event(&mut self) -> anyhow::Result<()> {
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("cannot create the WaitSet: {e:?}"))?;
+        let watchdog = Duration::from_secs_f64(self.config.daemon.watchdog_timeout_ms * 1e-3);
+        let fallback_period = Duration::from_secs_f64(1.0 / self.config.daemon.fallback_rate_hz);
+        let housekeeping =
+            Duration::from_secs_f64(self.config.daemon.housekeeping_period_ms * 1e-3);
+        let mut workers = std::mem::take(&mut self.workers);
+        let listeners = workers
+            .iter()
+            .map(|w| w.listeners())
+            .collect::<Result<Vec<_>, _>>()?;
+        let result = {
+            let mut nominal_guards = Vec::new();
+            let mut state_guards = Vec::new();
+            for l in &listeners {
+                nominal_guards.push(
+                    waitset
+                        .attach_deadline(&l.nominal, watchdog)
+                        .map_err(|e| anyhow::anyhow!("WaitSet attach: {e:?}"))?,
+                );
+                state_guards.push(
+                    waitset
+                        .attach_notification(&l.state)
+                        .map_err(|e| anyhow::anyhow!("WaitSet attach: {e:?}"))?,
+                );
+            }
+            let fallback_tick = waitset
+                .attach_interval(fallback_period)
+                .map_err(|e| anyhow::anyhow!("WaitSet attach: {e:?}"))?;
+            let housekeeping_tick = waitset
+                .attach_interval(housekeeping)
+                .map_err(|e| anyhow::anyhow!("WaitSet attach: {e:?}"))?;
+            // Which workers have pending work, recorded in the callback (the listeners are
+            // borrowed by the guards) and served after it.
+            let n = workers.len();
+            let mut nominal_ready = vec![false; n];
+            let mut housekeeping_due = false;
+            let mut watchdog_due = false;
+            loop {
+                let outcome = waitset.wait_and_process_once(|id| {
+                    if id.has_event_from(&fallback_tick) {
+                        watchdog_due = true;
+                    } else if id.has_event_from(&housekeeping_tick) {
+                        housekeeping_due = true;
+                    } else {
+                        for i in 0..n {
+                            if id.has_event_from(&nominal_guards[i])
+                                || id.has_event_from(&state_guards[i])
+                            {
+                                nominal_ready[i] = true;
+                            } else if id.has_missed_deadline(&nominal_guards[i]) {
+                                watchdog_due = true;
+                            }
+                        }
+                    }
+                    CallbackProgression::Continue
+                });
+                match outcome {
+                    Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                        break Ok(());
+                    }
+                    Ok(_) => {}
+                    Err(e) => break Err(anyhow::anyhow!("WaitSet failed: {e:?}")),
+                }
+                for ((w, l), ready) in workers
+                    .iter_mut()
+                    .zip(&listeners)
+                    .zip(nominal_ready.iter_mut())
+                {
+                    if std::mem::take(ready) {
+                        VehicleWorker::drain_events(&l.state, w.id());
+                        VehicleWorker::drain_events(&l.nominal, w.id());
+                        w.process_nominals();
+                    }
+                }
+                let now = monotonic_ns();
+                if std::mem::take(&mut watchdog_due) {
+                    for w in workers.iter_mut() {
+                        w.watchdog(now);
+                    }
+                }
+                if std::mem::take(&mut housekeeping_due) {
+                    self.housekeeping(&mut workers, now);
+                }
+            }
+        };
+        self.workers = workers;
+        result
+    }
+
+    fn run_spin(&mut self) -> anyhow::Result<()> {
+        let mut workers = std::mem::take(&mut self.workers);
+        let housekeeping_ns = (self.config.daemon.housekeeping_period_ms * 1e6) as u64;
+        let mut last_signal_check = monotonic_ns();
+        loop {
+            for w in workers.iter_mut() {
+                w.process_nominals();
+            }
+            let now = monotonic_ns();
+            for w in workers.iter_mut() {
+                w.watchdog(now);
+            }
+            if now.saturating_sub(self.last_housekeeping_ns) >= housekeeping_ns {
+                self.housekeeping(&mut workers, now);
+            }
+            // Signals are checked every millisecond, not every spin.
+            if now.saturating_sub(last_signal_check) >= 1_000_000 {
+                last_signal_check = now;
+                if self.node.wait(Duration::ZERO).is_err() {
+                    break;
+                }
+            }
+        }
+        self.workers = workers;
+        Ok(())
+    }
+
+    /// Peer tracking, dead-node cleanup, and the periodic summary. Off the hot path.
+    fn housekeeping(&mut self, workers: &mut [VehicleWorker], now: u64) {
+        self.last_housekeeping_ns = now;
+        let cleaned = self.node.try_cleanup_dead_nodes();
+        if cleaned.cleanups > 0 {
+            tracing::warn!(
+                cleaned = cleaned.cleanups,
+                "removed resources of dead iceoryx2 nodes"
+            );
+        }
+        for w in workers.iter_mut() {
+            w.track_peers();
+        }
+        let period_ns = (self.config.daemon.summary_period_s * 1e9) as u64;
+        if now.saturating_sub(self.last_summary_ns) >= period_ns {
+            let start = Duration::from_nanos(self.last_summary_ns.saturating_sub(self.started_ns));
+            let length = Duration::from_nanos(now - self.last_summary_ns);
+            self.last_summary_ns = now;
+            for w in workers.iter_mut() {
+                w.publish_diagnostics(DaemonState::Running);
+                log_summary(w, "latency summary");
+                if let Some(out) = self.histogram_log.as_mut() {
+                    let id = w.id().to_string();
+                    let written = w
+                        .latency
+                        .write_interval(out, &id, start, length)
+                        .and_then(|_| out.flush().map_err(|e| e.to_string()));
+                    if let Err(e) = written {
+                        tracing::error!(path = ?self.log_path, error = %e, "histogram log write failed; disabling it, filtering continues");
+                        self.histogram_log = None;
+                        break;
+                    }
+                }
+            }
+        }
+    }
+
+    fn shutdown(&mut self) {
+        tracing::info!("stopping");
+        for w in self.workers.iter_mut() {
+            w.publish_diagnostics(DaemonState::Stopping);
+            log_summary(w, "final latency summary");
+        }
+        if let Some(out) = self.histogram_log.as_mut() {
+            let _ = out.flush();
+        }
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+fn log_summary(w: &VehicleWorker, what: &str) {
+    let d = w.diagnostics(DaemonState::Running);
+    tracing::info!(
+        vehicle = %w.id(),
+        ticks = d.ticks,
+        passthrough = d.passthrough,
+        modified = d.modified,
+        fallback = d.fallback,
+        deadline_misses = d.deadline_misses,
+        rejected = d.rejected_samples,
+        solve_p50_us = us(d.solve.p50_ns),
+        solve_p99_us = us(d.solve.p99_ns),
+        tick_p50_us = us(d.tick.p50_ns),
+        tick_p99_us = us(d.tick.p99_ns),
+        tick_p999_us = us(d.tick.p999_ns),
+        tick_max_us = us(d.tick.max_ns),
+        e2e_p99_us = us(d.end_to_end.p99_ns),
+        "{what}"
+    );
+}

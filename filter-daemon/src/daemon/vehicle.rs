@@ -1,0 +1,444 @@
+//! One vehicle served by the daemon: its ports, its filter workspace, its counters and
+//! histograms. `process_nominals` is the per-tick hot path: receive, filter, publish, record; it
+//! does not allocate, lock or log.
+
+use super::config::DaemonParams;
+use super::latency::{LatencyStats, summarize};
+use crate::{FilterConfig, SafetyFilter};
+use client_sdk::transport::{TransportError, VehicleServices, event_ids};
+use client_sdk::{
+    CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
+    NominalCommand, VehicleId, VehicleState, monotonic_ns,
+};
+use iceoryx2::identifiers::UniquePublisherId;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::collections::BTreeSet;
+
+/// Counters published on diagnostics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Nominal commands answered.
+    pub ticks: u64,
+    /// Forwarded unchanged.
+    pub passthrough: u64,
+    /// Modified by the QP.
+    pub modified: u64,
+    /// Fallbacks of every reason, watchdog included.
+    pub fallback: u64,
+    /// Fallbacks per reason code.
+    pub fallback_by_reason: [u64; 16],
+    /// Samples refused at the transport (version, order).
+    pub rejected_samples: u64,
+}
+
+/// What happened to a peer port since the last housekeeping pass (logged off the hot path).
+#[derive(Debug, Default)]
+struct PeerSet {
+    publishers: BTreeSet<u128>,
+    subscribers: BTreeSet<u128>,
+}
+
+fn port_ids<T: std::fmt::Debug + ZeroCopySend>(
+    svc: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+) -> PeerSet {
+    let mut set = PeerSet::default();
+    svc.dynamic_config().list_publishers(|p| {
+        set.publishers.insert(p.publisher_id.value());
+        CallbackProgression::Continue
+    });
+    svc.dynamic_config().list_subscribers(|p| {
+        set.subscribers.insert(p.subscriber_id.value());
+        CallbackProgression::Continue
+    });
+    set
+}
+
+/// Sequence tracking of one input stream; restarts when the publisher changes.
+#[derive(Debug, Default, Clone, Copy)]
+struct SeqTracker {
+    origin: Option<UniquePublisherId>,
+    last_seq: u64,
+}
+
+impl SeqTracker {
+    /// True if `seq` from `origin` is newer than the last accepted sample.
+    fn accept(&mut self, origin: UniquePublisherId, seq: u64) -> bool {
+        if self.origin != Some(origin) {
+            self.origin = Some(origin);
+            self.last_seq = seq;
+            return true;
+        }
+        if seq > self.last_seq {
+            self.last_seq = seq;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// The event-loop listeners of one vehicle.
+#[derive(Debug)]
+pub struct VehicleListeners {
+    /// Notified after each state sample.
+    pub state: Listener<ipc::Service>,
+    /// Notified after each nominal command.
+    pub nominal: Listener<ipc::Service>,
+}
+
+/// The ports and filter of one vehicle.
+pub struct VehicleWorker {
+    id: VehicleId,
+    state_sub: Subscriber<ipc::Service, VehicleState, ()>,
+    nominal_sub: Subscriber<ipc::Service, NominalCommand, ()>,
+    filtered_pub: Publisher<ipc::Service, FilteredCommand, ()>,
+    filtered_notifier: Notifier<ipc::Service>,
+    diagnostics_pub: Publisher<ipc::Service, Diagnostics, ()>,
+    services: VehicleServices,
+    filter: SafetyFilter,
+    params: DaemonParams,
+    last_state: Option<VehicleState>,
+    state_seq: SeqTracker,
+    nominal_seq: SeqTracker,
+    last_nominal_rx_ns: u64,
+    last_fallback_ns: u64,
+    inputs_seen: bool,
+    filtered_seq: u64,
+    diagnostics_seq: u64,
+    started_ns: u64,
+    /// Counters since start.
+    pub counters: Counters,
+    /// Histograms since start.
+    pub latency: LatencyStats,
+    peers: [PeerSet; 2],
+}
+
+impl std::fmt::Debug for VehicleWorker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VehicleWorker")
+            .field("id", &self.id)
+            .field("counters", &self.counters)
+            .finish_non_exhaustive()
+    }
+}
+
+fn transport(name: &str, e: impl std::fmt::Debug) -> TransportError {
+    TransportError::new(name, e)
+}
+
+impl VehicleWorker {
+    /// Opens the vehicle's services and ports and builds its filter workspace.
+    pub fn new(
+        node: &Node<ipc::Service>,
+        id: VehicleId,
+        filter_config: &FilterConfig,
+        params: &DaemonParams,
+    ) -> anyhow::Result<Self> {
+        let services = VehicleServices::open_or_create(node, &id)?;
+        let n = &services.names;
+        let filter = SafetyFilter::new(filter_config.clone())?;
+        let filtered_pub = services
+            .filtered
+            .publisher_builder()
+            .create()
+            .map_err(|e| transport(&n.filtered, e))?;
+        let diagnostics_pub = services
+            .diagnostics
+            .publisher_builder()
+            .create()
+            .map_err(|e| transport(&n.diagnostics, e))?;
+        let filtered_notifier = services
+            .filtered_event
+            .notifier_builder()
+            .default_event_id(event_ids::SAMPLE)
+            .create()
+            .map_err(|e| transport(&n.filtered, e))?;
+        let state_sub = services
+            .state
+            .subscriber_builder()
+            .create()
+            .map_err(|e| transport(&n.state, e))?;
+        let nominal_sub = services
+            .nominal
+            .subscriber_builder()
+            .create()
+            .map_err(|e| transport(&n.nominal, e))?;
+        Ok(Self {
+            latency: LatencyStats::new(params.tick_budget_us * 1000),
+            id,
+            state_sub,
+            nominal_sub,
+            filtered_pub,
+            filtered_notifier,
+            diagnostics_pub,
+            services,
+            filter,
+            params: params.clone(),
+            last_state: None,
+            state_seq: SeqTracker::default(),
+            nominal_seq: SeqTracker::default(),
+            last_nominal_rx_ns: 0,
+            last_fallback_ns: 0,
+            inputs_seen: false,
+            filtered_seq: 0,
+            diagnostics_seq: 0,
+            started_ns: monotonic_ns(),
+            counters: Counters::default(),
+            peers: Default::default(),
+        })
+    }
+
+    /// Listener ports that wake the event loop on new state and nominal samples. They live
+    /// apart from the worker so that a WaitSet can borrow them while the worker is mutated.
+    pub fn listeners(&self) -> Result<VehicleListeners, TransportError> {
+        let n = &self.services.names;
+        Ok(VehicleListeners {
+            state: self
+                .services
+                .state_event
+                .listener_builder()
+                .create()
+                .map_err(|e| transport(&n.state, e))?,
+            nominal: self
+                .services
+                .nominal_event
+                .listener_builder()
+                .create()
+                .map_err(|e| transport(&n.nominal, e))?,
+        })
+    }
+
+    /// The vehicle id.
+    pub fn id(&self) -> &VehicleId {
+        &self.id
+    }
+
+    /// Takes every queued state sample and keeps the newest acceptable one. No allocation.
+    pub fn drain_states(&mut self) {
+        while let Ok(Some(sample)) = self.state_sub.receive() {
+            let s = *sample.payload();
+            if s.contract_version != CONTRACT_VERSION
+                || !self.state_seq.accept(sample.origin(), s.seq)
+            {
+                self.counters.rejected_samples += 1;
+                continue;
+            }
+            self.last_state = Some(s);
+        }
+    }
+
+    /// Answers every queued nominal command with one filtered command. Returns how many.
+    /// The hot path: no allocation, no lock, no log.
+    pub fn process_nominals(&mut self) -> usize {
+        self.drain_states();
+        let mut answered = 0;
+        while let Ok(Some(sample)) = self.nominal_sub.receive() {
+            let received_ns = monotonic_ns();
+            let origin = sample.origin();
+            let nominal = *sample.payload();
+            drop(sample);
+            self.last_nominal_rx_ns = received_ns;
+            self.inputs_seen = true;
+            let refused = if nominal.contract_version != CONTRACT_VERSION {
+                Some(FallbackReason::ContractMismatch)
+            } else if !self.nominal_seq.accept(origin, nominal.seq) {
+                Some(FallbackReason::OutOfOrder)
+            } else {
+                None
+            };
+            if refused.is_some() {
+                self.counters.rejected_samples += 1;
+            }
+            let cmd = self.compute(&nominal, refused, received_ns);
+            if let Some(published_ns) = self.publish(cmd) {
+                self.counters.ticks += 1;
+                self.latency.record(
+                    cmd.solve_ns,
+                    published_ns.saturating_sub(received_ns),
+                    published_ns.saturating_sub(nominal.stamp_ns),
+                );
+            }
+            answered += 1;
+        }
+        answered
+    }
+
+    /// The freshest state if it is inside the age window at `now_ns`.
+    fn fresh_state(&self, now_ns: u64) -> Option<VehicleState> {
+        let s = self.last_state?;
+        let age_ns = now_ns as i128 - s.stamp_ns as i128;
+        let max_age = (self.params.max_state_age_ms * 1e6) as i128;
+        let max_skew = (self.params.max_future_skew_ms * 1e6) as i128;
+        (age_ns <= max_age && -age_ns <= max_skew).then_some(s)
+    }
+
+    fn compute(
+        &mut self,
+        nominal: &NominalCommand,
+        refused: Option<FallbackReason>,
+        now_ns: u64,
+    ) -> FilteredCommand {
+        let fresh = self.fresh_state(now_ns);
+        // Without a usable state the fallback holds (u = 0): braking on a stale velocity could
+        // push the vehicle anywhere.
+        let hold = VehicleState {
+            velocity_mps: [f64::NAN; 3],
+            ..self.last_state.unwrap_or_default()
+        };
+        match (refused, fresh) {
+            (Some(reason), Some(s)) => self.filter.fallback(&s, nominal, reason),
+            (Some(reason), None) => self.filter.fallback(&hold, nominal, reason),
+            (None, None) => self
+                .filter
+                .fallback(&hold, nominal, FallbackReason::StaleState),
+            (None, Some(s)) => self.filter.filter(&s, nominal),
+        }
+    }
+
+    /// Stamps, publishes and notifies. Returns the publication time, or `None` if iceoryx2
+    /// refused the loan (counted as a solver-independent failure in the log summary).
+    fn publish(&mut self, mut cmd: FilteredCommand) -> Option<u64> {
+        self.filtered_seq += 1;
+        cmd.seq = self.filtered_seq;
+        match CommandStatus::from_u8(cmd.status) {
+            Some(CommandStatus::Passthrough) => self.counters.passthrough += 1,
+            Some(CommandStatus::Modified) => self.counters.modified += 1,
+            _ => {
+                self.counters.fallback += 1;
+                if let Some(slot) = self
+                    .counters
+                    .fallback_by_reason
+                    .get_mut(cmd.reason as usize)
+                {
+                    *slot += 1;
+                }
+            }
+        }
+        let sample = self.filtered_pub.loan_uninit().ok()?;
+        cmd.stamp_ns = monotonic_ns();
+        sample.write_payload(cmd).send().ok()?;
+        let _ = self.filtered_notifier.notify();
+        Some(monotonic_ns())
+    }
+
+    /// Publishes a flagged watchdog fallback when no nominal command arrived within the
+    /// watchdog timeout, at most at the fallback rate. Returns true if one was published.
+    pub fn watchdog(&mut self, now_ns: u64) -> bool {
+        if !self.inputs_seen {
+            return false;
+        }
+        let timeout_ns = (self.params.watchdog_timeout_ms * 1e6) as u64;
+        let period_ns = (1e9 / self.params.fallback_rate_hz) as u64;
+        if now_ns.saturating_sub(self.last_nominal_rx_ns) < timeout_ns
+            || now_ns.saturating_sub(self.last_fallback_ns) < period_ns
+        {
+            return false;
+        }
+        self.last_fallback_ns = now_ns;
+        self.drain_states();
+        let hold = VehicleState {
+            velocity_mps: [f64::NAN; 3],
+            ..self.last_state.unwrap_or_default()
+        };
+        let state = self.fresh_state(now_ns).unwrap_or(hold);
+        let nominal = NominalCommand {
+            seq: 0,
+            stamp_ns: 0,
+            ..NominalCommand::default()
+        };
+        let cmd = self
+            .filter
+            .fallback(&state, &nominal, FallbackReason::Watchdog);
+        self.publish(cmd).is_some()
+    }
+
+    /// True while the watchdog holds the vehicle (inputs seen, then missing).
+    pub fn starving(&self, now_ns: u64) -> bool {
+        self.inputs_seen
+            && now_ns.saturating_sub(self.last_nominal_rx_ns)
+                >= (self.params.watchdog_timeout_ms * 1e6) as u64
+    }
+
+    /// The diagnostics sample of this vehicle now.
+    pub fn diagnostics(&self, state: DaemonState) -> Diagnostics {
+        let now = monotonic_ns();
+        Diagnostics {
+            contract_version: CONTRACT_VERSION,
+            daemon_state: state as u8,
+            seq: self.diagnostics_seq,
+            stamp_ns: now,
+            uptime_ns: now.saturating_sub(self.started_ns),
+            ticks: self.counters.ticks,
+            passthrough: self.counters.passthrough,
+            modified: self.counters.modified,
+            fallback: self.counters.fallback,
+            fallback_by_reason: self.counters.fallback_by_reason,
+            deadline_misses: self.latency.deadline_misses,
+            rejected_samples: self.counters.rejected_samples,
+            solve: summarize(&self.latency.solve),
+            tick: summarize(&self.latency.tick),
+            end_to_end: summarize(&self.latency.end_to_end),
+            ..Diagnostics::default()
+        }
+    }
+
+    /// Publishes [`VehicleWorker::diagnostics`]. Off the hot path.
+    pub fn publish_diagnostics(&mut self, state: DaemonState) {
+        self.diagnostics_seq += 1;
+        let d = self.diagnostics(state);
+        if let Ok(sample) = self.diagnostics_pub.loan_uninit() {
+            let _ = sample.write_payload(d).send();
+        }
+    }
+
+    /// Logs every publisher and subscriber on the input topics that came or went since the last
+    /// call. Off the hot path (housekeeping period).
+    pub fn track_peers(&mut self) {
+        let now = [
+            port_ids(&self.services.state),
+            port_ids(&self.services.nominal),
+        ];
+        let names = [&self.services.names.state, &self.services.names.nominal];
+        for ((slot, current), topic) in self.peers.iter_mut().zip(now).zip(names) {
+            for (kind, before, after) in [
+                ("publisher", &slot.publishers, &current.publishers),
+                ("subscriber", &slot.subscribers, &current.subscribers),
+            ] {
+                for id in after.difference(before) {
+                    tracing::info!(vehicle = %self.id, topic = %topic, port = id, "{kind} came");
+                }
+                for id in before.difference(after) {
+                    tracing::info!(vehicle = %self.id, topic = %topic, port = id, "{kind} left");
+                }
+            }
+            *slot = current;
+        }
+    }
+
+    /// Drains a listener's pending events; returns true if any was a data event. Peer events
+    /// (notifier created, dropped, dead) are rare and logged.
+    pub fn drain_events(listener: &Listener<ipc::Service>, vehicle: &VehicleId) -> bool {
+        let mut data = false;
+        let _ = listener.try_wait(|ev| {
+            if ev.id == event_ids::SAMPLE {
+                data = true;
+            } else if ev.id == event_ids::PEER_DEAD {
+                tracing::warn!(vehicle = %vehicle, "a peer process died");
+            } else if ev.id == event_ids::PEER_CAME {
+                tracing::debug!(vehicle = %vehicle, "a peer notifier came");
+            } else if ev.id == event_ids::PEER_LEFT {
+                tracing::debug!(vehicle = %vehicle, "a peer notifier left");
+            }
+        });
+        data
+    }
+
+    /// The filter, e.g. for its configuration.
+    pub fn filter(&self) -> &SafetyFilter {
+        &self.filter
+    }
+}
