@@ -234,13 +234,15 @@ impl VehicleWorker {
     /// Answers every queued nominal command with one filtered command. Returns how many.
     /// The hot path: no allocation, no lock, no log.
     pub fn process_nominals(&mut self) -> usize {
-        self.drain_states();
         let mut answered = 0;
         while let Ok(Some(sample)) = self.nominal_sub.receive() {
             let received_ns = monotonic_ns();
             let origin = sample.origin();
             let nominal = *sample.payload();
             drop(sample);
+            // An autopilot publishes the state before the command it computed from it, so the
+            // freshest state is taken after the command is seen.
+            self.drain_states();
             self.last_nominal_rx_ns = received_ns;
             self.inputs_seen = true;
             let refused = if nominal.contract_version != CONTRACT_VERSION {

@@ -1,0 +1,104 @@
+//! The daemon's steady-state tick (receive the state and the nominal command, filter, publish,
+//! notify, record the histograms) allocates exactly once: inside iceoryx2 0.10's
+//! `Publisher::loan_uninit`, which boxes a reference-counted handle for every loaned sample
+//! (`iceoryx2::port::details::chunk_mut_shared_state`). Everything Leash does on the tick
+//! allocates nothing; any allocation added to it makes this test fail. The client runs in the
+//! same process; only the daemon side is counted.
+
+mod common;
+use client_sdk::prelude::*;
+use common::{Rng, envelope_state, nominal_command};
+use filter_daemon::daemon::{DaemonParams, VehicleWorker};
+use filter_daemon::{FilterConfig, SafetyFilter};
+use iceoryx2::prelude::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+struct CountingAlloc;
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+#[test]
+fn steady_state_daemon_tick_allocates_only_the_iceoryx2_loan() {
+    let vehicle = format!("alloc{}", std::process::id());
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let params = DaemonParams {
+        vehicles: vec![vehicle.clone()],
+        ..DaemonParams::default()
+    };
+    let mut worker = VehicleWorker::new(
+        &node,
+        VehicleId::new(&vehicle).unwrap(),
+        &FilterConfig::default(),
+        &params,
+    )
+    .unwrap();
+    let mut client = Client::builder().vehicle(&vehicle).create().unwrap();
+    let sampler = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let mut rng = Rng::new(3);
+    let inputs: Vec<_> = (0..500)
+        .map(|_| {
+            (
+                envelope_state(&sampler, &mut rng),
+                nominal_command(&mut rng),
+            )
+        })
+        .collect();
+    let mut tick = |count: bool, s: &VehicleState, n: &NominalCommand| {
+        client.publish_state(s).unwrap();
+        client.publish_nominal(n).unwrap();
+        COUNTING.store(count, Ordering::SeqCst);
+        let answered = worker.process_nominals();
+        worker.watchdog(monotonic_ns());
+        COUNTING.store(false, Ordering::SeqCst);
+        assert_eq!(answered, 1);
+        let cmd = client.recv_filtered(Duration::from_secs(1)).unwrap();
+        assert!(cmd.accel_mps2.iter().all(|a| a.is_finite()));
+        cmd
+    };
+    for (s, n) in &inputs {
+        tick(false, s, n);
+    }
+    ALLOCS.store(0, Ordering::SeqCst);
+    let mut modified = 0;
+    for _ in 0..4 {
+        for (s, n) in &inputs {
+            modified += (tick(true, s, n).status() == Some(CommandStatus::Modified)) as u32;
+        }
+    }
+    let allocs = ALLOCS.load(Ordering::SeqCst);
+    assert!(modified > 100, "the QP path must be exercised ({modified})");
+    // One per published filtered command (the iceoryx2 loan), none from Leash.
+    let loans = 4 * inputs.len() as u64;
+    assert_eq!(
+        allocs, loans,
+        "{allocs} allocations in {loans} daemon ticks, expected one iceoryx2 loan each"
+    );
+    assert_eq!(worker.counters.ticks, 5 * inputs.len() as u64);
+}

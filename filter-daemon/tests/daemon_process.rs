@@ -1,0 +1,566 @@
+//! Integration tests that start the real `filter-daemon` binary as a separate process and talk
+//! to it through `client-sdk`, as an autopilot would.
+
+mod common;
+use client_sdk::prelude::*;
+use client_sdk::transport::VehicleServices;
+use common::{Rng, envelope_state, nominal_command};
+use filter_daemon::{FilterConfig, SafetyFilter};
+use iceoryx2::prelude::*;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const DAEMON: &str = env!("CARGO_BIN_EXE_filter-daemon");
+/// Answer deadline of the test clients; generous, the machine may be loaded.
+const DEADLINE: Duration = Duration::from_millis(200);
+
+fn vehicle(test: &str) -> String {
+    format!("t{}-{test}", std::process::id())
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("leash-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// A config whose solve deadline cannot trip on a loaded test machine.
+fn test_config(vehicle: &str, extra: &str) -> PathBuf {
+    let path = scratch(&format!("{vehicle}.toml"));
+    let mut f = std::fs::File::create(&path).unwrap();
+    writeln!(f, "[daemon]\nvehicles = [\"{vehicle}\"]\nsummary-period-s = 0.5\n{extra}\n[filter.solver]\ntime-limit-us = 1000000").unwrap();
+    path
+}
+
+struct DaemonProcess {
+    child: Child,
+    log: PathBuf,
+}
+
+impl DaemonProcess {
+    fn start(vehicle: &str, args: &[&str]) -> Self {
+        Self::start_with(vehicle, args, "")
+    }
+
+    fn start_with(vehicle: &str, args: &[&str], extra_config: &str) -> Self {
+        let config = test_config(vehicle, extra_config);
+        let log = scratch(&format!(
+            "{vehicle}-{}.log",
+            Instant::now().elapsed().as_nanos()
+        ));
+        let child = Command::new(DAEMON)
+            .args(["run", "--config", config.to_str().unwrap()])
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .expect("filter-daemon starts");
+        let daemon = Self { child, log };
+        daemon.wait_until_serving(vehicle);
+        daemon
+    }
+
+    fn wait_until_serving(&self, vehicle: &str) {
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
+        let name = ServiceName::new(&format!("leash/{vehicle}/filtered")).unwrap();
+        let start = Instant::now();
+        loop {
+            if let Ok(Some(details)) =
+                ipc::Service::details(&name, node.config(), MessagingPattern::PublishSubscribe)
+            {
+                let _ = details;
+                // The service exists; the daemon's publisher is the only one allowed.
+                let svc = VehicleServices::open_or_create(&node, &VehicleId::new(vehicle).unwrap())
+                    .unwrap();
+                if svc.filtered.dynamic_config().number_of_publishers() > 0 {
+                    return;
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "daemon did not come up; log: {}",
+                self.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: sending a signal to our own child process.
+        unsafe { libc::kill(self.child.id() as i32, sig) };
+    }
+
+    fn wait_exit(&mut self, within: Duration) -> std::process::ExitStatus {
+        let start = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(
+                start.elapsed() < within,
+                "daemon did not exit; log: {}",
+                self.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for DaemonProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn client(vehicle: &str) -> Client {
+    Client::builder()
+        .vehicle(vehicle)
+        .deadline(DEADLINE)
+        .create()
+        .unwrap()
+}
+
+fn hover_state() -> VehicleState {
+    VehicleState {
+        position_m: [2.0, 1.0, 5.0],
+        tether_length_m: 6.0,
+        ..VehicleState::default()
+    }
+}
+
+#[test]
+fn round_trip_equals_the_in_process_filter() {
+    let v = vehicle("roundtrip");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    let mut cfg = FilterConfig::default();
+    cfg.solver.time_limit_us = 1_000_000;
+    let mut local = SafetyFilter::new(cfg).unwrap();
+    let mut rng = Rng::new(99);
+    let mut modified = 0;
+    for _ in 0..300 {
+        let s = envelope_state(&local, &mut rng);
+        let n = nominal_command(&mut rng);
+        let remote = c.filter(&s, &n, DEADLINE).expect("the daemon answers");
+        let expected = local.filter(&s, &n);
+        assert_eq!(remote.status, expected.status, "status for {s:?} {n:?}");
+        assert_eq!(remote.iterations, expected.iterations, "{s:?} {n:?}");
+        assert_eq!(remote.accel_mps2, expected.accel_mps2);
+        assert_eq!(remote.active_constraints, expected.active_constraints);
+        assert_eq!(remote.nominal_seq, c_last_nominal(&remote));
+        modified += (remote.status() == Some(CommandStatus::Modified)) as u32;
+    }
+    assert!(modified > 50);
+}
+
+fn c_last_nominal(cmd: &FilteredCommand) -> u64 {
+    // The client numbers its commands 1, 2, ...; the answer must echo the one it answers.
+    assert!(cmd.nominal_seq > 0 && cmd.state_seq > 0);
+    cmd.nominal_seq
+}
+
+#[test]
+fn spin_mode_round_trip_works() {
+    let v = vehicle("spin");
+    let _daemon = DaemonProcess::start(&v, &["--spin"]);
+    let mut c = Client::builder()
+        .vehicle(&v)
+        .deadline(DEADLINE)
+        .spin(true)
+        .create()
+        .unwrap();
+    for i in 0..200 {
+        let n = NominalCommand {
+            accel_mps2: [0.1 * (i % 5) as f64, 0.0, 0.0],
+            ..NominalCommand::default()
+        };
+        let cmd = c.filter(&hover_state(), &n, DEADLINE).unwrap();
+        assert_eq!(
+            cmd.status(),
+            Some(CommandStatus::Passthrough),
+            "{i}: {:?}",
+            cmd.reason()
+        );
+    }
+}
+
+#[test]
+fn watchdog_publishes_fallbacks_when_nominal_commands_stop() {
+    let v = vehicle("watchdog");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    for _ in 0..10 {
+        c.filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+    }
+    // Keep the state fresh but stop the nominal commands.
+    let start = Instant::now();
+    let mut watchdog = 0;
+    while start.elapsed() < Duration::from_millis(600) {
+        c.publish_state(&hover_state()).unwrap();
+        let cmd = c.recv_filtered(Duration::from_millis(20));
+        if let Some(cmd) = cmd
+            .ok()
+            .filter(|c| c.reason() == Some(FallbackReason::Watchdog))
+        {
+            assert!(cmd.is_fallback() && cmd.nominal_seq == 0);
+            assert!(cmd.accel_mps2.iter().all(|a| a.is_finite()));
+            watchdog += 1;
+        }
+    }
+    // 100 Hz after a 50 ms timeout over ~0.55 s: dozens; at least a handful on a loaded machine.
+    assert!(watchdog >= 5, "only {watchdog} watchdog fallbacks");
+    // Inputs come back: normal service resumes.
+    let cmd = c
+        .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.status(), Some(CommandStatus::Passthrough));
+}
+
+#[test]
+fn stale_state_gives_a_fallback() {
+    let v = vehicle("stale");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    let old = VehicleState {
+        stamp_ns: monotonic_ns() - 1_000_000_000,
+        ..hover_state()
+    };
+    let cmd = c
+        .filter(&old, &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.reason(), Some(FallbackReason::StaleState));
+    let future = VehicleState {
+        stamp_ns: monotonic_ns() + 1_000_000_000,
+        ..hover_state()
+    };
+    let cmd = c
+        .filter(&future, &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.reason(), Some(FallbackReason::StaleState));
+    let cmd = c
+        .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.status(), Some(CommandStatus::Passthrough));
+}
+
+#[test]
+fn nan_input_gives_a_fallback_and_the_daemon_keeps_serving() {
+    let v = vehicle("nan");
+    let mut daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    let bad = NominalCommand {
+        accel_mps2: [f64::NAN, 0.0, 0.0],
+        ..NominalCommand::default()
+    };
+    let cmd = c.filter(&hover_state(), &bad, DEADLINE).unwrap();
+    assert_eq!(cmd.reason(), Some(FallbackReason::NonFiniteNominal));
+    let bad_state = VehicleState {
+        velocity_mps: [f64::INFINITY, 0.0, 0.0],
+        ..hover_state()
+    };
+    let cmd = c
+        .filter(&bad_state, &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.reason(), Some(FallbackReason::NonFiniteState));
+    let cmd = c
+        .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(
+        cmd.status(),
+        Some(CommandStatus::Passthrough),
+        "{:?}",
+        cmd.reason()
+    );
+    assert!(
+        daemon.child.try_wait().unwrap().is_none(),
+        "daemon still running"
+    );
+}
+
+/// Runs as a client in a child process when LEASH_CHILD_VEHICLE is set; a no-op otherwise.
+#[test]
+fn child_client_loop() {
+    let Ok(v) = std::env::var("LEASH_CHILD_VEHICLE") else {
+        return;
+    };
+    let mut c = client(&v);
+    loop {
+        let _ = c.filter(&hover_state(), &NominalCommand::default(), DEADLINE);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn spawn_child_client(v: &str) -> Child {
+    Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "child_client_loop",
+            "--nocapture",
+            "--test-threads",
+            "1",
+        ])
+        .env("LEASH_CHILD_VEHICLE", v)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn daemon_serves_a_new_client_after_kill_9_of_the_old_one() {
+    let v = vehicle("clientkill");
+    let mut daemon = DaemonProcess::start(&v, &[]);
+    for round in 0..3 {
+        let mut child = spawn_child_client(&v);
+        std::thread::sleep(Duration::from_millis(300));
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        // The dead client's single-writer slot is reclaimed and a new client is served.
+        let start = Instant::now();
+        let mut c = loop {
+            match Client::builder().vehicle(&v).deadline(DEADLINE).create() {
+                Ok(c) => break c,
+                Err(e) => assert!(
+                    start.elapsed() < Duration::from_secs(5),
+                    "round {round}: {e}"
+                ),
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let cmd = c
+            .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+        assert_eq!(
+            cmd.status(),
+            Some(CommandStatus::Passthrough),
+            "round {round}"
+        );
+    }
+    assert!(
+        daemon.child.try_wait().unwrap().is_none(),
+        "daemon still running"
+    );
+}
+
+#[test]
+fn client_reports_daemon_unavailable_after_kill_9_and_recovers_after_restart() {
+    let v = vehicle("daemonkill");
+    let mut daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    c.filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    daemon.signal(libc::SIGKILL);
+    daemon.wait_exit(Duration::from_secs(5));
+    let start = Instant::now();
+    let err = c
+        .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap_err();
+    let waited = start.elapsed();
+    assert!(
+        matches!(err, ClientError::DaemonUnavailable { .. }),
+        "{err}"
+    );
+    assert!(
+        waited < DEADLINE + Duration::from_millis(100),
+        "reported after {waited:?}"
+    );
+    let _restarted = DaemonProcess::start(&v, &[]);
+    let start = Instant::now();
+    loop {
+        match c.filter(&hover_state(), &NominalCommand::default(), DEADLINE) {
+            Ok(cmd) => {
+                assert!(!cmd.is_fallback() || cmd.reason() == Some(FallbackReason::StaleState));
+                break;
+            }
+            Err(e) => assert!(start.elapsed() < Duration::from_secs(5), "no recovery: {e}"),
+        }
+    }
+}
+
+#[test]
+fn a_second_state_publisher_is_refused() {
+    let v = vehicle("writer");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let _first = client(&v);
+    let second = Client::builder().vehicle(&v).create();
+    assert!(
+        matches!(second, Err(ClientError::WriterTaken { .. })),
+        "{second:?}"
+    );
+}
+
+#[test]
+fn sigterm_exits_cleanly_and_leaves_no_service_behind() {
+    let v = vehicle("sigterm");
+    let mut daemon = DaemonProcess::start(&v, &[]);
+    daemon.signal(libc::SIGTERM);
+    let status = daemon.wait_exit(Duration::from_secs(10));
+    assert!(
+        status.success(),
+        "exit {status:?}; log: {}",
+        daemon.log_text()
+    );
+    let log = daemon.log_text();
+    assert!(
+        log.contains("stopping") && log.contains("final latency summary"),
+        "{log}"
+    );
+    let config = iceoryx2::config::Config::global_config();
+    let names = ServiceNames::for_vehicle(&VehicleId::new(&v).unwrap());
+    for name in [
+        &names.state,
+        &names.nominal,
+        &names.filtered,
+        &names.diagnostics,
+    ] {
+        let n = ServiceName::new(name).unwrap();
+        assert!(
+            !ipc::Service::does_exist(&n, config, MessagingPattern::PublishSubscribe).unwrap(),
+            "{name} left behind"
+        );
+        let e = ServiceName::new(&ServiceNames::event_of(name)).unwrap();
+        assert!(
+            !ipc::Service::does_exist(&e, config, MessagingPattern::Event).unwrap(),
+            "{name}/event left behind"
+        );
+    }
+}
+
+#[test]
+fn bad_config_exits_2_naming_the_key() {
+    let path = scratch("bad.toml");
+    std::fs::write(&path, "[filter.barrier]\nl-max-m = -3.0\n").unwrap();
+    for sub in [vec!["run", "--config"], vec!["check-config"]] {
+        let out = Command::new(DAEMON).args(&sub).arg(&path).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{sub:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("filter.barrier.l-max-m") && err.contains("-3"),
+            "{err}"
+        );
+    }
+    let out = Command::new(DAEMON)
+        .args(["check-config", "../deploy/config/filter-daemon.toml"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn replay_keeps_every_row() {
+    let input = scratch("replay-in.csv");
+    let output = scratch("replay-out.csv");
+    let mut text = String::from(
+        "stamp_ns,px_m,py_m,pz_m,vx_mps,vy_mps,vz_mps,roll_rad,pitch_rad,yaw_rad,tether_length_m,tether_tension_n,ax_nom_mps2,ay_nom_mps2,az_nom_mps2\n",
+    );
+    for i in 0..50 {
+        text.push_str(&format!(
+            "{i},{},0,5,1,0,0,0,0,0,10,0,3,0,0\n",
+            8.0 + 0.1 * i as f64
+        ));
+    }
+    text.push_str("50,nan,0,5,1,0,0,0,0,0,10,0,3,0,0\n51,x,y\n52,1,0,5,0,0,0,0,0,0,5,0,inf,0,0\n");
+    std::fs::write(&input, text).unwrap();
+    let out = Command::new(DAEMON)
+        .args([
+            "replay",
+            "--input",
+            input.to_str().unwrap(),
+            "--output",
+            output.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let result = std::fs::read_to_string(&output).unwrap();
+    assert_eq!(result.lines().count(), 54, "header + 53 rows");
+    assert_eq!(
+        result.lines().filter(|l| l.contains(",fallback,")).count(),
+        3
+    );
+}
+
+#[test]
+fn stats_reads_the_diagnostics_of_a_running_daemon() {
+    let v = vehicle("stats");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    for _ in 0..50 {
+        c.filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(700));
+    let out = Command::new(DAEMON)
+        .args(["stats", "--vehicle", &v])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("ticks 50") && text.contains("tick"), "{text}");
+}
+
+#[test]
+fn unwritable_histogram_log_is_reported_and_filtering_continues() {
+    let v = vehicle("histlog");
+    let daemon = DaemonProcess::start(&v, &["--histogram-log", "/nonexistent-dir/h.hlog"]);
+    let mut c = client(&v);
+    let cmd = c
+        .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.status(), Some(CommandStatus::Passthrough));
+    assert!(
+        daemon.log_text().contains("histogram log unwritable"),
+        "{}",
+        daemon.log_text()
+    );
+}
+
+#[test]
+fn histogram_log_is_written_in_interval_format() {
+    let v = vehicle("histok");
+    let path = scratch("ok.hlog");
+    let mut daemon = DaemonProcess::start(&v, &["--histogram-log", path.to_str().unwrap()]);
+    let mut c = client(&v);
+    for _ in 0..100 {
+        c.filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    daemon.signal(libc::SIGTERM);
+    daemon.wait_exit(Duration::from_secs(10));
+    let log = std::fs::read(&path).unwrap();
+    let tags: Vec<String> =
+        hdrhistogram::serialization::interval_log::IntervalLogIterator::new(&log)
+            .filter_map(|e| match e {
+                Ok(hdrhistogram::serialization::interval_log::LogEntry::Interval(h)) => {
+                    h.tag().map(|t| t.as_str().to_owned())
+                }
+                _ => None,
+            })
+            .collect();
+    assert!(tags.contains(&format!("{v}.tick")), "{tags:?}");
+}
