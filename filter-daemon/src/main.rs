@@ -286,7 +286,10 @@ fn print_diagnostics(id: &VehicleId, d: &Diagnostics) {
     }
 }
 
-fn replay(cfg: DaemonConfig, input: &Path, output: &Path) -> anyhow::Result<()> {
+fn replay(mut cfg: DaemonConfig, input: &Path, output: &Path) -> anyhow::Result<()> {
+    // Offline results must not depend on machine load: the wall-time bound is lifted, the
+    // iteration bound stays.
+    cfg.filter.solver.time_limit_us = 1_000_000;
     let mut filter = SafetyFilter::new(cfg.filter)?;
     let reader =
         std::fs::File::open(input).with_context(|| format!("cannot open {}", input.display()))?;

@@ -60,6 +60,9 @@ impl Daemon {
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<ipc::Service>()
             .map_err(|e| anyhow::anyhow!("cannot create the iceoryx2 node: {e:?}"))?;
+        // iceoryx2 installs its SIGINT/SIGTERM handler on the first termination check; do it
+        // before any service exists so that a signal during start-up still exits cleanly.
+        let _ = node.wait(Duration::ZERO);
         let cleaned = node.try_cleanup_dead_nodes();
         if cleaned.cleanups + cleaned.failed_cleanups > 0 {
             tracing::warn!(
