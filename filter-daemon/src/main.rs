@@ -3,6 +3,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use client_sdk::{Diagnostics, FallbackReason, ServiceNames, VehicleId};
+use filter_daemon::daemon::realtime::{self, RealtimeOptions};
 use filter_daemon::daemon::{Daemon, DaemonConfig, LoopMode, RunOptions};
 use filter_daemon::{ConfigError, SafetyFilter};
 use iceoryx2::prelude::*;
@@ -40,6 +41,16 @@ enum Command {
         /// Busy-poll instead of sleeping on events (for a dedicated core).
         #[arg(long)]
         spin: bool,
+        /// Real-time mode: mlockall and SCHED_FIFO at --rt-priority. Steps the OS refuses are
+        /// reported and skipped.
+        #[arg(long)]
+        rt: bool,
+        /// SCHED_FIFO priority for --rt (1-99).
+        #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(1..=99))]
+        rt_priority: i32,
+        /// Pin the daemon to this CPU.
+        #[arg(long)]
+        cpu: Option<usize>,
     },
     /// Validate a configuration file: exit 0 with a summary, or 2 naming the bad key.
     CheckConfig {
@@ -98,12 +109,32 @@ fn main() -> ExitCode {
             vehicles,
             histogram_log,
             spin,
+            rt,
+            rt_priority,
+            cpu,
         } => {
             let cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
-            run(cfg, vehicles, histogram_log, spin)
+            let opts = RealtimeOptions {
+                rt,
+                priority: rt_priority,
+                cpu,
+            };
+            let guard = realtime::apply(&opts);
+            for refused in &guard.refused {
+                tracing::warn!("real-time set-up refused, continuing without it: {refused}");
+            }
+            if rt && guard.refused.is_empty() {
+                tracing::info!(
+                    priority = rt_priority,
+                    "real-time mode: memory locked, SCHED_FIFO, PM QoS 0 µs"
+                );
+            }
+            let result = run(cfg, vehicles, histogram_log, spin);
+            drop(guard);
+            result
         }
         Command::CheckConfig { path } => match DaemonConfig::from_file(&path) {
             Ok(cfg) => {

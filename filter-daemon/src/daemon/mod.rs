@@ -9,6 +9,7 @@
 
 pub mod config;
 pub mod latency;
+pub mod realtime;
 pub mod runner;
 pub mod vehicle;
 

@@ -138,17 +138,13 @@ impl Daemon {
             .map(|w| w.listeners())
             .collect::<Result<Vec<_>, _>>()?;
         let result = {
+            // Only nominal commands wake the loop: the state is drained when a command
+            // arrives, so a wake-up per state sample would only add latency.
             let mut nominal_guards = Vec::new();
-            let mut state_guards = Vec::new();
             for l in &listeners {
                 nominal_guards.push(
                     waitset
                         .attach_deadline(&l.nominal, watchdog)
-                        .map_err(|e| anyhow::anyhow!("WaitSet attach: {e:?}"))?,
-                );
-                state_guards.push(
-                    waitset
-                        .attach_notification(&l.state)
                         .map_err(|e| anyhow::anyhow!("WaitSet attach: {e:?}"))?,
                 );
             }
@@ -172,9 +168,7 @@ impl Daemon {
                         housekeeping_due = true;
                     } else {
                         for i in 0..n {
-                            if id.has_event_from(&nominal_guards[i])
-                                || id.has_event_from(&state_guards[i])
-                            {
+                            if id.has_event_from(&nominal_guards[i]) {
                                 nominal_ready[i] = true;
                             } else if id.has_missed_deadline(&nominal_guards[i]) {
                                 watchdog_due = true;
@@ -196,7 +190,6 @@ impl Daemon {
                     .zip(nominal_ready.iter_mut())
                 {
                     if std::mem::take(ready) {
-                        VehicleWorker::drain_events(&l.state, w.id());
                         VehicleWorker::drain_events(&l.nominal, w.id());
                         w.process_nominals();
                     }
@@ -208,6 +201,9 @@ impl Daemon {
                     }
                 }
                 if std::mem::take(&mut housekeeping_due) {
+                    for (w, l) in workers.iter().zip(&listeners) {
+                        VehicleWorker::drain_events(&l.state, w.id());
+                    }
                     self.housekeeping(&mut workers, now);
                 }
             }
