@@ -3,10 +3,11 @@
 
 use crate::barrier::{GroundBarrier, KeepOutBarrier, LinearRow, TetherBarrier, drift_accel};
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
+use crate::exact::solve_exact;
 use crate::gains::BarrierGains;
 use crate::qp::{
     ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
-    ROW_MIN_THRUST, ROW_TETHER, solve_exact,
+    ROW_MIN_THRUST, ROW_TETHER,
 };
 use crate::validate::{check_nominal, check_state};
 use client_sdk::{CommandStatus, FallbackReason, FilteredCommand, NominalCommand, VehicleState};

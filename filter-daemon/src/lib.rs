@@ -19,6 +19,7 @@ pub mod barrier;
 pub mod config;
 pub mod daemon;
 pub mod envelope;
+pub mod exact;
 pub mod filter;
 pub mod gains;
 pub mod qp;

@@ -10,7 +10,7 @@ use clarabel::solver::{
     SupportedConeT,
 };
 use client_sdk::constraint_bit;
-use nalgebra::{Matrix2, Vector2, Vector3};
+use nalgebra::Vector3;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
@@ -52,6 +52,35 @@ impl InputCones {
     pub fn tilt_residual(&self, u: &Vector3<f64>) -> f64 {
         let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
         (u.xy().norm() - self.tan_tilt * (u.z + self.gravity_mps2)) * cos
+    }
+
+    /// Euclidean projection onto the input set (thrust ball ∩ tilt cone), closed form. Both share
+    /// the apex `−g·e3`, so the projection onto their intersection is the projection onto the
+    /// cone followed by the projection onto the ball.
+    pub fn project(&self, u: &Vector3<f64>) -> Vector3<f64> {
+        let apex = Vector3::new(0.0, 0.0, -self.gravity_mps2);
+        let x = u - apex;
+        let (h, s) = (x.xy().norm(), x.z);
+        let in_cone = if h <= self.tan_tilt * s {
+            x
+        } else {
+            let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
+            let sin = self.tan_tilt * cos;
+            let along = h * sin + s * cos;
+            if along <= 0.0 {
+                Vector3::zeros()
+            } else {
+                let radial = x.xy() / h;
+                Vector3::new(radial.x * sin, radial.y * sin, cos) * along
+            }
+        };
+        let r = in_cone.norm();
+        let in_set = if r > self.thrust_max_mps2 {
+            in_cone * (self.thrust_max_mps2 / r)
+        } else {
+            in_cone
+        };
+        apex + in_set
     }
 }
 
@@ -120,83 +149,6 @@ pub enum QpOutcome {
         /// Iterations spent.
         iterations: u32,
     },
-}
-
-/// The exact closed-form path: the relaxation that drops the cones and keeps one or two rows
-/// active. Its minimiser, if it satisfies every row and cone, is the QP's optimum (a relaxation's
-/// optimum that is feasible for the full problem is optimal for it). Returns `None` otherwise.
-pub fn solve_exact(
-    problem: &QpProblem,
-    weights: &Vector3<f64>,
-    cones: &InputCones,
-) -> Option<Vector3<f64>> {
-    let winv = weights.map(|w| 1.0 / w);
-    let u0 = problem.nominal;
-    let rows = &problem.rows[..problem.n_linear];
-    let feasible = |u: &Vector3<f64>| problem.max_violation(u, cones) <= 0.0;
-    // Candidate rows: violated at the nominal. More than two means the active set is large.
-    let mut cand = [0usize; 2];
-    let mut n_cand = 0;
-    for (i, r) in rows.iter().enumerate() {
-        if r.residual(&u0) > 0.0 {
-            if n_cand == cand.len() {
-                return None;
-            }
-            cand[n_cand] = i;
-            n_cand += 1;
-        }
-    }
-    if n_cand == 0 {
-        return None;
-    }
-    // One active row: weighted projection onto the half-space.
-    let project = |r: &LinearRow| {
-        let wa = r.normal.component_mul(&winv);
-        let denom = r.normal.dot(&wa);
-        (denom > 1e-12).then(|| u0 - wa * (r.residual(&u0) / denom))
-    };
-    for &i in &cand[..n_cand] {
-        if let Some(u) = project(&rows[i]).filter(|u| feasible(u)) {
-            return Some(u);
-        }
-    }
-    // Two active rows: the candidates, or one candidate with the row its projection violates.
-    let pair_with = |i: usize, j: usize| -> Option<Vector3<f64>> {
-        let (a, b) = (&rows[i], &rows[j]);
-        let wa = a.normal.component_mul(&winv);
-        let wb = b.normal.component_mul(&winv);
-        let g = Matrix2::new(
-            a.normal.dot(&wa),
-            a.normal.dot(&wb),
-            b.normal.dot(&wa),
-            b.normal.dot(&wb),
-        );
-        let rhs = Vector2::new(a.residual(&u0), b.residual(&u0));
-        let det = g.determinant();
-        if det.abs() < 1e-12 * (1.0 + g.norm_squared()) {
-            return None;
-        }
-        let lambda = g.try_inverse()? * rhs;
-        if lambda.x < 0.0 || lambda.y < 0.0 {
-            return None;
-        }
-        let u = u0 - wa * lambda.x - wb * lambda.y;
-        feasible(&u).then_some(u)
-    };
-    if n_cand == 2 {
-        return pair_with(cand[0], cand[1]);
-    }
-    let i = cand[0];
-    let ui = project(&rows[i])?;
-    for (j, r) in rows.iter().enumerate() {
-        if j != i && r.residual(&ui) > 0.0 {
-            let u = pair_with(i, j);
-            if u.is_some() {
-                return u;
-            }
-        }
-    }
-    None
 }
 
 /// One Clarabel workspace with the fixed pattern: 3 variables, `n_linear` nonnegative rows,

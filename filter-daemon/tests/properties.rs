@@ -3,7 +3,8 @@
 //! solver (Dykstra's alternating projections, which shares no code with the filter's QP).
 
 use client_sdk::prelude::*;
-use filter_daemon::qp::{QpProblem, solve_exact};
+use filter_daemon::exact::solve_exact;
+use filter_daemon::qp::QpProblem;
 use filter_daemon::{FilterConfig, FilterOutcome, SafetyFilter};
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -116,7 +117,7 @@ fn dykstra(problem: &QpProblem, f: &SafetyFilter) -> Vector3<f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, max_global_rejects: 100_000, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 2000, max_global_rejects: 100_000, ..ProptestConfig::default() })]
 
     #[test]
     fn solved_outputs_are_finite_feasible_and_optimal(state in envelope_state(), nom in nominal()) {
@@ -156,7 +157,7 @@ proptest! {
     }
 
     #[test]
-    fn exact_fast_path_agrees_with_clarabel(state in envelope_state(), nom in nominal_within(6.0)) {
+    fn exact_fast_path_agrees_with_clarabel(state in envelope_state(), nom in nominal()) {
         let mut f = filter();
         let problem = f.problem(&state, &nom);
         if let Some(exact) = solve_exact(&problem, &f.weights(), f.cones()) {
@@ -200,13 +201,13 @@ proptest! {
     }
 }
 
-/// The fast path must actually be taken on a fair share of modified ticks, or the cross-check
-/// above checks nothing.
+/// The exact path must actually be taken on most modified ticks (cones active or not), or the
+/// cross-check above checks little.
 #[test]
 fn fast_path_is_exercised() {
     let f = filter();
     let mut runner = proptest::test_runner::TestRunner::deterministic();
-    let (states, noms) = (envelope_state(), nominal_within(6.0));
+    let (states, noms) = (envelope_state(), nominal());
     let (mut exact, mut violated) = (0, 0);
     for _ in 0..2000 {
         let s = states.new_tree(&mut runner).unwrap().current();
