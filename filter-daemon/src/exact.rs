@@ -4,12 +4,12 @@
 //! constraints dropped) that satisfies every constraint of the full QP is the full QP's
 //! minimiser. Two relaxations are tried:
 //! - the cones dropped, one or two rows active: weighted projections onto half-spaces;
-//! - with isotropic weights, all rows but one dropped, the cones kept: `u(λ) = P_S(u_nom − λ·n)`
-//!   where `P_S` is the closed-form projection onto the input set and `λ ≥ 0` the row's
-//!   multiplier, found by a bracketed root search on the monotone `nᵀu(λ) − b`.
+//! - with isotropic weights, the cones kept and one or two rows active:
+//!   `u(λ) = P_S(u_nom − Σ λ_i·n_i)` where `P_S` is the closed-form projection onto the input
+//!   set and `λ_i ≥ 0` the rows' multipliers, found by bracketed root searches on the monotone
+//!   `n_iᵀu(λ) − b_i` (nested for two rows).
 //!
-//! Anything else (two rows and a cone active, non-isotropic weights with a cone active) goes to
-//! Clarabel. The tests compare every exact answer with Clarabel's and with an independent solver.
+//! Anything else (three rows active, non-isotropic weights with a cone active) goes to Clarabel. The tests compare every exact answer with Clarabel's and with an independent solver.
 
 use crate::barrier::LinearRow;
 use crate::qp::{InputCones, QpProblem};
@@ -33,14 +33,17 @@ pub fn solve_exact(
     }
     let isotropic = weights.x == weights.y && weights.y == weights.z;
     if isotropic {
-        solve_one_row_with_cones(problem, cones)
+        solve_rows_with_cones(problem, cones)
     } else {
         None
     }
 }
 
-/// Relaxation: the input set kept, at most one row active.
-fn solve_one_row_with_cones(problem: &QpProblem, cones: &InputCones) -> Option<Vector3<f64>> {
+/// Most rows tried as active in one relaxation search; more means a large active set.
+const MAX_CANDIDATES: usize = 6;
+
+/// Relaxation: the input set kept, one or two rows active.
+fn solve_rows_with_cones(problem: &QpProblem, cones: &InputCones) -> Option<Vector3<f64>> {
     let u0 = problem.nominal;
     let rows = &problem.rows[..problem.n_linear];
     let feasible = |u: &Vector3<f64>| problem.max_violation(u, cones) <= EXACT_TOL;
@@ -48,76 +51,142 @@ fn solve_one_row_with_cones(problem: &QpProblem, cones: &InputCones) -> Option<V
     if feasible(&at_set) {
         return Some(at_set);
     }
-    for row in rows {
-        if row.residual(&at_set) <= 0.0 {
-            continue;
+    let mut cand = [0usize; MAX_CANDIDATES];
+    let mut n_cand = 0;
+    for (i, row) in rows.iter().enumerate() {
+        if row.residual(&at_set) > 0.0 {
+            if n_cand == MAX_CANDIDATES {
+                return None;
+            }
+            cand[n_cand] = i;
+            n_cand += 1;
         }
-        if let Some(u) = root_on_row(row, &u0, cones).filter(|u| feasible(u)) {
+    }
+    let mut single = [None; MAX_CANDIDATES];
+    for (k, &i) in cand[..n_cand].iter().enumerate() {
+        single[k] = root_on_row(&rows[i], &u0, cones).map(|(_, u)| u);
+        if let Some(u) = single[k].filter(|u| feasible(u)) {
             return Some(u);
+        }
+    }
+    for (k, &i) in cand[..n_cand].iter().enumerate() {
+        let Some(ui) = single[k] else { continue };
+        for (j, row_j) in rows.iter().enumerate() {
+            if j == i || row_j.residual(&ui) <= 0.0 {
+                continue;
+            }
+            if let Some(u) = root_on_pair(&rows[i], row_j, &u0, cones).filter(|u| feasible(u)) {
+                return Some(u);
+            }
         }
     }
     None
 }
 
-/// Minimiser of ½‖u − u0‖² over the input set and the half-space `row`, with the row active:
-/// `u(λ) = P_S(u0 − λ·n)`, `φ(λ) = nᵀu(λ) − b` is non-increasing; find its root with a bracket
-/// and return the point on the feasible side of it.
-fn root_on_row(row: &LinearRow, u0: &Vector3<f64>, cones: &InputCones) -> Option<Vector3<f64>> {
-    let n2 = row.normal.norm_squared();
-    if n2 < 1e-18 {
-        return None;
-    }
-    let at = |lambda: f64| cones.project(&(u0 - row.normal * lambda));
-    let phi = |u: &Vector3<f64>| row.residual(u);
-    let (mut lo, mut phi_lo) = (0.0, phi(&at(0.0)));
-    let mut hi = phi_lo.max(1e-6) / n2;
-    let mut u_hi = at(hi);
-    let mut phi_hi = phi(&u_hi);
+/// A root of a non-increasing `f` with `f(0) > 0`, by bracket doubling and Illinois regula
+/// falsi. Returns the bracket end on the feasible side (`f ≤ 0`) and its payload, or `None` if
+/// no bracket is found.
+fn bracketed_root<T: Copy>(mut f: impl FnMut(f64) -> (f64, T), scale: f64) -> Option<(f64, T)> {
+    let (mut lo, (mut f_lo, _)) = (0.0, f(0.0));
+    let mut hi = f_lo.max(1e-6) * scale;
+    let (mut f_hi, mut p_hi) = f(hi);
     let mut grow = 0;
-    while phi_hi > 0.0 {
-        // The row cannot be met inside the input set this way: leave it to Clarabel.
+    while f_hi > 0.0 {
         grow += 1;
         if grow > 60 {
             return None;
         }
         lo = hi;
-        phi_lo = phi_hi;
+        f_lo = f_hi;
         hi *= 2.0;
-        u_hi = at(hi);
-        phi_hi = phi(&u_hi);
+        (f_hi, p_hi) = f(hi);
     }
-    // Illinois regula falsi on [lo, hi] with φ(lo) > 0 ≥ φ(hi).
     let mut side = 0i8;
     for _ in 0..ROOT_STEPS {
-        if hi - lo <= 1e-15 * hi.max(1.0) || phi_hi > -1e-13 {
+        if hi - lo <= 1e-15 * hi.max(1.0) || f_hi > -1e-13 {
             break;
         }
-        let mid = (lo * phi_hi - hi * phi_lo) / (phi_hi - phi_lo);
+        let mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
         let mid = if mid.is_finite() && mid > lo && mid < hi {
             mid
         } else {
             0.5 * (lo + hi)
         };
-        let u_mid = at(mid);
-        let phi_mid = phi(&u_mid);
-        if phi_mid > 0.0 {
+        let (f_mid, p_mid) = f(mid);
+        if f_mid > 0.0 {
             lo = mid;
-            phi_lo = phi_mid;
+            f_lo = f_mid;
             if side == 1 {
-                phi_hi *= 0.5;
+                f_hi *= 0.5;
             }
             side = 1;
         } else {
             hi = mid;
-            u_hi = u_mid;
-            phi_hi = phi_mid;
+            f_hi = f_mid;
+            p_hi = p_mid;
             if side == -1 {
-                phi_lo *= 0.5;
+                f_lo *= 0.5;
             }
             side = -1;
         }
     }
-    Some(u_hi)
+    Some((hi, p_hi))
+}
+
+/// Minimiser of ½‖u − base‖² over the input set and the half-space `row`:
+/// `u(λ) = P_S(base − λ·n)`, with `λ = 0` if that already satisfies the row, else the root of
+/// the non-increasing `nᵀu(λ) − b`. Returns `(λ, u)` with `u` on the feasible side.
+fn root_on_row(
+    row: &LinearRow,
+    base: &Vector3<f64>,
+    cones: &InputCones,
+) -> Option<(f64, Vector3<f64>)> {
+    let at0 = cones.project(base);
+    if row.residual(&at0) <= 0.0 {
+        return Some((0.0, at0));
+    }
+    let n2 = row.normal.norm_squared();
+    if n2 < 1e-18 {
+        return None;
+    }
+    bracketed_root(
+        |lambda| {
+            let u = cones.project(&(base - row.normal * lambda));
+            (row.residual(&u), u)
+        },
+        1.0 / n2,
+    )
+}
+
+/// Minimiser over the input set and two half-spaces with `b` active: the outer multiplier
+/// `λ_b` is the root of the non-increasing `n_bᵀu − b_b`, and row `a` is solved for each `λ_b`
+/// (maximising the concave dual over `λ_a` keeps the outer function monotone).
+fn root_on_pair(
+    a: &LinearRow,
+    b: &LinearRow,
+    u0: &Vector3<f64>,
+    cones: &InputCones,
+) -> Option<Vector3<f64>> {
+    let n2 = b.normal.norm_squared();
+    if n2 < 1e-18 {
+        return None;
+    }
+    let mut inner_failed = false;
+    let found = bracketed_root(
+        |lambda_b| match root_on_row(a, &(u0 - b.normal * lambda_b), cones) {
+            Some((_, u)) => (b.residual(&u), u),
+            None => {
+                inner_failed = true;
+                (-1.0, Vector3::zeros())
+            }
+        },
+        1.0 / n2,
+    );
+    if inner_failed {
+        None
+    } else {
+        found.map(|(_, u)| u)
+    }
 }
 
 /// The relaxation that drops the cones and keeps one or two rows active (weighted projections).
@@ -130,8 +199,8 @@ fn solve_rows_only(
     let u0 = problem.nominal;
     let rows = &problem.rows[..problem.n_linear];
     let feasible = |u: &Vector3<f64>| problem.max_violation(u, cones) <= EXACT_TOL;
-    // Candidate rows: violated at the nominal. More than two means the active set is large.
-    let mut cand = [0usize; 2];
+    // Candidate rows: violated at the nominal.
+    let mut cand = [0usize; MAX_CANDIDATES];
     let mut n_cand = 0;
     for (i, r) in rows.iter().enumerate() {
         if r.residual(&u0) > 0.0 {
@@ -179,16 +248,16 @@ fn solve_rows_only(
         let u = u0 - wa * lambda.x - wb * lambda.y;
         feasible(&u).then_some(u)
     };
-    if n_cand == 2 {
-        return pair_with(cand[0], cand[1]);
-    }
-    let i = cand[0];
-    let ui = project(&rows[i])?;
-    for (j, r) in rows.iter().enumerate() {
-        if j != i && r.residual(&ui) > 0.0 {
-            let u = pair_with(i, j);
-            if u.is_some() {
-                return u;
+    for &i in &cand[..n_cand] {
+        let Some(ui) = project(&rows[i]) else {
+            continue;
+        };
+        for (j, r) in rows.iter().enumerate() {
+            if j != i && r.residual(&ui) > 0.0 {
+                let u = pair_with(i, j);
+                if u.is_some() {
+                    return u;
+                }
             }
         }
     }

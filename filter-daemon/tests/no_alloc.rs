@@ -90,9 +90,8 @@ fn inputs(filter: &SafetyFilter) -> Vec<(VehicleState, NominalCommand)> {
     v
 }
 
-#[test]
-fn steady_state_filter_does_not_allocate() {
-    let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+fn count_steady_state_allocations(config: FilterConfig) -> (u64, u32) {
+    let mut filter = SafetyFilter::new(config).unwrap();
     let inputs = inputs(&filter);
     let mut checksum = 0.0;
     for (s, n) in &inputs {
@@ -109,16 +108,25 @@ fn steady_state_filter_does_not_allocate() {
         }
     }
     COUNTING.store(false, Ordering::SeqCst);
-    let allocs = ALLOCS.load(Ordering::SeqCst);
     assert!(checksum.is_finite());
+    (ALLOCS.load(Ordering::SeqCst), clarabel_ticks)
+}
+
+/// Both paths, one after the other (the counter is global, so not in parallel tests).
+#[test]
+fn steady_state_filter_does_not_allocate() {
+    let (allocs, _) = count_steady_state_allocations(FilterConfig::default());
+    assert_eq!(allocs, 0, "{allocs} allocations with the exact path on");
+    // With the exact path off every modified tick goes through Clarabel.
+    let mut clarabel_only = FilterConfig::default();
+    clarabel_only.solver.fast_path = false;
+    let (allocs, clarabel_ticks) = count_steady_state_allocations(clarabel_only);
     assert!(
-        clarabel_ticks > 100,
+        clarabel_ticks > 1000,
         "the Clarabel path must be exercised, got {clarabel_ticks}"
     );
     assert_eq!(
-        allocs,
-        0,
-        "{allocs} allocations in {} ticks ({clarabel_ticks} with Clarabel)",
-        3 * inputs.len()
+        allocs, 0,
+        "{allocs} allocations in {clarabel_ticks} Clarabel ticks"
     );
 }
