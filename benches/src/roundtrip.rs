@@ -36,6 +36,9 @@ pub struct Args {
     /// Pin the client to CPU 0 and the daemon to CPU 1.
     #[arg(long)]
     pub pin: bool,
+    /// Daemon configuration file.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Start the daemon with `--rt` (mlockall, SCHED_FIFO, PM QoS 0 µs).
     #[arg(long)]
     pub rt: bool,
@@ -132,10 +135,14 @@ pub fn run(args: &Args) -> anyhow::Result<(Percentiles, Percentiles)> {
     if args.rt {
         cmd.arg("--rt");
     }
+    if let Some(c) = &args.config {
+        cmd.arg("--config").arg(c);
+    }
     let _daemon = Daemon(cmd.spawn().context("starting filter-daemon")?);
     if args.pin {
         pin_to(0);
     }
+
     let mut client = Client::builder()
         .vehicle(&vehicle)
         .deadline(Duration::from_millis(50))
@@ -173,7 +180,10 @@ pub fn run(args: &Args) -> anyhow::Result<(Percentiles, Percentiles)> {
     for i in 0..args.ticks + 2000 {
         let (s, n) = &inputs[i % inputs.len()];
         if let Some(p) = period {
+            // Sleep to just before the tick, then spin to it: an autopilot sleeps between ticks.
             next += p;
+            let early = next.checked_sub(Duration::from_micros(80)).unwrap_or(next);
+            std::thread::sleep(early.saturating_duration_since(Instant::now()));
             while Instant::now() < next {
                 std::hint::spin_loop();
             }

@@ -8,6 +8,7 @@
 //! for the autopilot; run one daemon per vehicle (the systemd template unit) to isolate vehicles.
 
 pub mod config;
+pub mod housekeeping;
 pub mod latency;
 pub mod realtime;
 pub mod runner;

@@ -1,6 +1,7 @@
 //! The daemon's main loop: event mode (WaitSet, no spinning) or spin mode (busy polling).
 
 use super::config::DaemonConfig;
+use super::housekeeping::Housekeeper;
 use super::vehicle::VehicleWorker;
 use client_sdk::{DaemonState, VehicleId, monotonic_ns};
 use iceoryx2::prelude::*;
@@ -34,6 +35,7 @@ pub struct RunOptions {
 pub struct Daemon {
     // Workers hold ports and drop before the node.
     workers: Vec<VehicleWorker>,
+    housekeeper: Option<Housekeeper>,
     node: Node<ipc::Service>,
     config: DaemonConfig,
     histogram_log: Option<BufWriter<File>>,
@@ -97,6 +99,10 @@ impl Daemon {
         }
         let now = monotonic_ns();
         Ok(Self {
+            housekeeper: Some(Housekeeper::spawn(
+                options.vehicles.clone(),
+                Duration::from_secs_f64(config.daemon.housekeeping_period_ms * 1e-3),
+            )),
             workers,
             node,
             config,
@@ -239,7 +245,7 @@ impl Daemon {
         Ok(())
     }
 
-    /// Peer tracking, dead-node cleanup, and the periodic summary. Off the hot path.
+    /// The periodic summary (peer tracking and dead-node cleanup run on the housekeeper thread).
     fn housekeeping(&mut self, workers: &mut [VehicleWorker], now: u64) {
         self.last_housekeeping_ns = now;
         let cleaned = self.node.try_cleanup_dead_nodes();
@@ -248,9 +254,6 @@ impl Daemon {
                 cleaned = cleaned.cleanups,
                 "removed resources of dead iceoryx2 nodes"
             );
-        }
-        for w in workers.iter_mut() {
-            w.track_peers();
         }
         let period_ns = (self.config.daemon.summary_period_s * 1e9) as u64;
         if now.saturating_sub(self.last_summary_ns) >= period_ns {
@@ -278,6 +281,9 @@ impl Daemon {
 
     fn shutdown(&mut self) {
         tracing::info!("stopping");
+        if let Some(housekeeper) = self.housekeeper.take() {
+            housekeeper.stop();
+        }
         for w in self.workers.iter_mut() {
             w.publish_diagnostics(DaemonState::Stopping);
             log_summary(w, "final latency summary");

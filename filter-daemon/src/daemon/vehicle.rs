@@ -16,7 +16,6 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use std::collections::BTreeSet;
 
 /// Counters published on diagnostics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -33,28 +32,6 @@ pub struct Counters {
     pub fallback_by_reason: [u64; 16],
     /// Samples refused at the transport (version, order).
     pub rejected_samples: u64,
-}
-
-/// What happened to a peer port since the last housekeeping pass (logged off the hot path).
-#[derive(Debug, Default)]
-struct PeerSet {
-    publishers: BTreeSet<u128>,
-    subscribers: BTreeSet<u128>,
-}
-
-fn port_ids<T: std::fmt::Debug + ZeroCopySend>(
-    svc: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-) -> PeerSet {
-    let mut set = PeerSet::default();
-    svc.dynamic_config().list_publishers(|p| {
-        set.publishers.insert(p.publisher_id.value());
-        CallbackProgression::Continue
-    });
-    svc.dynamic_config().list_subscribers(|p| {
-        set.subscribers.insert(p.subscriber_id.value());
-        CallbackProgression::Continue
-    });
-    set
 }
 
 /// Sequence tracking of one input stream; restarts when the publisher changes.
@@ -114,7 +91,6 @@ pub struct VehicleWorker {
     pub counters: Counters,
     /// Histograms since start.
     pub latency: LatencyStats,
-    peers: [PeerSet; 2],
 }
 
 impl std::fmt::Debug for VehicleWorker {
@@ -188,7 +164,6 @@ impl VehicleWorker {
             diagnostics_seq: 0,
             started_ns: monotonic_ns(),
             counters: Counters::default(),
-            peers: Default::default(),
         })
     }
 
@@ -394,30 +369,6 @@ impl VehicleWorker {
         let d = self.diagnostics(state);
         if let Ok(sample) = self.diagnostics_pub.loan_uninit() {
             let _ = sample.write_payload(d).send();
-        }
-    }
-
-    /// Logs every publisher and subscriber on the input topics that came or went since the last
-    /// call. Off the hot path (housekeeping period).
-    pub fn track_peers(&mut self) {
-        let now = [
-            port_ids(&self.services.state),
-            port_ids(&self.services.nominal),
-        ];
-        let names = [&self.services.names.state, &self.services.names.nominal];
-        for ((slot, current), topic) in self.peers.iter_mut().zip(now).zip(names) {
-            for (kind, before, after) in [
-                ("publisher", &slot.publishers, &current.publishers),
-                ("subscriber", &slot.subscribers, &current.subscribers),
-            ] {
-                for id in after.difference(before) {
-                    tracing::info!(vehicle = %self.id, topic = %topic, port = id, "{kind} came");
-                }
-                for id in before.difference(after) {
-                    tracing::info!(vehicle = %self.id, topic = %topic, port = id, "{kind} left");
-                }
-            }
-            *slot = current;
         }
     }
 
