@@ -133,19 +133,25 @@ impl ClientBuilder {
 
 /// An autopilot's connection to `filter-daemon` for one vehicle.
 ///
-/// ```no_run
+/// Runnable without a daemon: the answer is then [`ClientError::DaemonUnavailable`] after one
+/// deadline, and the autopilot brakes on its own.
+/// ```
 /// use client_sdk::prelude::*;
 /// use std::time::Duration;
 ///
-/// let mut client = Client::builder().vehicle("uav1").deadline(Duration::from_millis(20)).create()?;
+/// let deadline = Duration::from_millis(5);
+/// let mut client = Client::builder().vehicle("doc-example").deadline(deadline).create()?;
 /// let state = VehicleState { position_m: [1.0, 2.0, 3.0], ..Default::default() };
 /// let nominal = NominalCommand { accel_mps2: [0.5, 0.0, 0.0], ..Default::default() };
-/// match client.filter(&state, &nominal, Duration::from_millis(20)) {
-///     Ok(cmd) if !cmd.is_fallback() => { /* fly cmd.accel_mps2 */ }
-///     Ok(cmd) => { /* the daemon flagged a fallback: cmd brakes, cmd.reason() says why */ }
-///     Err(ClientError::DaemonUnavailable { .. }) => { /* brake and hold on our own */ }
+/// let accel = match client.filter(&state, &nominal, deadline) {
+///     Ok(cmd) if !cmd.is_fallback() => cmd.accel_mps2, // safe: fly it
+///     Ok(cmd) => cmd.accel_mps2,                        // flagged fallback: it brakes
+///     Err(ClientError::DaemonUnavailable { .. }) => {
+///         state.velocity_mps.map(|v| -2.0 * v)          // no filter: brake on our own
+///     }
 ///     Err(e) => return Err(e.into()),
-/// }
+/// };
+/// assert!(accel.iter().all(|a| a.is_finite()));
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub struct Client {
