@@ -1,0 +1,334 @@
+//! Scenario files (TOML, documented in SCENARIOS.md): initial state, duration, an L_max
+//! override, vehicle parameters, a reference, and disturbances.
+
+use crate::plant::PlantParams;
+use filter_daemon::envelope::Rng;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A reference trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Reference {
+    /// Hold a point.
+    Setpoint {
+        /// Target, m.
+        #[serde(rename = "target-m")]
+        target_m: [f64; 3],
+    },
+    /// Move along a straight line at constant velocity.
+    Line {
+        /// Start, m.
+        #[serde(rename = "start-m")]
+        start_m: [f64; 3],
+        /// Velocity, m/s.
+        #[serde(rename = "velocity-mps")]
+        velocity_mps: [f64; 3],
+    },
+    /// A horizontal circle around the winch.
+    Circle {
+        /// Radius, m.
+        #[serde(rename = "radius-m")]
+        radius_m: f64,
+        /// Height, m.
+        #[serde(rename = "height-m")]
+        height_m: f64,
+        /// Angular rate, rad/s.
+        #[serde(rename = "rate-radps")]
+        rate_radps: f64,
+    },
+    /// Fly through waypoints at constant speed, then hold the last.
+    Waypoints {
+        /// Points, m.
+        #[serde(rename = "points-m")]
+        points_m: Vec<[f64; 3]>,
+        /// Speed, m/s.
+        #[serde(rename = "speed-mps")]
+        speed_mps: f64,
+    },
+    /// An operator's joystick: the setpoint is pushed by seeded random or scripted kicks,
+    /// the paper's "incorrect user inputs".
+    Joystick {
+        /// Where the stick starts, m.
+        #[serde(rename = "start-m")]
+        start_m: [f64; 3],
+        /// Seed of the random pushes.
+        seed: u64,
+        /// Time between pushes, s.
+        #[serde(rename = "push-period-s")]
+        push_period_s: f64,
+        /// Size of a push, m.
+        #[serde(rename = "push-m")]
+        push_m: f64,
+        /// Fraction of each push pointing away from the winch (0: random, 1: straight out).
+        #[serde(rename = "outward-bias", default)]
+        outward_bias: f64,
+    },
+}
+
+/// Disturbances applied to the plant only; the filter does not know them.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct Disturbances {
+    /// Constant wind, m/s.
+    pub wind_mps: [f64; 3],
+    /// Gust amplitude, m/s (seeded, smoothly varying).
+    pub gust_mps: f64,
+    /// Gust time scale, s.
+    pub gust_period_s: f64,
+    /// Plant mass over the filter's model mass, minus one (0.1: plant 10 % heavier).
+    pub mass_mismatch: f64,
+    /// Bias added to the tension the filter and the autopilot measure, N.
+    pub tension_bias_n: f64,
+    /// Seed of the gusts.
+    pub seed: u64,
+}
+
+/// Initial state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct Initial {
+    /// Position, m.
+    pub position_m: [f64; 3],
+    /// Velocity, m/s.
+    pub velocity_mps: [f64; 3],
+    /// Yaw, rad.
+    pub yaw_rad: f64,
+}
+
+impl Default for Initial {
+    fn default() -> Self {
+        Self {
+            position_m: [0.0, 0.0, 1.0],
+            velocity_mps: [0.0; 3],
+            yaw_rad: 0.0,
+        }
+    }
+}
+
+/// One scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Scenario {
+    /// Name in the summary.
+    pub name: String,
+    /// One line on what it shows.
+    #[serde(default)]
+    pub description: String,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Physics step, s (≤ 0.001).
+    #[serde(default = "default_dt")]
+    pub dt_s: f64,
+    /// Tether reach override, m (default 13).
+    #[serde(default)]
+    pub l_max_m: Option<f64>,
+    /// Whether tracking is expected to converge (inside the sphere), for the summary check.
+    #[serde(default)]
+    pub expect_tracking: bool,
+    /// Initial state.
+    #[serde(default)]
+    pub initial: Initial,
+    /// Plant parameters.
+    #[serde(default)]
+    pub vehicle: PlantParams,
+    /// Reference.
+    pub reference: Reference,
+    /// Disturbances.
+    #[serde(default)]
+    pub disturbance: Disturbances,
+}
+
+fn default_dt() -> f64 {
+    0.001
+}
+
+impl Scenario {
+    /// Reads and checks a scenario file.
+    pub fn from_file(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let s: Self =
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        s.validate()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Ok(s)
+    }
+
+    /// Rejects nonsense with the key named.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 36_000.0) {
+            return Err(format!(
+                "duration-s = {} must be in (0, 36000] s",
+                self.duration_s
+            ));
+        }
+        if !(self.dt_s.is_finite() && self.dt_s > 0.0 && self.dt_s <= 0.001) {
+            return Err(format!(
+                "dt-s = {} must be in (0, 0.001] s (physics at 1 kHz or faster)",
+                self.dt_s
+            ));
+        }
+        if let Some(l) = self.l_max_m.filter(|l| !(l.is_finite() && *l > 1.0)) {
+            return Err(format!("l-max-m = {l} must be > 1 m"));
+        }
+        if let Reference::Waypoints {
+            points_m,
+            speed_mps,
+        } = &self.reference
+            && (points_m.is_empty() || !speed_mps.is_finite() || *speed_mps <= 0.0)
+        {
+            return Err("reference: waypoints need points-m and speed-mps > 0".into());
+        }
+        Ok(())
+    }
+
+    /// L_max of this scenario, m.
+    pub fn l_max(&self) -> f64 {
+        self.l_max_m.unwrap_or(13.0)
+    }
+}
+
+/// A reference evaluated along time: position, velocity, acceleration.
+#[derive(Debug)]
+pub struct ReferenceGen {
+    reference: Reference,
+    rng: Rng,
+    joystick: Vector3<f64>,
+    next_push_s: f64,
+}
+
+impl ReferenceGen {
+    /// Starts a reference.
+    pub fn new(reference: &Reference) -> Self {
+        let (seed, start) = match reference {
+            Reference::Joystick { seed, start_m, .. } => (*seed, Vector3::from(*start_m)),
+            _ => (0, Vector3::zeros()),
+        };
+        Self {
+            reference: reference.clone(),
+            rng: Rng::new(seed),
+            joystick: start,
+            next_push_s: 0.0,
+        }
+    }
+
+    /// Reference at time `t` (called with increasing `t`).
+    pub fn at(&mut self, t: f64) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let zero = Vector3::zeros();
+        match &self.reference {
+            Reference::Setpoint { target_m } => (Vector3::from(*target_m), zero, zero),
+            Reference::Line {
+                start_m,
+                velocity_mps,
+            } => {
+                let v = Vector3::from(*velocity_mps);
+                (Vector3::from(*start_m) + v * t, v, zero)
+            }
+            Reference::Circle {
+                radius_m,
+                height_m,
+                rate_radps,
+            } => {
+                let (s, c) = (rate_radps * t).sin_cos();
+                let (r, w) = (*radius_m, *rate_radps);
+                (
+                    Vector3::new(r * c, r * s, *height_m),
+                    Vector3::new(-r * w * s, r * w * c, 0.0),
+                    Vector3::new(-r * w * w * c, -r * w * w * s, 0.0),
+                )
+            }
+            Reference::Waypoints {
+                points_m,
+                speed_mps,
+            } => {
+                let mut remaining = t * speed_mps;
+                for pair in points_m.windows(2) {
+                    let (a, b) = (Vector3::from(pair[0]), Vector3::from(pair[1]));
+                    let len = (b - a).norm();
+                    if remaining <= len && len > 0.0 {
+                        let dir = (b - a) / len;
+                        return (a + dir * remaining, dir * *speed_mps, zero);
+                    }
+                    remaining -= len;
+                }
+                (
+                    Vector3::from(*points_m.last().expect("validated non-empty")),
+                    zero,
+                    zero,
+                )
+            }
+            Reference::Joystick {
+                push_period_s,
+                push_m,
+                outward_bias,
+                ..
+            } => {
+                if t >= self.next_push_s {
+                    self.next_push_s = t + push_period_s;
+                    let random = self.rng.direction();
+                    let out = if self.joystick.norm() > 1e-6 {
+                        self.joystick / self.joystick.norm()
+                    } else {
+                        Vector3::x()
+                    };
+                    let mut push = (random * (1.0 - outward_bias) + out * *outward_bias) * *push_m;
+                    // The operator keeps the vehicle above the ground.
+                    if self.joystick.z + push.z < 1.0 {
+                        push.z = push.z.abs();
+                    }
+                    self.joystick += push;
+                }
+                (self.joystick, zero, zero)
+            }
+        }
+    }
+}
+
+/// Seeded, smoothly varying gusts: a sum of three sinusoids per axis with random phases.
+#[derive(Debug)]
+pub struct Gusts {
+    base: Vector3<f64>,
+    amplitude: f64,
+    phases: [[f64; 3]; 3],
+    periods: [f64; 3],
+}
+
+impl Gusts {
+    /// Gusts for `d`.
+    pub fn new(d: &Disturbances) -> Self {
+        let mut rng = Rng::new(d.seed);
+        let period = if d.gust_period_s > 0.0 {
+            d.gust_period_s
+        } else {
+            3.0
+        };
+        let mut phases = [[0.0; 3]; 3];
+        for row in &mut phases {
+            for p in row.iter_mut() {
+                *p = rng.range(0.0, std::f64::consts::TAU);
+            }
+        }
+        Self {
+            base: Vector3::from(d.wind_mps),
+            amplitude: d.gust_mps,
+            phases,
+            periods: [period, period * 0.37, period * 0.13],
+        }
+    }
+
+    /// Wind at time `t`, m/s.
+    pub fn at(&self, t: f64) -> Vector3<f64> {
+        let mut w = self.base;
+        for axis in 0..3 {
+            let mut g = 0.0;
+            for (k, period) in self.periods.iter().enumerate() {
+                g += (std::f64::consts::TAU * t / period + self.phases[axis][k]).sin()
+                    / (k as f64 + 1.0);
+            }
+            w[axis] += self.amplitude * g / 1.833;
+        }
+        w
+    }
+}

@@ -1,0 +1,311 @@
+//! The closed loop: plant, autopilot, and the filter in one of its modes.
+
+use crate::controller::{ControllerGains, actuate, nominal_accel, winch_force};
+use crate::plant::{PlantParams, PlantState};
+use crate::scenario::{Gusts, ReferenceGen, Scenario};
+use client_sdk::prelude::*;
+use filter_daemon::{FilterConfig, SafetyFilter};
+use hdrhistogram::Histogram;
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+/// How the loop reaches the filter.
+#[allow(missing_debug_implementations)] // SafetyFilter and Client are large; nothing to print.
+pub enum FilterLink {
+    /// The library, called directly.
+    InProcess(Box<SafetyFilter>),
+    /// A running `filter-daemon`, one round trip per physics tick.
+    Daemon {
+        /// The client.
+        client: Box<Client>,
+        /// Pace the loop at the physics step in wall-clock time.
+        realtime: bool,
+    },
+    /// No filter: the nominal command is flown as is (the input limits still saturate).
+    Off,
+}
+
+impl FilterLink {
+    /// Name in the summary.
+    pub fn mode_name(&self) -> &'static str {
+        match self {
+            Self::InProcess(_) => "in-process",
+            Self::Daemon {
+                realtime: false, ..
+            } => "lockstep",
+            Self::Daemon { realtime: true, .. } => "realtime",
+            Self::Off => "off",
+        }
+    }
+}
+
+/// The filter configuration a scenario implies: the defaults with its L_max and model mass.
+pub fn filter_config(scenario: &Scenario, dt_s: f64) -> FilterConfig {
+    let mut cfg = FilterConfig::default();
+    cfg.barrier.l_max_m = scenario.l_max();
+    cfg.barrier.sample_period_s = dt_s;
+    cfg.vehicle.mass_kg = scenario.vehicle.mass_kg;
+    cfg.vehicle.gravity_mps2 = scenario.vehicle.gravity_mps2;
+    cfg.vehicle.drag_coeff_nspm = scenario.vehicle.drag_coeff_nspm;
+    cfg.limits.thrust_to_weight = scenario.vehicle.thrust_to_weight;
+    cfg
+}
+
+/// One telemetry row.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Sample {
+    /// Time, s.
+    pub t_s: f64,
+    /// Position, m.
+    pub p: [f64; 3],
+    /// Reference position, m.
+    pub r: [f64; 3],
+    /// Velocity, m/s.
+    pub v: [f64; 3],
+    /// Roll, pitch, yaw, rad.
+    pub euler: [f64; 3],
+    /// Tether length, m.
+    pub tether_length_m: f64,
+    /// True tension, N.
+    pub tension_n: f64,
+    /// Nominal u, m/s².
+    pub u_nom: [f64; 3],
+    /// Filtered u, m/s².
+    pub u_safe: [f64; 3],
+    /// h = L_max² − ‖p‖², m².
+    pub tether_barrier_m2: f64,
+    /// Status code.
+    pub status: u8,
+    /// Reason code.
+    pub reason: u8,
+    /// Filter latency (solve, or round trip through the daemon), µs.
+    pub latency_us: f64,
+}
+
+/// Latency percentiles, µs.
+#[derive(Debug, Clone, Copy, Serialize, Default)]
+pub struct LatencyUs {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+/// The outcome of one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    /// Scenario name.
+    pub name: String,
+    /// Filter mode.
+    pub mode: String,
+    /// Tether reach, m.
+    pub l_max_m: f64,
+    /// Largest ‖p‖, m.
+    pub max_radius_m: f64,
+    /// Smallest h = L_max² − ‖p‖², m².
+    pub min_tether_barrier: f64,
+    /// Ticks with ‖p‖ > L_max.
+    pub violation_ticks: u64,
+    /// ‖p − r‖ at the end, m.
+    pub final_tracking_error_m: f64,
+    /// Largest ‖p − r‖ over the last 20 % of the run, m (settled error).
+    pub settled_tracking_error_m: f64,
+    /// Ticks the filter modified.
+    pub modified_ticks: u64,
+    /// Fallback ticks.
+    pub fallback_ticks: u64,
+    /// Ticks.
+    pub ticks: u64,
+    /// Largest excess of a filtered command over the thrust or tilt limit, m/s² (≤ 0: within).
+    pub max_limit_excess_mps2: f64,
+    /// Chatter: RMS of the change of the filtered command between ticks over the last half of
+    /// the run, divided by the step, m/s³.
+    pub chatter_mps3: f64,
+    /// Filter latency.
+    pub latency_us: LatencyUs,
+}
+
+/// Runs `scenario` through `link`. Returns the summary and the telemetry (every `decimate` ticks).
+pub fn run(
+    scenario: &Scenario,
+    link: &mut FilterLink,
+    decimate: usize,
+) -> anyhow::Result<(RunSummary, Vec<Sample>)> {
+    let dt = scenario.dt_s;
+    let model = scenario.vehicle.clone();
+    let plant = PlantParams {
+        mass_kg: model.mass_kg * (1.0 + scenario.disturbance.mass_mismatch),
+        ..model.clone()
+    };
+    let gains = ControllerGains::default();
+    let limits = filter_config(scenario, dt);
+    let limit_check = SafetyFilter::new(limits.clone())?;
+    let cones = *limit_check.cones();
+    let mut reference = ReferenceGen::new(&scenario.reference);
+    let gusts = Gusts::new(&scenario.disturbance);
+    let init = &scenario.initial;
+    let p0 = Vector3::from(init.position_m);
+    let mut s = PlantState {
+        p: p0,
+        v: Vector3::from(init.velocity_mps),
+        euler: Vector3::new(0.0, 0.0, init.yaw_rad),
+        tether_length_m: p0.norm() + gains.winch_slack_m,
+        ..PlantState::default()
+    };
+    let l_max = scenario.l_max();
+    let steps = (scenario.duration_s / dt).round() as u64;
+    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    let mut samples = Vec::with_capacity((steps as usize / decimate.max(1)) + 1);
+    let mut summary = RunSummary {
+        name: scenario.name.clone(),
+        mode: link.mode_name().to_owned(),
+        l_max_m: l_max,
+        max_radius_m: 0.0,
+        min_tether_barrier: f64::INFINITY,
+        violation_ticks: 0,
+        final_tracking_error_m: 0.0,
+        settled_tracking_error_m: 0.0,
+        modified_ticks: 0,
+        fallback_ticks: 0,
+        ticks: steps,
+        max_limit_excess_mps2: f64::NEG_INFINITY,
+        chatter_mps3: 0.0,
+        latency_us: LatencyUs::default(),
+    };
+    let (mut chatter_sum, mut chatter_n) = (0.0, 0u64);
+    let mut last_u: Option<Vector3<f64>> = None;
+    let wall_start = Instant::now();
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        let refs = reference.at(t);
+        let true_tension = plant.tension_n(&s);
+        let measured_tension = (true_tension + scenario.disturbance.tension_bias_n).max(0.0);
+        let u_nom = nominal_accel(&gains, &model, &s, measured_tension, &refs);
+        let w_nom = winch_force(&gains, &model, &s, measured_tension);
+        let state = VehicleState {
+            seq: k + 1,
+            stamp_ns: monotonic_ns(),
+            position_m: s.p.into(),
+            velocity_mps: s.v.into(),
+            attitude_rad: s.euler.into(),
+            body_rates_radps: s.euler_rate.into(),
+            tether_length_m: s.tether_length_m,
+            tether_tension_n: measured_tension,
+            ..VehicleState::default()
+        };
+        let nominal = NominalCommand {
+            seq: k + 1,
+            stamp_ns: state.stamp_ns,
+            accel_mps2: u_nom.into(),
+            yaw_rad: init.yaw_rad,
+            winch_torque_nm: w_nom * model.winch_radius_m,
+            ..NominalCommand::default()
+        };
+        let started = Instant::now();
+        let cmd = match link {
+            FilterLink::InProcess(f) => f.filter(&state, &nominal),
+            FilterLink::Daemon { client, realtime } => {
+                if *realtime {
+                    let due = wall_start + Duration::from_secs_f64(t);
+                    std::thread::sleep(due.saturating_duration_since(Instant::now()));
+                }
+                let deadline = client.deadline();
+                match client.filter(&state, &nominal, deadline) {
+                    Ok(c) => c,
+                    // The autopilot fails safe on its own: brake with the guaranteed authority.
+                    Err(ClientError::DaemonUnavailable { .. }) => {
+                        limit_check.fallback(&state, &nominal, FallbackReason::Watchdog)
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            FilterLink::Off => FilteredCommand {
+                status: CommandStatus::Passthrough as u8,
+                reason: FallbackReason::None as u8,
+                accel_mps2: nominal.accel_mps2,
+                yaw_rad: nominal.yaw_rad,
+                winch_torque_nm: nominal.winch_torque_nm,
+                ..FilteredCommand::default()
+            },
+        };
+        let latency_ns = match link {
+            FilterLink::InProcess(_) => cmd.solve_ns,
+            _ => started.elapsed().as_nanos() as u64,
+        };
+        hist.saturating_record(latency_ns.max(1));
+        let u_safe = Vector3::from(cmd.accel_mps2);
+        match cmd.status() {
+            Some(CommandStatus::Modified) => summary.modified_ticks += 1,
+            Some(CommandStatus::Passthrough) => {}
+            _ => summary.fallback_ticks += 1,
+        }
+        if !matches!(link, FilterLink::Off) {
+            let excess = cones
+                .thrust_residual(&u_safe)
+                .max(cones.tilt_residual(&u_safe));
+            summary.max_limit_excess_mps2 = summary.max_limit_excess_mps2.max(excess);
+        }
+        if let Some(prev) = last_u.filter(|_| k >= steps / 2) {
+            chatter_sum += ((u_safe - prev) / dt).norm_squared();
+            chatter_n += 1;
+        }
+        last_u = Some(u_safe);
+        let input = actuate(
+            &gains,
+            &model,
+            &s,
+            &u_safe,
+            cmd.yaw_rad,
+            cmd.winch_torque_nm / model.winch_radius_m,
+        );
+        s = plant.step(&s, &input, &gusts.at(t), dt);
+        let r = s.p.norm();
+        let h = l_max * l_max - r * r;
+        summary.max_radius_m = summary.max_radius_m.max(r);
+        summary.min_tether_barrier = summary.min_tether_barrier.min(h);
+        summary.violation_ticks += u64::from(r > l_max);
+        let err = (s.p - refs.0).norm();
+        summary.final_tracking_error_m = err;
+        if k >= steps * 4 / 5 {
+            summary.settled_tracking_error_m = summary.settled_tracking_error_m.max(err);
+        }
+        if decimate > 0 && k % decimate as u64 == 0 {
+            samples.push(Sample {
+                t_s: t + dt,
+                p: s.p.into(),
+                r: refs.0.into(),
+                v: s.v.into(),
+                euler: s.euler.into(),
+                tether_length_m: s.tether_length_m,
+                tension_n: plant.tension_n(&s),
+                u_nom: u_nom.into(),
+                u_safe: u_safe.into(),
+                tether_barrier_m2: h,
+                status: cmd.status,
+                reason: cmd.reason,
+                latency_us: latency_ns as f64 / 1000.0,
+            });
+        }
+        if !s.p.iter().all(|x| x.is_finite()) {
+            anyhow::bail!("{}: the plant diverged at t = {t:.3} s", scenario.name);
+        }
+    }
+    summary.chatter_mps3 = if chatter_n > 0 {
+        (chatter_sum / chatter_n as f64).sqrt()
+    } else {
+        0.0
+    };
+    if matches!(link, FilterLink::Off) {
+        summary.max_limit_excess_mps2 = 0.0;
+    }
+    let us = |ns: u64| ns as f64 / 1000.0;
+    summary.latency_us = LatencyUs {
+        p50: us(hist.value_at_quantile(0.5)),
+        p99: us(hist.value_at_quantile(0.99)),
+        max: us(hist.max()),
+    };
+    Ok((summary, samples))
+}
