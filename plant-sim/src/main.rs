@@ -1,0 +1,339 @@
+//! `plant-sim`: runs scenarios of the tethered UAV through Leash and writes telemetry, plots and
+//! a summary. `plant-sim demo` is Leash's main job on a machine without a drone.
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use client_sdk::prelude::*;
+use filter_daemon::SafetyFilter;
+use filter_daemon::daemon::DaemonConfig;
+use iceoryx2::prelude::PortFactory as _;
+use plant_sim::output;
+use plant_sim::scenario::Scenario;
+use plant_sim::sim::{FilterLink, RunSummary, Sample, filter_config, run};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "plant-sim",
+    version,
+    about = "The paper's tethered UAV closing the loop through Leash"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Mode {
+    /// Each physics tick is one round trip through filter-daemon; deterministic, faster than real time.
+    Lockstep,
+    /// Through filter-daemon, paced at the physics step in wall-clock time.
+    Realtime,
+    /// The filter library called directly.
+    InProcess,
+    /// No filter: shows what happens without Leash.
+    Off,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Run one scenario.
+    Run {
+        /// Scenario file (TOML, see plant-sim/SCENARIOS.md).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// How to reach the filter.
+        #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+        mode: Mode,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Start filter-daemon as a child process for this run (lockstep and realtime modes).
+        #[arg(long)]
+        spawn_daemon: bool,
+        /// Vehicle id served by the daemon.
+        #[arg(long, default_value = "sim")]
+        vehicle: String,
+        /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
+        #[arg(long)]
+        daemon: Option<PathBuf>,
+    },
+    /// Run every shipped scenario through a spawned filter-daemon and write everything to --out.
+    Demo {
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Scenario directory.
+        #[arg(long, default_value_os_t = default_scenarios())]
+        scenarios: PathBuf,
+        /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
+        #[arg(long)]
+        daemon: Option<PathBuf>,
+    },
+}
+
+fn default_scenarios() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios")
+}
+
+/// Finds the daemon binary; under `cargo run` builds it if it is missing.
+fn daemon_binary(explicit: &Option<PathBuf>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = explicit {
+        return Ok(p.clone());
+    }
+    let here = std::env::current_exe()?.with_file_name("filter-daemon");
+    if let Ok(cargo) = std::env::var("CARGO")
+        && !here.exists()
+    {
+        eprintln!("plant-sim: building filter-daemon ...");
+        let profile = if cfg!(debug_assertions) {
+            vec![]
+        } else {
+            vec!["--release"]
+        };
+        let status = Command::new(cargo)
+            .args(["build", "-q", "-p", "filter-daemon"])
+            .args(profile)
+            .status()?;
+        if !status.success() {
+            bail!("building filter-daemon failed");
+        }
+    }
+    if !here.exists() {
+        bail!(
+            "filter-daemon not found at {}; build it (cargo build --release -p filter-daemon) or pass --daemon",
+            here.display()
+        );
+    }
+    Ok(here)
+}
+
+/// A filter-daemon child process serving one vehicle with the scenario's filter configuration.
+struct DaemonChild {
+    child: Child,
+    log: PathBuf,
+}
+
+impl DaemonChild {
+    fn start(
+        binary: &Path,
+        scenario: &Scenario,
+        vehicle: &str,
+        dir: &Path,
+    ) -> anyhow::Result<Self> {
+        let mut cfg = DaemonConfig::default();
+        cfg.daemon.vehicles = vec![vehicle.to_owned()];
+        cfg.filter = filter_config(scenario, scenario.dt_s);
+        // Lockstep runs faster than real time, so state age is measured in wall time: keep the
+        // default; the loop publishes the state right before each command.
+        let config_path = dir.join(format!("{}-daemon.toml", scenario.name));
+        std::fs::write(&config_path, toml::to_string(&cfg)?)?;
+        let log = dir.join(format!("{}-daemon.log", scenario.name));
+        let child = Command::new(binary)
+            .args(["run", "--config"])
+            .arg(&config_path)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log)?)
+            .spawn()
+            .with_context(|| format!("cannot start {}", binary.display()))?;
+        let mut me = Self { child, log };
+        me.wait_ready(vehicle)?;
+        Ok(me)
+    }
+
+    fn wait_ready(&mut self, vehicle: &str) -> anyhow::Result<()> {
+        let start = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait()? {
+                let log = std::fs::read_to_string(&self.log).unwrap_or_default();
+                bail!("filter-daemon exited at start ({status}):\n{log}");
+            }
+            let node = iceoryx2::prelude::NodeBuilder::new()
+                .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+                .create::<iceoryx2::prelude::ipc::Service>()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let svc = client_sdk::transport::VehicleServices::open_or_create(
+                &node,
+                &VehicleId::new(vehicle)?,
+            )?;
+            if svc.filtered.dynamic_config().number_of_publishers() > 0 {
+                return Ok(());
+            }
+            if start.elapsed() > Duration::from_secs(20) {
+                bail!(
+                    "filter-daemon did not come up within 20 s (log: {})",
+                    self.log.display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn stop(mut self) -> anyhow::Result<()> {
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let status = self.child.wait()?;
+        if !status.success() {
+            bail!("filter-daemon did not stop cleanly: {status}");
+        }
+        Ok(())
+    }
+}
+
+impl Drop for DaemonChild {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn link_for(mode: Mode, scenario: &Scenario, vehicle: &str) -> anyhow::Result<FilterLink> {
+    Ok(match mode {
+        Mode::InProcess => FilterLink::InProcess(Box::new(SafetyFilter::new(filter_config(
+            scenario,
+            scenario.dt_s,
+        ))?)),
+        Mode::Off => FilterLink::Off,
+        Mode::Lockstep | Mode::Realtime => FilterLink::Daemon {
+            client: Box::new(
+                Client::builder()
+                    .vehicle(vehicle)
+                    .deadline(Duration::from_millis(50))
+                    .create()?,
+            ),
+            realtime: mode == Mode::Realtime,
+        },
+    })
+}
+
+struct Outcome {
+    summary: RunSummary,
+    samples: Vec<Sample>,
+    latencies: Vec<f64>,
+}
+
+fn run_one(scenario: &Scenario, mode: Mode, vehicle: &str) -> anyhow::Result<Outcome> {
+    let mut link = link_for(mode, scenario, vehicle)?;
+    let (summary, samples) = run(scenario, &mut link, 10)?;
+    let latencies = samples.iter().map(|s| s.latency_us).collect();
+    Ok(Outcome {
+        summary,
+        samples,
+        latencies,
+    })
+}
+
+fn write_outputs(
+    dir: &Path,
+    runs: &[RunSummary],
+    off: &[RunSummary],
+    lat: &[(String, Vec<f64>)],
+) -> anyhow::Result<String> {
+    output::write_summary_json(&dir.join("summary.json"), runs)?;
+    let json_off = serde_json::json!({ "scenarios": runs, "filter_off": off });
+    std::fs::write(
+        dir.join("summary.json"),
+        serde_json::to_string_pretty(&json_off)?,
+    )?;
+    output::latency_plot(&dir.join("latency.svg"), lat)?;
+    let mut md = output::markdown_table(runs);
+    if !off.is_empty() {
+        md.push_str("\nThe same scenarios with the filter off:\n\n");
+        md.push_str(&output::markdown_table(off));
+    }
+    std::fs::write(dir.join("summary.md"), &md)?;
+    Ok(md)
+}
+
+fn main() -> anyhow::Result<()> {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    match Cli::parse().command {
+        Cmd::Run {
+            scenario,
+            mode,
+            out,
+            spawn_daemon,
+            vehicle,
+            daemon,
+        } => {
+            let sc = Scenario::from_file(&scenario)?;
+            std::fs::create_dir_all(&out)?;
+            let child = if spawn_daemon && matches!(mode, Mode::Lockstep | Mode::Realtime) {
+                Some(DaemonChild::start(
+                    &daemon_binary(&daemon)?,
+                    &sc,
+                    &vehicle,
+                    &out,
+                )?)
+            } else {
+                None
+            };
+            let o = run_one(&sc, mode, &vehicle)?;
+            if let Some(c) = child {
+                c.stop()?;
+            }
+            output::write_csv(&out.join(format!("{}.csv", sc.name)), &o.samples)?;
+            output::scenario_plots(&out, &o.summary, &o.samples, None)?;
+            let md = write_outputs(
+                &out,
+                std::slice::from_ref(&o.summary),
+                &[],
+                &[(sc.name.clone(), o.latencies)],
+            )?;
+            println!("{md}");
+            if o.summary.violation_ticks > 0 && mode != Mode::Off {
+                bail!(
+                    "{}: ‖p‖ exceeded L_max on {} ticks",
+                    sc.name,
+                    o.summary.violation_ticks
+                );
+            }
+        }
+        Cmd::Demo {
+            out,
+            scenarios,
+            daemon,
+        } => {
+            let binary = daemon_binary(&daemon)?;
+            std::fs::create_dir_all(&out)?;
+            let mut files: Vec<_> = std::fs::read_dir(&scenarios)
+                .with_context(|| format!("scenario directory {}", scenarios.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+                .collect();
+            files.sort();
+            let (mut runs, mut offs, mut lat) = (Vec::new(), Vec::new(), Vec::new());
+            for file in &files {
+                let sc = Scenario::from_file(file)?;
+                let vehicle = format!("demo-{}", sc.name);
+                eprintln!("plant-sim: {} through filter-daemon ...", sc.name);
+                let child = DaemonChild::start(&binary, &sc, &vehicle, &out)?;
+                let on = run_one(&sc, Mode::Lockstep, &vehicle)?;
+                child.stop()?;
+                let off = run_one(&sc, Mode::Off, &vehicle)?;
+                output::write_csv(&out.join(format!("{}.csv", sc.name)), &on.samples)?;
+                output::scenario_plots(&out, &on.summary, &on.samples, Some(&off.samples))?;
+                lat.push((sc.name.clone(), on.latencies));
+                runs.push(on.summary);
+                offs.push(off.summary);
+            }
+            let md = write_outputs(&out, &runs, &offs, &lat)?;
+            println!("{md}");
+            println!("telemetry, plots and summary.json in {}", out.display());
+            let violated: Vec<_> = runs
+                .iter()
+                .filter(|r| r.violation_ticks > 0)
+                .map(|r| r.name.as_str())
+                .collect();
+            if !violated.is_empty() {
+                bail!("‖p‖ exceeded L_max in {violated:?}");
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,469 @@
+//! Run output: telemetry CSV, SVG plots (plotters' SVG backend: no system font libraries),
+//! `summary.json` and the Markdown summary table.
+
+use crate::sim::{RunSummary, Sample};
+use plotters::prelude::*;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(90, 90, 90),
+];
+
+/// Writes the telemetry of one run as CSV.
+pub fn write_csv(path: &Path, samples: &[Sample]) -> anyhow::Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(
+        f,
+        "t_s,px_m,py_m,pz_m,rx_m,ry_m,rz_m,vx_mps,vy_mps,vz_mps,roll_rad,pitch_rad,yaw_rad,\
+tether_length_m,tether_tension_n,ux_nom_mps2,uy_nom_mps2,uz_nom_mps2,ux_mps2,uy_mps2,uz_mps2,\
+tether_barrier_m2,status,reason,latency_us"
+    )?;
+    for s in samples {
+        let status = client_sdk::CommandStatus::from_u8(s.status).map_or("unknown", |c| c.as_str());
+        let reason =
+            client_sdk::FallbackReason::from_u8(s.reason).map_or("unknown", |r| r.as_str());
+        writeln!(
+            f,
+            "{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{status},{reason},{:.3}",
+            s.t_s,
+            s.p[0],
+            s.p[1],
+            s.p[2],
+            s.r[0],
+            s.r[1],
+            s.r[2],
+            s.v[0],
+            s.v[1],
+            s.v[2],
+            s.euler[0],
+            s.euler[1],
+            s.euler[2],
+            s.tether_length_m,
+            s.tension_n,
+            s.u_nom[0],
+            s.u_nom[1],
+            s.u_nom[2],
+            s.u_safe[0],
+            s.u_safe[1],
+            s.u_safe[2],
+            s.tether_barrier_m2,
+            s.latency_us
+        )?;
+    }
+    Ok(())
+}
+
+/// One line of a plot.
+#[derive(Debug)]
+pub struct Series<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+    /// Dashed reference line.
+    pub dashed: bool,
+}
+
+fn bounds(series: &[Series]) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for s in series {
+        for &(x, y) in &s.points {
+            if x.is_finite() && y.is_finite() {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    if !x0.is_finite() {
+        return ((0.0, 1.0), (0.0, 1.0));
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-3);
+    ((x0, x1.max(x0 + 1e-9)), (y0 - pad, y1 + pad))
+}
+
+/// A line plot as SVG.
+pub fn line_plot(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> anyhow::Result<()> {
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let ((x0, x1), (y0, y1)) = bounds(series);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()?;
+    for (i, s) in series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        let style = ShapeStyle::from(&color).stroke_width(if s.dashed { 1 } else { 2 });
+        let drawn = if s.dashed {
+            chart.draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, style))?
+        } else {
+            chart.draw_series(LineSeries::new(s.points.iter().copied(), style))?
+        };
+        drawn
+            .label(s.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// The trajectory from above and from the side, with the tether sphere drawn.
+pub fn trajectory_plot(
+    path: &Path,
+    title: &str,
+    samples: &[Sample],
+    l_max: f64,
+) -> anyhow::Result<()> {
+    let root = SVGBackend::new(path, (1000, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, side) = root.split_horizontally(500);
+    let lim = l_max * 1.25;
+    let circle: Vec<(f64, f64)> = (0..=180)
+        .map(|i| {
+            let a = i as f64 / 180.0 * std::f64::consts::TAU;
+            (l_max * a.cos(), l_max * a.sin())
+        })
+        .collect();
+    for (area, name, pick) in [
+        (&top, "top view (x, y)", [0usize, 1]),
+        (&side, "side view (horizontal distance, z)", [3, 2]),
+    ] {
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("{title}: {name}"), ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
+            .build_cartesian_2d(-lim..lim, if pick[1] == 2 { -1.0..lim } else { -lim..lim })?;
+        chart.configure_mesh().draw()?;
+        let sphere: Vec<(f64, f64)> = if pick[1] == 2 {
+            circle.iter().filter(|p| p.1 >= 0.0).copied().collect()
+        } else {
+            circle.clone()
+        };
+        chart
+            .draw_series(DashedLineSeries::new(
+                sphere,
+                6,
+                4,
+                ShapeStyle::from(&COLORS[1]).stroke_width(1),
+            ))?
+            .label(format!("tether sphere L_max = {l_max} m"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], COLORS[1]));
+        let coord = |s: &Sample, i: usize| {
+            if i == 3 {
+                (s.p[0] * s.p[0] + s.p[1] * s.p[1]).sqrt()
+            } else {
+                s.p[i]
+            }
+        };
+        let refc = |s: &Sample, i: usize| {
+            if i == 3 {
+                (s.r[0] * s.r[0] + s.r[1] * s.r[1]).sqrt()
+            } else {
+                s.r[i]
+            }
+        };
+        chart
+            .draw_series(DashedLineSeries::new(
+                samples.iter().map(|s| {
+                    (
+                        refc(s, pick[0]).clamp(-lim, lim),
+                        refc(s, pick[1]).clamp(-lim, lim),
+                    )
+                }),
+                3,
+                3,
+                ShapeStyle::from(&COLORS[5]).stroke_width(1),
+            ))?
+            .label("reference")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], COLORS[5]));
+        chart
+            .draw_series(LineSeries::new(
+                samples
+                    .iter()
+                    .map(|s| (coord(s, pick[0]), coord(s, pick[1]))),
+                ShapeStyle::from(&COLORS[0]).stroke_width(2),
+            ))?
+            .label("vehicle")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], COLORS[0]));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// The plots of one scenario: the paper's figures plus filter on against off.
+pub fn scenario_plots(
+    dir: &Path,
+    summary: &RunSummary,
+    on: &[Sample],
+    off: Option<&[Sample]>,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let name = &summary.name;
+    let l = summary.l_max_m;
+    let t = |f: &dyn Fn(&Sample) -> f64| on.iter().map(|s| (s.t_s, f(s))).collect::<Vec<_>>();
+    let flat = |v: f64| vec![(0.0, v), (on.last().map_or(1.0, |s| s.t_s), v)];
+    let mut files = Vec::new();
+    let mut plot =
+        |file: String, title: String, y: &str, series: Vec<Series>| -> anyhow::Result<()> {
+            let path = dir.join(file);
+            line_plot(&path, &title, "t [s]", y, &series)?;
+            files.push(path);
+            Ok(())
+        };
+    plot(
+        format!("{name}-barrier.svg"),
+        format!("{name}: tether barrier h = L_max² − ‖p‖²"),
+        "h [m²]",
+        vec![
+            Series {
+                label: "h(t)",
+                points: t(&|s| s.tether_barrier_m2),
+                dashed: false,
+            },
+            Series {
+                label: "h = 0",
+                points: flat(0.0),
+                dashed: true,
+            },
+        ],
+    )?;
+    plot(
+        format!("{name}-radius.svg"),
+        format!("{name}: radial distance"),
+        "‖p‖ [m]",
+        vec![
+            Series {
+                label: "‖p‖",
+                points: t(&|s| (s.p[0].powi(2) + s.p[1].powi(2) + s.p[2].powi(2)).sqrt()),
+                dashed: false,
+            },
+            Series {
+                label: "L_max",
+                points: flat(l),
+                dashed: true,
+            },
+        ],
+    )?;
+    plot(
+        format!("{name}-position.svg"),
+        format!("{name}: position against reference"),
+        "[m]",
+        vec![
+            Series {
+                label: "x",
+                points: t(&|s| s.p[0]),
+                dashed: false,
+            },
+            Series {
+                label: "y",
+                points: t(&|s| s.p[1]),
+                dashed: false,
+            },
+            Series {
+                label: "z",
+                points: t(&|s| s.p[2]),
+                dashed: false,
+            },
+            Series {
+                label: "x_ref",
+                points: t(&|s| s.r[0]),
+                dashed: true,
+            },
+            Series {
+                label: "y_ref",
+                points: t(&|s| s.r[1]),
+                dashed: true,
+            },
+            Series {
+                label: "z_ref",
+                points: t(&|s| s.r[2]),
+                dashed: true,
+            },
+        ],
+    )?;
+    plot(
+        format!("{name}-error.svg"),
+        format!("{name}: tracking error p − r"),
+        "[m]",
+        vec![
+            Series {
+                label: "e_x",
+                points: t(&|s| s.p[0] - s.r[0]),
+                dashed: false,
+            },
+            Series {
+                label: "e_y",
+                points: t(&|s| s.p[1] - s.r[1]),
+                dashed: false,
+            },
+            Series {
+                label: "e_z",
+                points: t(&|s| s.p[2] - s.r[2]),
+                dashed: false,
+            },
+        ],
+    )?;
+    plot(
+        format!("{name}-accel.svg"),
+        format!("{name}: u nominal against filtered"),
+        "[m/s²]",
+        vec![
+            Series {
+                label: "u_x filtered",
+                points: t(&|s| s.u_safe[0]),
+                dashed: false,
+            },
+            Series {
+                label: "u_y filtered",
+                points: t(&|s| s.u_safe[1]),
+                dashed: false,
+            },
+            Series {
+                label: "u_z filtered",
+                points: t(&|s| s.u_safe[2]),
+                dashed: false,
+            },
+            Series {
+                label: "u_x nominal",
+                points: t(&|s| s.u_nom[0]),
+                dashed: true,
+            },
+            Series {
+                label: "u_y nominal",
+                points: t(&|s| s.u_nom[1]),
+                dashed: true,
+            },
+            Series {
+                label: "u_z nominal",
+                points: t(&|s| s.u_nom[2]),
+                dashed: true,
+            },
+        ],
+    )?;
+    if let Some(off) = off {
+        let radius = |v: &[Sample]| {
+            v.iter()
+                .map(|s| {
+                    (
+                        s.t_s,
+                        (s.p[0].powi(2) + s.p[1].powi(2) + s.p[2].powi(2)).sqrt(),
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        plot(
+            format!("{name}-on-off.svg"),
+            format!("{name}: filter on against off"),
+            "‖p‖ [m]",
+            vec![
+                Series {
+                    label: "filter on",
+                    points: radius(on),
+                    dashed: false,
+                },
+                Series {
+                    label: "filter off",
+                    points: radius(off),
+                    dashed: false,
+                },
+                Series {
+                    label: "L_max",
+                    points: flat(l),
+                    dashed: true,
+                },
+            ],
+        )?;
+    }
+    let path = dir.join(format!("{name}-trajectory.svg"));
+    trajectory_plot(&path, name, on, l)?;
+    files.push(path);
+    Ok(files)
+}
+
+/// Latency distribution of every run: percentile against latency.
+pub fn latency_plot(path: &Path, runs: &[(String, Vec<f64>)]) -> anyhow::Result<()> {
+    let series: Vec<Series> = runs
+        .iter()
+        .map(|(name, lat)| {
+            let mut v = lat.clone();
+            v.sort_by(f64::total_cmp);
+            let n = v.len().max(1) as f64;
+            // x: −log10(1 − quantile), the usual HdrHistogram percentile axis.
+            let points = v
+                .iter()
+                .enumerate()
+                .map(|(i, l)| (-(1.0 - (i as f64 + 0.5) / n).log10(), *l))
+                .collect();
+            Series {
+                label: name,
+                points,
+                dashed: false,
+            }
+        })
+        .collect();
+    line_plot(
+        path,
+        "filter latency distribution (x = 1: p90, 2: p99, 3: p99.9)",
+        "-log10(1 - quantile)",
+        "latency [µs]",
+        &series,
+    )
+}
+
+/// The summary as a Markdown table.
+pub fn markdown_table(runs: &[RunSummary]) -> String {
+    let mut out = String::from(
+        "| scenario | mode | L_max [m] | max ‖p‖ [m] | min h [m²] | violations | settled error [m] | modified | fallback | ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in runs {
+        out.push_str(&format!(
+            "| {} | {} | {:.1} | {:.3} | {:.2} | {} | {:.3} | {} | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
+            r.name, r.mode, r.l_max_m, r.max_radius_m, r.min_tether_barrier, r.violation_ticks,
+            r.settled_tracking_error_m, r.modified_ticks, r.fallback_ticks, r.ticks, r.chatter_mps3,
+            r.latency_us.p50, r.latency_us.p99, r.latency_us.max
+        ));
+    }
+    out
+}
+
+/// `summary.json`: `{"scenarios": [...]}`.
+pub fn write_summary_json(path: &Path, runs: &[RunSummary]) -> anyhow::Result<()> {
+    let json = serde_json::json!({ "scenarios": runs });
+    std::fs::write(path, serde_json::to_string_pretty(&json)?)?;
+    Ok(())
+}
