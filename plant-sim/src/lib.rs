@@ -4,6 +4,7 @@
 //! scenario format in SCENARIOS.md.
 
 pub mod controller;
+pub mod daemon_process;
 pub mod output;
 pub mod plant;
 pub mod scenario;

@@ -1,10 +1,20 @@
 //! Every shipped scenario, in-process: the vehicle stays inside L_max on every tick with the full
 //! 6-DOF plant; without the filter the boundary scenarios leave the sphere.
 
+use client_sdk::prelude::*;
 use filter_daemon::SafetyFilter;
+use plant_sim::daemon_process::{DaemonChild, daemon_binary};
 use plant_sim::scenario::Scenario;
-use plant_sim::sim::{FilterLink, filter_config, run};
+use plant_sim::sim::{FilterLink, RunSummary, filter_config, run};
 use std::path::PathBuf;
+use std::time::Duration;
+
+fn in_process(sc: &Scenario) -> RunSummary {
+    let mut cfg = filter_config(sc, sc.dt_s);
+    cfg.solver.time_limit_us = 1_000_000; // wall time is for benchmarks
+    let mut link = FilterLink::InProcess(Box::new(SafetyFilter::new(cfg).unwrap()));
+    run(sc, &mut link, 0).unwrap().0
+}
 
 fn scenarios() -> Vec<Scenario> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios");
@@ -25,10 +35,7 @@ fn scenarios() -> Vec<Scenario> {
 #[test]
 fn every_scenario_stays_inside_the_tether_sphere_in_process() {
     for sc in scenarios() {
-        let mut cfg = filter_config(&sc, sc.dt_s);
-        cfg.solver.time_limit_us = 1_000_000; // wall time is for benchmarks
-        let mut link = FilterLink::InProcess(Box::new(SafetyFilter::new(cfg).unwrap()));
-        let (s, _) = run(&sc, &mut link, 0).unwrap();
+        let s = in_process(&sc);
         println!("{s:?}");
         assert_eq!(s.violation_ticks, 0, "{}: {s:?}", sc.name);
         assert!(s.max_radius_m <= s.l_max_m, "{}: {s:?}", sc.name);
@@ -71,4 +78,58 @@ fn without_the_filter_the_boundary_scenarios_leave_the_sphere() {
             s.max_radius_m
         );
     }
+}
+
+/// The filter must settle the vehicle at the boundary without chattering: the filtered command
+/// changes no faster than the nominal command does with the filter off (chatter = RMS of the
+/// command's rate of change over the second half of the run).
+#[test]
+fn the_filter_adds_no_chatter() {
+    for sc in scenarios() {
+        let on = in_process(&sc);
+        let (off, _) = run(&sc, &mut FilterLink::Off, 0).unwrap();
+        assert!(
+            on.chatter_mps3 <= off.chatter_mps3 * 1.1 + 0.05,
+            "{}: chatter {} m/s³ with the filter, {} without",
+            sc.name,
+            on.chatter_mps3,
+            off.chatter_mps3
+        );
+    }
+}
+
+/// One scenario in lockstep through a real filter-daemon process gives the same flight as the
+/// in-process filter.
+#[test]
+fn line_scenario_through_the_real_daemon_matches_in_process() {
+    let sc = scenarios()
+        .into_iter()
+        .find(|s| s.name == "line-outside")
+        .unwrap();
+    let dir = std::env::temp_dir().join(format!("plant-sim-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let vehicle = format!("simtest{}", std::process::id());
+    let binary =
+        daemon_binary(&None).expect("filter-daemon binary (cargo test --workspace builds it)");
+    let daemon = DaemonChild::start(&binary, &sc, &vehicle, &dir).unwrap();
+    let client = Client::builder()
+        .vehicle(&vehicle)
+        .deadline(Duration::from_millis(200))
+        .create()
+        .unwrap();
+    let mut link = FilterLink::Daemon {
+        client: Box::new(client),
+        realtime: false,
+    };
+    let (through_daemon, _) = run(&sc, &mut link, 0).unwrap();
+    drop(link);
+    daemon.stop().unwrap();
+    let local = in_process(&sc);
+    assert_eq!(through_daemon.violation_ticks, 0);
+    assert_eq!(through_daemon.fallback_ticks, 0, "{through_daemon:?}");
+    assert_eq!(
+        through_daemon.max_radius_m, local.max_radius_m,
+        "lockstep is deterministic"
+    );
+    assert_eq!(through_daemon.modified_ticks, local.modified_ticks);
 }
