@@ -332,3 +332,69 @@ impl Gusts {
         w
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn waypoints_are_followed_at_constant_speed_then_held() {
+        let mut r = ReferenceGen::new(&Reference::Waypoints {
+            points_m: vec![[0.0, 0.0, 2.0], [4.0, 0.0, 2.0], [4.0, 3.0, 2.0]],
+            speed_mps: 2.0,
+        });
+        assert!((r.at(1.0).0 - Vector3::new(2.0, 0.0, 2.0)).norm() < 1e-12);
+        assert!((r.at(2.5).0 - Vector3::new(4.0, 1.0, 2.0)).norm() < 1e-12);
+        assert!((r.at(2.5).1 - Vector3::new(0.0, 2.0, 0.0)).norm() < 1e-12);
+        assert_eq!(r.at(100.0).0, Vector3::new(4.0, 3.0, 2.0));
+    }
+
+    #[test]
+    fn joystick_is_seeded_and_pushes_outward() {
+        let js = Reference::Joystick {
+            start_m: [2.0, 0.0, 4.0],
+            seed: 3,
+            push_period_s: 1.0,
+            push_m: 1.0,
+            outward_bias: 1.0,
+        };
+        let (mut a, mut b) = (ReferenceGen::new(&js), ReferenceGen::new(&js));
+        for k in 0..10 {
+            let t = k as f64 * 0.5;
+            assert_eq!(a.at(t).0, b.at(t).0, "same seed, same pushes");
+        }
+        assert!(
+            a.at(5.0).0.norm() > 5.0,
+            "fully outward pushes move away from the winch"
+        );
+    }
+
+    #[test]
+    fn bad_scenarios_are_refused_with_the_key_named() {
+        let base = "name = \"x\"\nduration-s = 5.0\n[reference]\nkind = \"setpoint\"\ntarget-m = [1.0, 1.0, 1.0]\n";
+        assert!(toml::from_str::<Scenario>(base).unwrap().validate().is_ok());
+        let bad_dt: Scenario = toml::from_str(&format!("dt-s = 0.01\n{base}")).unwrap();
+        assert!(bad_dt.validate().unwrap_err().contains("dt-s"));
+        assert!(
+            toml::from_str::<Scenario>(&format!("{base}bogus = 1\n")).is_err(),
+            "unknown keys are refused"
+        );
+    }
+
+    #[test]
+    fn gusts_are_bounded_and_seeded() {
+        let d = Disturbances {
+            wind_mps: [1.0, 0.0, 0.0],
+            gust_mps: 2.0,
+            gust_period_s: 4.0,
+            seed: 5,
+            ..Disturbances::default()
+        };
+        let (g1, g2) = (Gusts::new(&d), Gusts::new(&d));
+        for k in 0..1000 {
+            let t = k as f64 * 0.01;
+            assert_eq!(g1.at(t), g2.at(t));
+            assert!((g1.at(t) - Vector3::new(1.0, 0.0, 0.0)).amax() <= 2.0 + 1e-9);
+        }
+    }
+}

@@ -180,6 +180,11 @@ pub fn run(
     let wall_start = Instant::now();
     for k in 0..steps {
         let t = k as f64 * dt;
+        // Real-time mode: one tick per physics step of wall-clock time, sensors read on time.
+        if let FilterLink::Daemon { realtime: true, .. } = link {
+            let due = wall_start + Duration::from_secs_f64(t);
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        }
         let refs = reference.at(t);
         let true_tension = plant.tension_n(&s);
         let measured_tension = (true_tension + scenario.disturbance.tension_bias_n).max(0.0);
@@ -207,11 +212,7 @@ pub fn run(
         let started = Instant::now();
         let cmd = match link {
             FilterLink::InProcess(f) => f.filter(&state, &nominal),
-            FilterLink::Daemon { client, realtime } => {
-                if *realtime {
-                    let due = wall_start + Duration::from_secs_f64(t);
-                    std::thread::sleep(due.saturating_duration_since(Instant::now()));
-                }
+            FilterLink::Daemon { client, .. } => {
                 let deadline = client.deadline();
                 match client.filter(&state, &nominal, deadline) {
                     Ok(c) => c,
