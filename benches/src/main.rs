@@ -1,9 +1,25 @@
-//! `leash-bench`: latency of the filter through a real `filter-daemon` process, next to the
-//! in-process call measured on the same inputs in the same run.
+//! `leash-bench`: Leash's latency through a real `filter-daemon` under load, next to what a user
+//! would pick instead, measured in the same run on the same inputs.
+//!
+//! `cargo build --release -p filter-daemon -p benches && ./target/release/leash-bench all --out bench-out`
 
+mod alloc_count;
+mod load;
+mod report;
 mod roundtrip;
+mod udp;
 
 use clap::{Parser, Subcommand};
+use filter_daemon::config::KeepOutZone;
+use filter_daemon::{FilterConfig, SafetyFilter};
+use hdrhistogram::Histogram;
+use report::Row;
+use roundtrip::{Mode, Setup};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[global_allocator]
+static GLOBAL: alloc_count::CountingAlloc = alloc_count::CountingAlloc;
 
 #[derive(Parser, Debug)]
 #[command(name = "leash-bench", about = "Leash latency benchmarks")]
@@ -14,12 +30,308 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Round trips through a real filter-daemon, event or spin mode, plus the in-process baseline.
+    /// One configuration through a real filter-daemon, plus the in-process baseline.
     Roundtrip(roundtrip::Args),
+    /// Every configuration and peer; writes report.md, report.json, a plot and an interval log.
+    All(AllArgs),
+    /// The UDP loopback sidecar peer (started by `all`).
+    UdpServe {
+        /// Address to bind.
+        #[arg(long, default_value = "127.0.0.1:24242")]
+        addr: String,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct AllArgs {
+    /// Output directory.
+    #[arg(long, default_value = "bench-out")]
+    out: PathBuf,
+    /// Few ticks per configuration: a smoke check in under 2 minutes.
+    #[arg(long)]
+    quick: bool,
+    /// Run the daemon without --rt.
+    #[arg(long)]
+    no_rt: bool,
+    /// The filter-daemon binary; default: next to this binary.
+    #[arg(long)]
+    daemon: Option<PathBuf>,
 }
 
 fn main() -> anyhow::Result<()> {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     match Cli::parse().command {
-        Command::Roundtrip(args) => roundtrip::run(&args).map(|_| ()),
+        Command::Roundtrip(args) => roundtrip::run(&args),
+        Command::UdpServe { addr } => udp::serve(&addr),
+        Command::All(args) => all(&args),
     }
+}
+
+/// Solve time against the number of constraints: k extra keep-out spheres far from the inputs,
+/// through the same API. Returns (k, filter p50 µs, Clarabel-only p50 µs).
+fn keep_out_scaling(ticks: usize) -> anyhow::Result<Vec<(usize, f64, f64)>> {
+    let inputs = roundtrip::envelope_inputs(2048);
+    let mut out = Vec::new();
+    for k in [0usize, 1, 2, 4, 8, 16, 32] {
+        let mut p50 = [0.0; 2];
+        for (slot, fast) in [true, false].into_iter().enumerate() {
+            let mut cfg = FilterConfig::default();
+            cfg.solver.fast_path = fast;
+            // Spheres on a ring at 30 m: they add rows without changing the answer.
+            cfg.keep_out = (0..k)
+                .map(|i| {
+                    let a = i as f64 / k.max(1) as f64 * std::f64::consts::TAU;
+                    KeepOutZone {
+                        center_m: [30.0 * a.cos(), 30.0 * a.sin(), 5.0],
+                        radius_m: 1.0,
+                    }
+                })
+                .collect();
+            cfg.envelope.max_range_m = 100.0;
+            let mut filter = SafetyFilter::new(cfg)?;
+            let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+            for i in 0..ticks {
+                let (s, n) = &inputs[i % inputs.len()];
+                let t = Instant::now();
+                let o = std::hint::black_box(filter.filter(s, n));
+                let ns = t.elapsed().as_nanos() as u64;
+                // Clarabel-only: record the ticks that reached the solver.
+                if fast || o.iterations > 0 {
+                    h.saturating_record(ns.max(1));
+                }
+            }
+            p50[slot] = h.value_at_quantile(0.5) as f64 / 1000.0;
+        }
+        out.push((k, p50[0], p50[1]));
+    }
+    Ok(out)
+}
+
+fn slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (sx, sy) = points
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+    let (mx, my) = (sx / n, sy / n);
+    let num: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let den: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    num / den
+}
+
+fn all(args: &AllArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    std::fs::create_dir_all(&args.out)?;
+    let daemon = roundtrip::daemon_path(&args.daemon)?;
+    let inputs = roundtrip::envelope_inputs(4096);
+    let (free, fixed) = if args.quick {
+        (5_000, 1_000)
+    } else {
+        (100_000, 20_000)
+    };
+    let rt = !args.no_rt;
+    let mut rows: Vec<Row> = Vec::new();
+    let mut hists: Vec<(String, Histogram<u64>)> = Vec::new();
+    let mut push = |rows: &mut Vec<Row>, (row, h): (Row, Histogram<u64>)| {
+        eprintln!(
+            "leash-bench: {:<28} p50 {:>8.2} µs  p99 {:>8.2} µs",
+            row.name, row.p50_us, row.p99_us
+        );
+        hists.push((row.name.clone(), h));
+        rows.push(row);
+    };
+    for load in [false, true] {
+        let (mut r, h) = roundtrip::measure_in_process(&inputs, free, load);
+        r.name = format!("in-process{}", if load { "+load" } else { "" });
+        push(&mut rows, (r, h));
+    }
+    let setups = [
+        ("event", Mode::Event, 0.0, 1, false),
+        ("event+load", Mode::Event, 0.0, 1, true),
+        ("spin", Mode::Spin, 0.0, 1, false),
+        ("spin+load", Mode::Spin, 0.0, 1, true),
+        ("event-1kHz+load", Mode::Event, 1000.0, 1, true),
+        ("event-4kHz+load", Mode::Event, 4000.0, 1, true),
+        ("event-4-vehicles+load", Mode::Event, 0.0, 4, true),
+        ("event-16-vehicles+load", Mode::Event, 0.0, 16, true),
+        ("spin-16-vehicles+load", Mode::Spin, 0.0, 16, true),
+    ];
+    for (name, mode, rate_hz, vehicles, load) in setups {
+        let ticks = if rate_hz > 0.0 { fixed } else { free };
+        let setup = Setup {
+            mode,
+            rate_hz,
+            vehicles,
+            load,
+            rt,
+            ticks,
+        };
+        let r = roundtrip::measure_daemon(&setup, &inputs, &daemon, name)?;
+        push(&mut rows, r);
+    }
+    for load in [false, true] {
+        let (mut r, h) = roundtrip::measure_udp(&inputs, free, load)?;
+        r.name = format!("udp-loopback{}", if load { "+load" } else { "" });
+        push(&mut rows, (r, h));
+    }
+    let venv_ready = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("peers/.venv/bin/python")
+        .exists();
+    if args.quick && !venv_ready {
+        eprintln!(
+            "leash-bench: --quick skips the Python reference until its venv exists (run `all` once)"
+        );
+    } else if let Some(py) =
+        roundtrip::measure_python(&inputs, if args.quick { 500 } else { 5_000 }, &args.out)?
+    {
+        eprintln!(
+            "leash-bench: {:<28} p50 {:>8.2} µs  p99 {:>8.2} µs",
+            py.name, py.p50_us, py.p99_us
+        );
+        rows.push(py);
+    }
+    let scaling = keep_out_scaling(if args.quick { 5_000 } else { 50_000 })?;
+    let json = serde_json::to_string_pretty(&rows)?;
+    std::fs::write(args.out.join("report.json"), json)?;
+    report::percentile_plot(&args.out.join("latency-percentiles.svg"), &hists)?;
+    report::interval_log(&args.out.join("roundtrip.hlog"), &hists)?;
+
+    let find = |n: &str| rows.iter().find(|r| r.name == n);
+    let mut md = String::new();
+    md.push_str(&format!(
+        "# Leash benchmark report\n\nMachine: {} cores; daemon {}; {} inputs (random operating-envelope states, nominal commands up to 30 m/s²).\n\n",
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        if rt { "with --rt" } else { "without --rt" },
+        inputs.len()
+    ));
+    md.push_str(&report::markdown(&rows));
+    md.push_str("\n## Ratios (p50 and p99, peer / Leash)\n\n");
+    let ratio = |a: Option<&Row>, b: Option<&Row>, what: &str| match (a, b) {
+        (Some(a), Some(b)) => format!(
+            "- {what}: {:.1}× at p50, {:.1}× at p99\n",
+            a.p50_us / b.p50_us,
+            a.p99_us / b.p99_us
+        ),
+        _ => format!("- {what}: not measured\n"),
+    };
+    md.push_str(&ratio(
+        find("python-cvxpy"),
+        find("in-process"),
+        "Python + cvxpy per tick against Leash in-process",
+    ));
+    md.push_str(&ratio(
+        find("python-cvxpy"),
+        find("event+load"),
+        "Python + cvxpy per tick against Leash through the daemon (event, load)",
+    ));
+    md.push_str(&ratio(
+        find("udp-loopback+load"),
+        find("event+load"),
+        "UDP loopback sidecar against the iceoryx2 daemon (event, load)",
+    ));
+    md.push_str(&ratio(
+        find("udp-loopback+load"),
+        find("spin+load"),
+        "UDP loopback sidecar against the iceoryx2 daemon (spin, load)",
+    ));
+    md.push_str(&ratio(
+        find("event+load"),
+        find("in-process+load"),
+        "daemon round trip (event, load) against the in-process call",
+    ));
+    md.push_str("\n## Scaling\n\nSolve time against extra keep-out spheres (rows) through the same API:\n\n| k | filter p50 µs | Clarabel-only p50 µs |\n|---|---|---|\n");
+    for (k, f, c) in &scaling {
+        md.push_str(&format!("| {k} | {f:.2} | {c:.2} |\n"));
+    }
+    let s_fast = slope(
+        &scaling
+            .iter()
+            .map(|(k, f, _)| (*k as f64, *f))
+            .collect::<Vec<_>>(),
+    );
+    let s_clar = slope(
+        &scaling
+            .iter()
+            .map(|(k, _, c)| (*k as f64, *c))
+            .collect::<Vec<_>>(),
+    );
+    md.push_str(&format!("\nSlope: {s_fast:.3} µs per row with the exact path, {s_clar:.3} µs per row for Clarabel.\n\n"));
+    md.push_str("Round trip against the number of vehicles (event, load): ");
+    for n in [
+        "event+load",
+        "event-4-vehicles+load",
+        "event-16-vehicles+load",
+    ] {
+        if let Some(r) = find(n) {
+            md.push_str(&format!(
+                "{} → p50 {:.1} / p99 {:.1} µs; ",
+                r.vehicles, r.p50_us, r.p99_us
+            ));
+        }
+    }
+    md.push_str("\n\nRound trip against the tick rate (event, load): ");
+    for n in ["event+load", "event-1kHz+load", "event-4kHz+load"] {
+        if let Some(r) = find(n) {
+            let rate = if r.rate_hz > 0.0 {
+                format!("{} Hz", r.rate_hz)
+            } else {
+                "free".into()
+            };
+            md.push_str(&format!(
+                "{rate} → p50 {:.1} / p99 {:.1} µs; ",
+                r.p50_us, r.p99_us
+            ));
+        }
+    }
+    md.push_str("\n\n## Floors (with background load)\n\n");
+    let floor = |name: &str, what: &str, value: Option<f64>, limit: f64, unit: &str| match value {
+        Some(v) => format!(
+            "- {what}: {v:.2} {unit} against ≤ {limit} {unit}: {}\n",
+            if v <= limit { "met" } else { "MISSED" }
+        ),
+        None => format!("- {what}: not measured ({name})\n"),
+    };
+    md.push_str(&floor(
+        "in-process+load",
+        "in-process filter p99",
+        find("in-process+load").map(|r| r.p99_us),
+        30.0,
+        "µs",
+    ));
+    md.push_str(&floor(
+        "event+load",
+        "event-mode round trip p99",
+        find("event+load").map(|r| r.p99_us),
+        60.0,
+        "µs",
+    ));
+    md.push_str(&floor(
+        "spin+load",
+        "spin-mode round trip p99",
+        find("spin+load").map(|r| r.p99_us),
+        40.0,
+        "µs",
+    ));
+    md.push_str(&floor(
+        "event-1kHz+load",
+        "daemon CPU at 1 kHz, event mode",
+        find("event-1kHz+load").and_then(|r| r.cpu_percent),
+        10.0,
+        "% of a core",
+    ));
+    if let (Some(py), Some(ip)) = (find("python-cvxpy"), find("in-process")) {
+        let x = py.p50_us / ip.p50_us;
+        md.push_str(&format!(
+            "- faster per tick than the Python reference (p50): {x:.0}× against ≥ 50×: {}\n",
+            if x >= 50.0 { "met" } else { "MISSED" }
+        ));
+    }
+    md.push_str(&format!(
+        "- allocations per tick: {} in the filter, {} in the daemon tick (the iceoryx2 0.10 loan)\n",
+        find("in-process").and_then(|r| r.allocs_per_tick).map_or("–".into(), |a| format!("{a:.2}")),
+        alloc_count::daemon_tick_allocs().map_or("–".into(), |a| format!("{a:.2}"))
+    ));
+    md.push_str(&format!("\nFigures: `latency-percentiles.svg`; HdrHistogram interval log: `roundtrip.hlog`. Took {:.0} s.\n", started.elapsed().as_secs_f64()));
+    std::fs::write(args.out.join("report.md"), &md)?;
+    println!("{md}");
+    Ok(())
 }

@@ -1,11 +1,14 @@
-//! Round trips through a real `filter-daemon` process.
+//! Round trips through a real `filter-daemon` process, and the peers measured on the same
+//! inputs: the in-process call, a UDP loopback sidecar, and the Python reference.
 
+use crate::load::Load;
+use crate::report::Row;
 use anyhow::{Context, bail};
 use client_sdk::prelude::*;
 use filter_daemon::envelope::{Rng, envelope_state, nominal_command};
 use filter_daemon::{FilterConfig, SafetyFilter};
 use hdrhistogram::Histogram;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -18,7 +21,34 @@ pub enum Mode {
     Spin,
 }
 
-/// Command-line arguments.
+impl Mode {
+    /// Name in the report.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Event => "event",
+            Self::Spin => "spin",
+        }
+    }
+}
+
+/// One daemon configuration to measure.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// Event or spin.
+    pub mode: Mode,
+    /// Fixed rate in Hz; 0 runs free.
+    pub rate_hz: f64,
+    /// Vehicles served by the one daemon.
+    pub vehicles: usize,
+    /// Background load on.
+    pub load: bool,
+    /// Daemon with `--rt`.
+    pub rt: bool,
+    /// Measured ticks.
+    pub ticks: usize,
+}
+
+/// Command-line arguments of `roundtrip`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct Args {
     /// Measured round trips (after 2000 warm-up ticks).
@@ -30,67 +60,35 @@ pub struct Args {
     /// Fixed tick rate in Hz; 0 runs free.
     #[arg(long, default_value_t = 0.0)]
     pub rate_hz: f64,
-    /// The filter-daemon binary; default: next to this binary.
+    /// Vehicles served by one daemon (ticks go round-robin).
+    #[arg(long, default_value_t = 1)]
+    pub vehicles: usize,
+    /// Background CPU and memory load on the same cores.
     #[arg(long)]
-    pub daemon: Option<PathBuf>,
-    /// Pin the client to CPU 0 and the daemon to CPU 1.
-    #[arg(long)]
-    pub pin: bool,
-    /// Daemon configuration file.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub load: bool,
     /// Start the daemon with `--rt` (mlockall, SCHED_FIFO, PM QoS 0 µs).
     #[arg(long)]
     pub rt: bool,
-    /// Inputs: `envelope` (random envelope states, nominal commands up to 30 m/s², most ticks
-    /// hit a limit) or `hover` (safe commands that pass through: the transport alone).
-    #[arg(long, value_enum, default_value_t = Workload::Envelope)]
-    pub workload: Workload,
+    /// The filter-daemon binary; default: next to this binary.
+    #[arg(long)]
+    pub daemon: Option<PathBuf>,
 }
 
-/// Which inputs drive the benchmark.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Workload {
-    /// Random envelope states and nominal commands.
-    Envelope,
-    /// Passthrough commands near hover.
-    Hover,
+/// The benchmark inputs: random envelope states, nominal commands up to 30 m/s².
+pub fn envelope_inputs(n: usize) -> Vec<(VehicleState, NominalCommand)> {
+    let filter = SafetyFilter::new(FilterConfig::default()).expect("default config is valid");
+    let mut rng = Rng::new(2024);
+    (0..n)
+        .map(|_| (envelope_state(&filter, &mut rng), nominal_command(&mut rng)))
+        .collect()
 }
 
-/// Percentiles of one run, µs.
-#[derive(Debug, Clone, Copy)]
-pub struct Percentiles {
-    /// Median.
-    pub p50_us: f64,
-    /// 99th.
-    pub p99_us: f64,
-    /// 99.9th.
-    pub p999_us: f64,
-    /// 99.99th.
-    pub p9999_us: f64,
-    /// Largest.
-    pub max_us: f64,
-}
-
-impl Percentiles {
-    fn of(h: &Histogram<u64>) -> Self {
-        let us = |ns: u64| ns as f64 / 1000.0;
-        Self {
-            p50_us: us(h.value_at_quantile(0.5)),
-            p99_us: us(h.value_at_quantile(0.99)),
-            p999_us: us(h.value_at_quantile(0.999)),
-            p9999_us: us(h.value_at_quantile(0.9999)),
-            max_us: us(h.max()),
-        }
-    }
-}
-
-fn daemon_path(arg: &Option<PathBuf>) -> anyhow::Result<PathBuf> {
-    if let Some(p) = arg {
+/// The filter-daemon binary next to this one, or `explicit`.
+pub fn daemon_path(explicit: &Option<PathBuf>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = explicit {
         return Ok(p.clone());
     }
-    let exe = std::env::current_exe()?;
-    let p = exe.with_file_name("filter-daemon");
+    let p = std::env::current_exe()?.with_file_name("filter-daemon");
     if !p.exists() {
         bail!(
             "{} not found; build it with `cargo build --release -p filter-daemon` or pass --daemon",
@@ -100,18 +98,10 @@ fn daemon_path(arg: &Option<PathBuf>) -> anyhow::Result<PathBuf> {
     Ok(p)
 }
 
-fn pin_to(cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET and sched_setaffinity only touch it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
-}
+/// A child process terminated on drop.
+pub struct ChildGuard(pub Child);
 
-struct Daemon(Child);
-
-impl Drop for Daemon {
+impl Drop for ChildGuard {
     fn drop(&mut self) {
         // SAFETY: signalling our own child.
         unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
@@ -119,111 +109,322 @@ impl Drop for Daemon {
     }
 }
 
-/// Runs the benchmark and prints the table; returns (round trip, in-process) percentiles.
-pub fn run(args: &Args) -> anyhow::Result<(Percentiles, Percentiles)> {
-    let vehicle = format!("bench{}", std::process::id());
-    let mut cmd = Command::new(daemon_path(&args.daemon)?);
-    cmd.args(["run", "--vehicle", &vehicle])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
-    if args.mode == Mode::Spin {
+/// CPU time (user + system) of a process, s, from /proc/<pid>/stat.
+pub fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name in parentheses; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(ticks / hz)
+}
+
+fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("static bounds")
+}
+
+fn pace(next: &mut Instant, period: Option<Duration>) {
+    if let Some(p) = period {
+        // Sleep to just before the tick, then spin to it: an autopilot sleeps between ticks.
+        *next += p;
+        let early = next.checked_sub(Duration::from_micros(80)).unwrap_or(*next);
+        std::thread::sleep(early.saturating_duration_since(Instant::now()));
+        while Instant::now() < *next {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Round trips through a real daemon. Returns the row and the histogram (ns).
+pub fn measure_daemon(
+    setup: &Setup,
+    inputs: &[(VehicleState, NominalCommand)],
+    daemon: &Path,
+    name: &str,
+) -> anyhow::Result<(Row, Histogram<u64>)> {
+    let vehicles: Vec<String> = (0..setup.vehicles)
+        .map(|i| format!("bench{}v{i}", std::process::id()))
+        .collect();
+    let mut cmd = Command::new(daemon);
+    cmd.arg("run").stdout(Stdio::null()).stderr(Stdio::null());
+    for v in &vehicles {
+        cmd.args(["--vehicle", v]);
+    }
+    if setup.mode == Mode::Spin {
         cmd.arg("--spin");
     }
-    if args.pin {
-        cmd.args(["--cpu", "1"]);
-    }
-    if args.rt {
+    if setup.rt {
         cmd.arg("--rt");
     }
-    if let Some(c) = &args.config {
-        cmd.arg("--config").arg(c);
+    let child = ChildGuard(cmd.spawn().context("starting filter-daemon")?);
+    let pid = child.0.id();
+    let mut clients = Vec::new();
+    for v in &vehicles {
+        clients.push(
+            Client::builder()
+                .vehicle(v)
+                .deadline(Duration::from_millis(50))
+                .spin(setup.mode == Mode::Spin)
+                .create()?,
+        );
     }
-    let _daemon = Daemon(cmd.spawn().context("starting filter-daemon")?);
-    if args.pin {
-        pin_to(0);
-    }
-
-    let mut client = Client::builder()
-        .vehicle(&vehicle)
-        .deadline(Duration::from_millis(50))
-        .spin(args.mode == Mode::Spin)
-        .create()?;
     let start = Instant::now();
-    while !client.daemon_connected() {
-        if start.elapsed() > Duration::from_secs(10) {
+    while !clients.iter().all(|c| c.daemon_connected()) {
+        if start.elapsed() > Duration::from_secs(15) {
             bail!("filter-daemon did not come up");
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    let mut filter = SafetyFilter::new(FilterConfig::default())?;
-    let mut rng = Rng::new(2024);
-    let inputs: Vec<_> = (0..4096)
-        .map(|_| match args.workload {
-            Workload::Envelope => (envelope_state(&filter, &mut rng), nominal_command(&mut rng)),
-            Workload::Hover => (
-                VehicleState {
-                    position_m: [1.0, 2.0, 5.0],
-                    ..VehicleState::default()
-                },
-                NominalCommand {
-                    accel_mps2: [rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), 0.0],
-                    ..NominalCommand::default()
-                },
-            ),
-        })
-        .collect();
-    let mut round_trip = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
-    let mut in_process = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
-    let period = (args.rate_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / args.rate_hz));
+    let _load = setup.load.then(|| Load::start(2));
+    let period = (setup.rate_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / setup.rate_hz));
+    let mut hist = histogram();
+    let mut unanswered = 0u64;
     let mut next = Instant::now();
-    let (mut fallbacks, mut unavailable) = (0u64, 0u64);
-    for i in 0..args.ticks + 2000 {
-        let (s, n) = &inputs[i % inputs.len()];
-        if let Some(p) = period {
-            // Sleep to just before the tick, then spin to it: an autopilot sleeps between ticks.
-            next += p;
-            let early = next.checked_sub(Duration::from_micros(80)).unwrap_or(next);
-            std::thread::sleep(early.saturating_duration_since(Instant::now()));
-            while Instant::now() < next {
-                std::hint::spin_loop();
-            }
+    let warmup = 2000.min(setup.ticks);
+    let (mut cpu0, mut wall0) = (None, Instant::now());
+    for i in 0..setup.ticks + warmup {
+        if i == warmup {
+            cpu0 = cpu_seconds(pid);
+            wall0 = Instant::now();
         }
+        let (s, n) = &inputs[i % inputs.len()];
+        pace(&mut next, period);
+        let n_clients = clients.len();
+        let client = &mut clients[i % n_clients];
         let t = Instant::now();
         let answer = client.filter(s, n, Duration::from_millis(50));
-        let rt = t.elapsed().as_nanos() as u64;
+        let ns = t.elapsed().as_nanos() as u64;
+        if answer.is_err() {
+            unanswered += 1;
+        }
+        if i >= warmup {
+            hist.saturating_record(ns.max(1));
+        }
+    }
+    let wall = wall0.elapsed().as_secs_f64();
+    let cpu = cpu0
+        .zip(cpu_seconds(pid))
+        .map(|(a, b)| 100.0 * (b - a) / wall);
+    if unanswered > 0 {
+        eprintln!("leash-bench: {name}: {unanswered} ticks unanswered within 50 ms");
+    }
+    Ok((
+        Row::from_histogram(
+            name,
+            setup.mode.as_str(),
+            setup.load,
+            setup.vehicles,
+            setup.rate_hz,
+            &hist,
+            cpu,
+            crate::alloc_count::daemon_tick_allocs(),
+        ),
+        hist,
+    ))
+}
+
+/// The in-process lower bound: the library call on the same inputs.
+pub fn measure_in_process(
+    inputs: &[(VehicleState, NominalCommand)],
+    ticks: usize,
+    load: bool,
+) -> (Row, Histogram<u64>) {
+    let mut filter = SafetyFilter::new(FilterConfig::default()).expect("default config");
+    let _load = load.then(|| Load::start(2));
+    let mut hist = histogram();
+    for i in 0..ticks + 2000 {
+        let (s, n) = &inputs[i % inputs.len()];
         let t = Instant::now();
-        let local = std::hint::black_box(filter.filter(s, n));
-        let ip = t.elapsed().as_nanos() as u64;
-        match answer {
-            Ok(cmd) => {
-                fallbacks += u64::from(cmd.is_fallback() && !local.is_fallback());
-            }
-            Err(_) => unavailable += 1,
-        }
+        std::hint::black_box(filter.filter(s, n));
+        let ns = t.elapsed().as_nanos() as u64;
         if i >= 2000 {
-            round_trip.saturating_record(rt.max(1));
-            in_process.saturating_record(ip.max(1));
+            hist.saturating_record(ns.max(1));
         }
     }
-    let rt = Percentiles::of(&round_trip);
-    let ip = Percentiles::of(&in_process);
-    let rate = if args.rate_hz > 0.0 {
-        format!("{} Hz", args.rate_hz)
-    } else {
-        "free".into()
-    };
-    println!(
-        "round trip through filter-daemon, {:?} mode, rate {rate}, {} ticks (µs)",
-        args.mode, args.ticks
+    let allocs = crate::alloc_count::filter_allocs_per_tick(inputs);
+    (
+        Row::from_histogram(
+            "in-process",
+            "library",
+            load,
+            1,
+            0.0,
+            &hist,
+            None,
+            Some(allocs),
+        ),
+        hist,
+    )
+}
+
+/// The UDP loopback sidecar peer on the same inputs.
+pub fn measure_udp(
+    inputs: &[(VehicleState, NominalCommand)],
+    ticks: usize,
+    load: bool,
+) -> anyhow::Result<(Row, Histogram<u64>)> {
+    let addr = format!("127.0.0.1:{}", 20_000 + std::process::id() % 20_000);
+    let exe = std::env::current_exe()?;
+    let server = ChildGuard(
+        Command::new(exe)
+            .args(["udp-serve", "--addr", &addr])
+            .stdout(Stdio::null())
+            .spawn()?,
     );
-    println!("| what        |    p50 |    p99 |  p99.9 | p99.99 |     max |");
-    println!("|-------------|--------|--------|--------|--------|---------|");
-    for (name, p) in [("round trip", rt), ("in-process", ip)] {
-        println!(
-            "| {name:<11} | {:>6.2} | {:>6.2} | {:>6.2} | {:>6.2} | {:>7.1} |",
-            p.p50_us, p.p99_us, p.p999_us, p.p9999_us, p.max_us
-        );
+    let mut client = crate::udp::UdpClient::connect(&addr)?;
+    let start = Instant::now();
+    while client.filter(&inputs[0].0, &inputs[0].1).is_err() {
+        if start.elapsed() > Duration::from_secs(10) {
+            bail!("UDP sidecar did not answer");
+        }
     }
-    println!("daemon-only fallbacks: {fallbacks}, unanswered: {unavailable}");
-    Ok((rt, ip))
+    let pid = server.0.id();
+    let _load = load.then(|| Load::start(2));
+    let mut hist = histogram();
+    let cpu0 = cpu_seconds(pid);
+    let wall0 = Instant::now();
+    for i in 0..ticks + 2000 {
+        let (s, n) = &inputs[i % inputs.len()];
+        let t = Instant::now();
+        let ok = client.filter(s, n).is_ok();
+        let ns = t.elapsed().as_nanos() as u64;
+        if i >= 2000 && ok {
+            hist.saturating_record(ns.max(1));
+        }
+    }
+    let cpu = cpu0
+        .zip(cpu_seconds(pid))
+        .map(|(a, b)| 100.0 * (b - a) / wall0.elapsed().as_secs_f64());
+    Ok((
+        Row::from_histogram(
+            "udp-loopback",
+            "blocking-udp",
+            load,
+            1,
+            0.0,
+            &hist,
+            cpu,
+            None,
+        ),
+        hist,
+    ))
+}
+
+/// The Python reference (cvxpy, Clarabel backend) on the same inputs, via benches/peers.
+/// `None` with a message when Python is not available.
+pub fn measure_python(
+    inputs: &[(VehicleState, NominalCommand)],
+    ticks: usize,
+    out: &Path,
+) -> anyhow::Result<Option<Row>> {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("peers/run-python.sh");
+    let mut filter = SafetyFilter::new(FilterConfig::default())?;
+    let g = *filter.gains();
+    let cfg = filter.config().clone();
+    let cones = *filter.cones();
+    let params = serde_json::json!({
+        "gravity_mps2": cfg.vehicle.gravity_mps2,
+        "mass_kg": cfg.vehicle.mass_kg,
+        "drag_coeff_nspm": cfg.vehicle.drag_coeff_nspm,
+        "l_eff_m": g.l_eff_m,
+        "tether_gain_per_s": g.tether_gain_per_s,
+        "ground_gain_per_s": g.ground_gain_per_s,
+        "z_min_m": cfg.barrier.ground_z_min_m,
+        "thrust_max_mps2": cones.thrust_max_mps2,
+        "tan_tilt": cones.tan_tilt,
+        "min_thrust_to_weight": cfg.limits.min_thrust_to_weight,
+    });
+    let params_path = out.join("python-params.json");
+    std::fs::write(&params_path, serde_json::to_string_pretty(&params)?)?;
+    let csv_path = out.join("python-inputs.csv");
+    let mut csv = String::new();
+    for (s, n) in inputs.iter().cycle().take(ticks) {
+        let u = filter.filter(s, n).accel_mps2;
+        let p = s.position_m;
+        let v = s.velocity_mps;
+        let a = n.accel_mps2;
+        csv.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            p[0],
+            p[1],
+            p[2],
+            v[0],
+            v[1],
+            v[2],
+            s.tether_tension_n,
+            a[0],
+            a[1],
+            a[2],
+            u[0],
+            u[1],
+            u[2]
+        ));
+    }
+    std::fs::write(&csv_path, csv)?;
+    let result_path = out.join("python-result.json");
+    let status = Command::new("bash")
+        .arg(&script)
+        .arg(&params_path)
+        .arg(&csv_path)
+        .arg(&result_path)
+        .status();
+    match status {
+        Ok(s) if s.success() => {}
+        Ok(s) if s.code() == Some(3) => {
+            eprintln!("leash-bench: python3 not found, skipping the Python reference");
+            return Ok(None);
+        }
+        Ok(s) => {
+            eprintln!("leash-bench: the Python reference failed ({s}); skipping it");
+            return Ok(None);
+        }
+        Err(e) => {
+            eprintln!(
+                "leash-bench: cannot run {}: {e}; skipping the Python reference",
+                script.display()
+            );
+            return Ok(None);
+        }
+    }
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&result_path)?)?;
+    let get = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+    eprintln!(
+        "leash-bench: Python reference max |u_py − u_leash| = {} m/s²",
+        r["max_abs_diff_mps2"]
+    );
+    Ok(Some(Row {
+        name: "python-cvxpy".into(),
+        mode: "in-process-python".into(),
+        load: false,
+        vehicles: 1,
+        rate_hz: 0.0,
+        ticks: r["ticks"].as_u64().unwrap_or(0),
+        p50_us: get("p50_us"),
+        p99_us: get("p99_us"),
+        p999_us: get("p999_us"),
+        p9999_us: get("p9999_us"),
+        max_us: get("max_us"),
+        cpu_percent: None,
+        allocs_per_tick: None,
+        note: format!("max |u_py − u_leash| = {} m/s²", r["max_abs_diff_mps2"]),
+    }))
+}
+
+/// `roundtrip`: one configuration, printed.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let inputs = envelope_inputs(4096);
+    let setup = Setup {
+        mode: args.mode,
+        rate_hz: args.rate_hz,
+        vehicles: args.vehicles,
+        load: args.load,
+        rt: args.rt,
+        ticks: args.ticks,
+    };
+    let (row, _) = measure_daemon(&setup, &inputs, &daemon_path(&args.daemon)?, "round trip")?;
+    let (ip, _) = measure_in_process(&inputs, args.ticks.min(100_000), args.load);
+    println!("{}", crate::report::markdown(&[ip, row]));
+    Ok(())
 }
