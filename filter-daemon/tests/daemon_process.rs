@@ -564,3 +564,84 @@ fn histogram_log_is_written_in_interval_format() {
             .collect();
     assert!(tags.contains(&format!("{v}.tick")), "{tags:?}");
 }
+
+#[test]
+fn systemd_readiness_and_watchdog_are_notified() {
+    let v = vehicle("sdnotify");
+    let sock_path = scratch("notify.sock");
+    let _ = std::fs::remove_file(&sock_path);
+    let sock = std::os::unix::net::UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let config = test_config(&v, "housekeeping-period-ms = 50.0");
+    let mut child = Command::new(DAEMON)
+        .args(["run", "--config", config.to_str().unwrap()])
+        .env("NOTIFY_SOCKET", &sock_path)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut seen = String::new();
+    let mut buf = [0u8; 256];
+    let start = Instant::now();
+    while !(seen.contains("READY=1") && seen.contains("WATCHDOG=1"))
+        && start.elapsed() < Duration::from_secs(10)
+    {
+        if let Ok(n) = sock.recv(&mut buf) {
+            seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    assert!(child.wait().unwrap().success());
+    assert!(
+        seen.contains("READY=1") && seen.contains("WATCHDOG=1"),
+        "got {seen:?}"
+    );
+}
+
+#[test]
+fn shared_memory_and_sockets_are_private_to_the_service_user() {
+    use std::os::unix::fs::PermissionsExt;
+    let v = vehicle("modes");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let mut checked = 0;
+    for dir in [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/services",
+        "/tmp/iceoryx2/nodes",
+    ] {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if !name.starts_with("iox2_") {
+                continue;
+            }
+            let Ok(meta) = e.metadata() else { continue }; // another test's file may vanish
+            let mode = meta.permissions().mode() & 0o777;
+            // The one exception, pinned by name: iceoryx2's global node-management segment is
+            // shared by every user's nodes on the host and created 0666 (deploy/README.md).
+            if name.ends_with(".global_mgmt") {
+                assert_eq!(
+                    mode, 0o666,
+                    "{name}: iceoryx2 changed its global segment's mode to {mode:o}"
+                );
+                continue;
+            }
+            let limit = if meta.is_dir() { 0o750 } else { 0o600 };
+            assert_eq!(
+                mode & !limit,
+                0,
+                "{dir}/{name} has mode {mode:o}, more than {limit:o}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(
+        checked >= 7,
+        "the daemon's resources were found ({checked})"
+    );
+}

@@ -121,6 +121,10 @@ impl Daemon {
 
     /// Runs until SIGINT or SIGTERM, then announces "stopping" and logs the final summary.
     pub fn run(&mut self, mode: LoopMode) -> anyhow::Result<()> {
+        // systemd (Type=notify): ready once every vehicle's ports exist. A no-op elsewhere.
+        if let Err(e) = sd_notify::notify(&[sd_notify::NotifyState::Ready]) {
+            tracing::warn!(error = %e, "sd_notify READY failed");
+        }
         let result = match mode {
             LoopMode::Event => self.run_event(),
             LoopMode::Spin => self.run_spin(),
@@ -248,6 +252,8 @@ impl Daemon {
     /// The periodic summary (peer tracking and dead-node cleanup run on the housekeeper thread).
     fn housekeeping(&mut self, workers: &mut [VehicleWorker], now: u64) {
         self.last_housekeeping_ns = now;
+        // systemd watchdog: pinged from the serving thread, so a stalled loop is restarted.
+        let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
         let cleaned = self.node.try_cleanup_dead_nodes();
         if cleaned.cleanups > 0 {
             tracing::warn!(
@@ -281,6 +287,7 @@ impl Daemon {
 
     fn shutdown(&mut self) {
         tracing::info!("stopping");
+        let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
         if let Some(housekeeper) = self.housekeeper.take() {
             housekeeper.stop();
         }
