@@ -144,6 +144,8 @@ pub fn measure_daemon(
     daemon: &Path,
     name: &str,
 ) -> anyhow::Result<(Row, Histogram<u64>)> {
+    // Counted in this process before any load thread allocates.
+    let tick_allocs = crate::alloc_count::daemon_tick_allocs();
     let vehicles: Vec<String> = (0..setup.vehicles)
         .map(|i| format!("bench{}v{i}", std::process::id()))
         .collect();
@@ -179,6 +181,16 @@ pub fn measure_daemon(
     }
     let _load = setup.load.then(|| Load::start(2));
     let period = (setup.rate_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / setup.rate_hz));
+    // At a fixed rate the client is an autopilot: real-time, one step below the daemon, asleep
+    // between ticks. (Free-running or spinning at RT priority would be throttled by the kernel.)
+    let _client_rt = (setup.rt && period.is_some() && setup.mode == Mode::Event).then(|| {
+        filter_daemon::daemon::realtime::apply(&filter_daemon::daemon::realtime::RealtimeOptions {
+            rt: true,
+            no_fifo: false,
+            priority: 70,
+            cpu: None,
+        })
+    });
     let mut hist = histogram();
     let mut unanswered = 0u64;
     let mut next = Instant::now();
@@ -204,6 +216,12 @@ pub fn measure_daemon(
         }
     }
     let wall = wall0.elapsed().as_secs_f64();
+    if _client_rt.is_some() {
+        // Back to normal priority for the next configuration.
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: plain syscall on the calling thread with a valid sched_param.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    }
     let cpu = cpu0
         .zip(cpu_seconds(pid))
         .map(|(a, b)| 100.0 * (b - a) / wall);
@@ -219,7 +237,7 @@ pub fn measure_daemon(
             setup.rate_hz,
             &hist,
             cpu,
-            crate::alloc_count::daemon_tick_allocs(),
+            tick_allocs,
         ),
         hist,
     ))
@@ -231,6 +249,8 @@ pub fn measure_in_process(
     ticks: usize,
     load: bool,
 ) -> (Row, Histogram<u64>) {
+    // Counted before any load thread allocates.
+    let allocs = crate::alloc_count::filter_allocs_per_tick(inputs);
     let mut filter = SafetyFilter::new(FilterConfig::default()).expect("default config");
     let _load = load.then(|| Load::start(2));
     let mut hist = histogram();
@@ -243,7 +263,6 @@ pub fn measure_in_process(
             hist.saturating_record(ns.max(1));
         }
     }
-    let allocs = crate::alloc_count::filter_allocs_per_tick(inputs);
     (
         Row::from_histogram(
             "in-process",

@@ -119,6 +119,7 @@ fn main() -> ExitCode {
             };
             let opts = RealtimeOptions {
                 rt,
+                no_fifo: spin,
                 priority: rt_priority,
                 cpu,
             };

@@ -13,8 +13,11 @@ use std::io::Write;
 /// What to apply.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RealtimeOptions {
-    /// mlockall + SCHED_FIFO at `priority`.
+    /// mlockall, PM QoS, and SCHED_FIFO at `priority` (unless `no_fifo`).
     pub rt: bool,
+    /// Skip SCHED_FIFO: a thread that never sleeps (spin mode) at real-time priority is stalled
+    /// by the kernel's RT throttling for tens of milliseconds every second.
+    pub no_fifo: bool,
     /// SCHED_FIFO priority, 1..=99.
     pub priority: i32,
     /// Pin the daemon thread to this CPU.
