@@ -7,6 +7,7 @@ mod alloc_count;
 mod load;
 mod report;
 mod roundtrip;
+mod soak;
 mod udp;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +35,9 @@ enum Command {
     Roundtrip(roundtrip::Args),
     /// Every configuration and peer; writes report.md, report.json, a plot and an interval log.
     All(AllArgs),
+    /// Real-time closed loop of daemon and simulator on 2 cores under load; writes soak.json,
+    /// exits non-zero on a violation, a non-finite command, RSS growth or a leaked descriptor.
+    Soak(soak::Args),
     /// The UDP loopback sidecar peer (started by `all`).
     UdpServe {
         /// Address to bind.
@@ -64,6 +68,14 @@ fn main() -> anyhow::Result<()> {
         Command::Roundtrip(args) => roundtrip::run(&args),
         Command::UdpServe { addr } => udp::serve(&addr),
         Command::All(args) => all(&args),
+        Command::Soak(args) => {
+            let report = soak::run_soak(&args)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            if !report.failures.is_empty() {
+                anyhow::bail!("soak failed: {}", report.failures.join("; "));
+            }
+            Ok(())
+        }
     }
 }
 

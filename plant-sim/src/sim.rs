@@ -126,6 +126,10 @@ pub struct RunSummary {
     pub chatter_mps3: f64,
     /// Filter latency.
     pub latency_us: LatencyUs,
+    /// Ticks whose filtered command held a non-finite number.
+    pub nonfinite_commands: u64,
+    /// Ticks whose filter round trip took longer than the physics step (late in real time).
+    pub late_ticks: u64,
 }
 
 /// Runs `scenario` through `link`. Returns the summary and the telemetry (every `decimate` ticks).
@@ -174,6 +178,8 @@ pub fn run(
         max_limit_excess_mps2: f64::NEG_INFINITY,
         chatter_mps3: 0.0,
         latency_us: LatencyUs::default(),
+        nonfinite_commands: 0,
+        late_ticks: 0,
     };
     let (mut chatter_sum, mut chatter_n) = (0.0, 0u64);
     let mut last_u: Option<Vector3<f64>> = None;
@@ -237,6 +243,13 @@ pub fn run(
             _ => started.elapsed().as_nanos() as u64,
         };
         hist.saturating_record(latency_ns.max(1));
+        summary.late_ticks += u64::from(latency_ns as f64 > dt * 1e9);
+        let finite = cmd
+            .accel_mps2
+            .iter()
+            .chain([&cmd.yaw_rad, &cmd.winch_torque_nm])
+            .all(|x| x.is_finite());
+        summary.nonfinite_commands += u64::from(!finite);
         let u_safe = Vector3::from(cmd.accel_mps2);
         match cmd.status() {
             Some(CommandStatus::Modified) => summary.modified_ticks += 1,

@@ -1,0 +1,254 @@
+//! The soak test: filter-daemon and the simulated vehicle closing the loop in real time at
+//! 1 kHz on the 2 cores, with background load, cycling the shipped scenarios.
+//!
+//! Exit status non-zero on any tether violation, any non-finite command, daemon RSS growth over
+//! 1 MiB, or a leaked file descriptor. Writes `soak.json`.
+
+use crate::load::Load;
+use crate::roundtrip::{ChildGuard, cpu_seconds, daemon_path};
+use anyhow::{Context, bail};
+use client_sdk::prelude::*;
+use plant_sim::scenario::Scenario;
+use plant_sim::sim::{FilterLink, filter_config, run};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Arguments of `soak`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Total duration, s (default 10 minutes; 3600 for the documented 1-hour soak).
+    #[arg(long, default_value_t = 600.0)]
+    pub duration_s: f64,
+    /// Output directory for soak.json.
+    #[arg(long, default_value = "soak-out")]
+    pub out: PathBuf,
+    /// Scenario directory.
+    #[arg(long, default_value_os_t = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../plant-sim/scenarios")))]
+    pub scenarios: PathBuf,
+    /// No background load.
+    #[arg(long)]
+    pub no_load: bool,
+    /// Daemon with --rt.
+    #[arg(long)]
+    pub rt: bool,
+    /// The filter-daemon binary; default: next to this binary.
+    #[arg(long)]
+    pub daemon: Option<PathBuf>,
+}
+
+/// What a soak recorded.
+#[derive(Debug, Serialize, Default)]
+pub struct SoakReport {
+    /// Wall time, s.
+    pub duration_s: f64,
+    /// Scenario runs completed (or cut at the end).
+    pub scenario_runs: u64,
+    /// Physics ticks, each one round trip.
+    pub ticks: u64,
+    /// Ticks whose round trip exceeded the 1 ms period.
+    pub misses_period: u64,
+    /// Daemon ticks over its configured budget (from its diagnostics).
+    pub misses_budget: u64,
+    /// Round-trip p99 over all runs (the worst run's), µs.
+    pub latency_p99_us: f64,
+    /// Largest round trip, µs.
+    pub latency_max_us: f64,
+    /// Largest ‖p‖ − L_max over all runs, m (negative: inside).
+    pub max_radius_minus_l_max_m: f64,
+    /// Ticks with ‖p‖ > L_max.
+    pub violation_ticks: u64,
+    /// Non-finite filtered commands.
+    pub nonfinite_commands: u64,
+    /// Fallback commands.
+    pub fallbacks: u64,
+    /// Daemon RSS after warm-up, KiB.
+    pub rss_start_kib: u64,
+    /// Daemon RSS at the end, KiB.
+    pub rss_end_kib: u64,
+    /// Daemon open descriptors after warm-up.
+    pub fds_start: u64,
+    /// Daemon open descriptors at the end.
+    pub fds_end: u64,
+    /// Daemon CPU, % of one core.
+    pub daemon_cpu_percent: f64,
+    /// Why the soak failed, empty if it passed.
+    pub failures: Vec<String>,
+}
+
+fn rss_kib(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+fn fds(pid: u32) -> u64 {
+    std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|d| d.count() as u64)
+        .unwrap_or(0)
+}
+
+/// Runs the soak. Returns the report; the caller exits non-zero if it lists failures.
+pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
+    std::fs::create_dir_all(&args.out)?;
+    let mut files: Vec<_> = std::fs::read_dir(&args.scenarios)
+        .with_context(|| format!("scenario directory {}", args.scenarios.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    let scenarios: Vec<Scenario> = files
+        .iter()
+        .map(|f| Scenario::from_file(f))
+        .collect::<Result<_, _>>()?;
+    if scenarios.is_empty() {
+        bail!("no scenarios in {}", args.scenarios.display());
+    }
+    // One daemon for the whole soak, configured like the first scenario (all ship L_max = 13 m).
+    let vehicle = format!("soak{}", std::process::id());
+    let mut cfg = filter_daemon::daemon::DaemonConfig::default();
+    cfg.daemon.vehicles = vec![vehicle.clone()];
+    cfg.filter = filter_config(&scenarios[0], scenarios[0].dt_s);
+    let config_path = args.out.join("soak-daemon.toml");
+    std::fs::write(&config_path, toml::to_string(&cfg)?)?;
+    let mut cmd = Command::new(daemon_path(&args.daemon)?);
+    cmd.args(["run", "--config"])
+        .arg(&config_path)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    if args.rt {
+        cmd.arg("--rt");
+    }
+    let daemon = ChildGuard(cmd.spawn().context("starting filter-daemon")?);
+    let pid = daemon.0.id();
+    let client = Client::builder()
+        .vehicle(&vehicle)
+        .deadline(Duration::from_millis(20))
+        .create()?;
+    let start = Instant::now();
+    while !client.daemon_connected() {
+        if start.elapsed() > Duration::from_secs(15) {
+            bail!("filter-daemon did not come up");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _load = (!args.no_load).then(|| Load::start(2));
+    let mut report = SoakReport {
+        max_radius_minus_l_max_m: f64::NEG_INFINITY,
+        ..SoakReport::default()
+    };
+    let started = Instant::now();
+    let cpu0 = cpu_seconds(pid).unwrap_or(0.0);
+    let mut link = FilterLink::Daemon {
+        client: Box::new(client),
+        realtime: true,
+    };
+    let mut warm = false;
+    let mut k = 0;
+    while started.elapsed().as_secs_f64() < args.duration_s {
+        let mut sc = scenarios[k % scenarios.len()].clone();
+        k += 1;
+        let left = args.duration_s - started.elapsed().as_secs_f64();
+        sc.duration_s = sc.duration_s.min(left.max(0.01));
+        let (s, _) = run(&sc, &mut link, 0)?;
+        if !warm {
+            // RSS and descriptors are taken after the first run: the workspace and the
+            // histograms are allocated by then.
+            report.rss_start_kib = rss_kib(pid);
+            report.fds_start = fds(pid);
+            warm = true;
+        }
+        report.scenario_runs += 1;
+        report.ticks += s.ticks;
+        report.misses_period += s.late_ticks;
+        report.latency_p99_us = report.latency_p99_us.max(s.latency_us.p99);
+        report.latency_max_us = report.latency_max_us.max(s.latency_us.max);
+        report.max_radius_minus_l_max_m = report
+            .max_radius_minus_l_max_m
+            .max(s.max_radius_m - s.l_max_m);
+        report.violation_ticks += s.violation_ticks;
+        report.nonfinite_commands += s.nonfinite_commands;
+        report.fallbacks += s.fallback_ticks;
+        eprintln!(
+            "soak: {:>6.0} s  {:<18} max ‖p‖ − L_max {:+.3} m, p99 {:.1} µs, late {}",
+            started.elapsed().as_secs_f64(),
+            s.name,
+            s.max_radius_m - s.l_max_m,
+            s.latency_us.p99,
+            s.late_ticks
+        );
+    }
+    report.duration_s = started.elapsed().as_secs_f64();
+    report.daemon_cpu_percent =
+        100.0 * (cpu_seconds(pid).unwrap_or(cpu0) - cpu0) / report.duration_s;
+    report.rss_end_kib = rss_kib(pid);
+    report.fds_end = fds(pid);
+    report.misses_budget = read_budget_misses(&vehicle);
+    drop(link);
+    if report.violation_ticks > 0 {
+        report
+            .failures
+            .push(format!("{} ticks with ‖p‖ > L_max", report.violation_ticks));
+    }
+    if report.nonfinite_commands > 0 {
+        report
+            .failures
+            .push(format!("{} non-finite commands", report.nonfinite_commands));
+    }
+    if report.rss_end_kib > report.rss_start_kib + 1024 {
+        report.failures.push(format!(
+            "daemon RSS grew from {} to {} KiB",
+            report.rss_start_kib, report.rss_end_kib
+        ));
+    }
+    if report.fds_end > report.fds_start {
+        report.failures.push(format!(
+            "daemon descriptors grew from {} to {}",
+            report.fds_start, report.fds_end
+        ));
+    }
+    std::fs::write(
+        args.out.join("soak.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    Ok(report)
+}
+
+/// The daemon's own deadline-miss count, from its diagnostics topic.
+fn read_budget_misses(vehicle: &str) -> u64 {
+    use iceoryx2::prelude::*;
+    let Ok(node) = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+    else {
+        return 0;
+    };
+    let Ok(id) = VehicleId::new(vehicle) else {
+        return 0;
+    };
+    let Ok(services) = client_sdk::transport::VehicleServices::open_or_create(&node, &id) else {
+        return 0;
+    };
+    let Ok(sub) = services.diagnostics.subscriber_builder().create() else {
+        return 0;
+    };
+    let start = Instant::now();
+    let mut last = None;
+    // A diagnostics sample arrives every summary period (5 s); history delivers the last one.
+    while start.elapsed() < Duration::from_secs(6) {
+        while let Ok(Some(s)) = sub.receive() {
+            last = Some(s.deadline_misses);
+        }
+        if last.is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    last.unwrap_or(0)
+}
