@@ -139,6 +139,22 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
         std::thread::sleep(Duration::from_millis(10));
     }
     let _load = (!args.no_load).then(|| Load::start(2));
+    // With --rt the simulated autopilot is real-time too, one step below the daemon; it sleeps
+    // between ticks. Set after the load threads exist so that they keep normal priority.
+    let _rt = args.rt.then(|| {
+        let guard = filter_daemon::daemon::realtime::apply(
+            &filter_daemon::daemon::realtime::RealtimeOptions {
+                rt: true,
+                no_fifo: false,
+                priority: 70,
+                cpu: None,
+            },
+        );
+        for r in &guard.refused {
+            eprintln!("soak: real-time set-up refused for the simulator: {r}");
+        }
+        guard
+    });
     let mut report = SoakReport {
         max_radius_minus_l_max_m: f64::NEG_INFINITY,
         ..SoakReport::default()
@@ -153,13 +169,16 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
     let mut k = 0;
     while started.elapsed().as_secs_f64() < args.duration_s {
         let mut sc = scenarios[k % scenarios.len()].clone();
-        k += 1;
         let left = args.duration_s - started.elapsed().as_secs_f64();
-        sc.duration_s = sc.duration_s.min(left.max(0.01));
+        // The first run is a 5 s warm-up, after which RSS and descriptors are taken.
+        let cap = if warm { left } else { 5.0f64.min(left) };
+        if warm {
+            k += 1;
+        }
+        sc.duration_s = sc.duration_s.min(cap.max(0.01));
         let (s, _) = run(&sc, &mut link, 0)?;
         if !warm {
-            // RSS and descriptors are taken after the first run: the workspace and the
-            // histograms are allocated by then.
+            // The workspace, the histograms and the ports exist by now.
             report.rss_start_kib = rss_kib(pid);
             report.fds_start = fds(pid);
             warm = true;
