@@ -20,7 +20,8 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 #[global_allocator]
-static GLOBAL: alloc_count::CountingAlloc = alloc_count::CountingAlloc;
+static GLOBAL: filter_daemon::alloc_counter::CountingAlloc =
+    filter_daemon::alloc_counter::CountingAlloc;
 
 #[derive(Parser, Debug)]
 #[command(name = "leash-bench", about = "Leash latency benchmarks")]

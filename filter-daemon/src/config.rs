@@ -237,7 +237,14 @@ fn check(key: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Conf
     }
 }
 
-fn check_open(key: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+/// `lo < value ≤ hi`, finite, or an error naming `key`.
+pub(crate) fn check_open(
+    key: &str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    unit: &str,
+) -> Result<(), ConfigError> {
     if value.is_finite() && value > lo && value <= hi {
         Ok(())
     } else {

@@ -15,6 +15,7 @@
 //!
 //! The barrier formulation, the gain rule and the operating envelope are in `BARRIER.md`.
 
+pub mod alloc_counter;
 pub mod barrier;
 pub mod config;
 pub mod daemon;

@@ -8,35 +8,11 @@
 mod common;
 use client_sdk::prelude::*;
 use common::{Rng, envelope_state, nominal_command};
+use filter_daemon::alloc_counter::{CountingAlloc, count_allocations};
 use filter_daemon::daemon::{DaemonParams, VehicleWorker};
 use filter_daemon::{FilterConfig, SafetyFilter};
 use iceoryx2::prelude::*;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
-
-struct CountingAlloc;
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
@@ -70,29 +46,31 @@ fn steady_state_daemon_tick_allocates_only_the_iceoryx2_loan() {
             )
         })
         .collect();
-    let mut tick = |count: bool, s: &VehicleState, n: &NominalCommand| {
+    // Returns the filtered command and the allocations of the daemon side of the tick.
+    let mut tick = |s: &VehicleState, n: &NominalCommand| {
         client.publish_state(s).unwrap();
         client.publish_nominal(n).unwrap();
-        COUNTING.store(count, Ordering::SeqCst);
-        let answered = worker.process_nominals();
-        worker.watchdog(monotonic_ns());
-        COUNTING.store(false, Ordering::SeqCst);
+        let (answered, allocs) = count_allocations(|| {
+            let answered = worker.process_nominals();
+            worker.watchdog(monotonic_ns());
+            answered
+        });
         assert_eq!(answered, 1);
         let cmd = client.recv_filtered(Duration::from_secs(1)).unwrap();
         assert!(cmd.accel_mps2.iter().all(|a| a.is_finite()));
-        cmd
+        (cmd, allocs)
     };
     for (s, n) in &inputs {
-        tick(false, s, n);
+        tick(s, n);
     }
-    ALLOCS.store(0, Ordering::SeqCst);
-    let mut modified = 0;
+    let (mut modified, mut allocs) = (0, 0);
     for _ in 0..4 {
         for (s, n) in &inputs {
-            modified += (tick(true, s, n).status() == Some(CommandStatus::Modified)) as u32;
+            let (cmd, a) = tick(s, n);
+            modified += (cmd.status() == Some(CommandStatus::Modified)) as u32;
+            allocs += a;
         }
     }
-    let allocs = ALLOCS.load(Ordering::SeqCst);
     assert!(modified > 100, "the QP path must be exercised ({modified})");
     // One per published filtered command (the iceoryx2 loan), none from Leash.
     let loans = 4 * inputs.len() as u64;

@@ -4,32 +4,8 @@
 mod common;
 use client_sdk::prelude::*;
 use common::{Rng, envelope_state, nominal_command};
+use filter_daemon::alloc_counter::{CountingAlloc, count_allocations};
 use filter_daemon::{FilterConfig, SafetyFilter};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-
-struct CountingAlloc;
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
@@ -97,19 +73,18 @@ fn count_steady_state_allocations(config: FilterConfig) -> (u64, u32) {
     for (s, n) in &inputs {
         checksum += filter.filter(s, n).accel_mps2[0];
     }
-    ALLOCS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
     let mut clarabel_ticks = 0;
-    for _ in 0..3 {
-        for (s, n) in &inputs {
-            let out = filter.filter(s, n);
-            clarabel_ticks += (out.iterations > 0) as u32;
-            checksum += out.accel_mps2[0];
+    let ((), allocs) = count_allocations(|| {
+        for _ in 0..3 {
+            for (s, n) in &inputs {
+                let out = filter.filter(s, n);
+                clarabel_ticks += (out.iterations > 0) as u32;
+                checksum += out.accel_mps2[0];
+            }
         }
-    }
-    COUNTING.store(false, Ordering::SeqCst);
+    });
     assert!(checksum.is_finite());
-    (ALLOCS.load(Ordering::SeqCst), clarabel_ticks)
+    (allocs, clarabel_ticks)
 }
 
 /// Both paths, one after the other (the counter is global, so not in parallel tests).

@@ -61,11 +61,7 @@ fn range(key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError
 }
 
 fn positive(key: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 && v <= max {
-        Ok(())
-    } else {
-        Err(range(key, v, &format!("0 < value ≤ {max} {unit}")))
-    }
+    crate::config::check_open(key, v, 0.0, max, unit)
 }
 
 impl DaemonConfig {
@@ -154,5 +150,52 @@ impl DaemonConfig {
             },
             other => other,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_config_is_valid() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../deploy/config/filter-daemon.toml"
+        );
+        let cfg = DaemonConfig::from_file(Path::new(path)).unwrap();
+        assert_eq!(
+            cfg.filter,
+            FilterConfig::default(),
+            "the shipped file spells out the defaults"
+        );
+        assert_eq!(cfg.daemon, DaemonParams::default());
+    }
+
+    #[test]
+    fn every_daemon_key_out_of_range_is_named() {
+        for (key, value) in [
+            ("vehicles", "[]"),
+            ("vehicles", "[\"a/b\"]"),
+            ("max-state-age-ms", "0.0"),
+            ("max-future-skew-ms", "-1.0"),
+            ("watchdog-timeout-ms", "nan"),
+            ("fallback-rate-hz", "0.0"),
+            ("tick-budget-us", "0"),
+            ("summary-period-s", "1e9"),
+            ("housekeeping-period-ms", "-5.0"),
+        ] {
+            let text = format!("[daemon]\n{key} = {value}\n");
+            let err = DaemonConfig::from_toml_str(&text).expect_err(&text);
+            let named = err.key().unwrap_or_default();
+            assert!(named.starts_with(&format!("daemon.{key}")), "{text}: {err}");
+        }
+        let err =
+            DaemonConfig::from_toml_str("[filter.limits]\nmax-tilt-deg = 99.0\n").unwrap_err();
+        assert_eq!(err.key(), Some("filter.limits.max-tilt-deg"));
+        assert!(matches!(
+            DaemonConfig::from_toml_str("[daemon]\nbogus = 1\n"),
+            Err(ConfigError::Parse(_))
+        ));
     }
 }
