@@ -45,6 +45,7 @@ pub struct ClientBuilder {
     vehicle: Option<String>,
     deadline: Duration,
     spin: bool,
+    raw: bool,
 }
 
 impl ClientBuilder {
@@ -64,6 +65,13 @@ impl ClientBuilder {
     /// Busy-poll for the answer instead of sleeping on the event (for a dedicated core).
     pub fn spin(mut self, spin: bool) -> Self {
         self.spin = spin;
+        self
+    }
+
+    /// Publish samples exactly as given: no sequence numbering, no stamping, no version fix-up.
+    /// For replay tools and fault-injection tests; an autopilot leaves this off.
+    pub fn raw(mut self, raw: bool) -> Self {
+        self.raw = raw;
         self
     }
 
@@ -125,6 +133,7 @@ impl ClientBuilder {
             node,
             deadline: self.deadline,
             spin: self.spin,
+            raw: self.raw,
             state_seq: 0,
             nominal_seq: 0,
         })
@@ -166,6 +175,7 @@ pub struct Client {
     node: Node<ipc::Service>,
     deadline: Duration,
     spin: bool,
+    raw: bool,
     state_seq: u64,
     nominal_seq: u64,
 }
@@ -188,6 +198,7 @@ impl Client {
             vehicle: None,
             deadline: Duration::from_millis(20),
             spin: false,
+            raw: false,
         }
     }
 
@@ -215,10 +226,12 @@ impl Client {
     pub fn publish_state(&mut self, state: &VehicleState) -> Result<u64, ClientError> {
         self.state_seq += 1;
         let mut s = *state;
-        s.seq = self.state_seq;
-        s.contract_version = CONTRACT_VERSION;
-        if s.stamp_ns == 0 {
-            s.stamp_ns = monotonic_ns();
+        if !self.raw {
+            s.seq = self.state_seq;
+            s.contract_version = CONTRACT_VERSION;
+            if s.stamp_ns == 0 {
+                s.stamp_ns = monotonic_ns();
+            }
         }
         let name = &self.services.names.state;
         let sample = self
@@ -235,14 +248,17 @@ impl Client {
         Ok(s.seq)
     }
 
-    /// Publishes a nominal command, zero-copy, like [`Client::publish_state`].
+    /// Publishes a nominal command, zero-copy, like [`Client::publish_state`]. Returns the
+    /// sequence number the command carries.
     pub fn publish_nominal(&mut self, nominal: &NominalCommand) -> Result<u64, ClientError> {
         self.nominal_seq += 1;
         let mut n = *nominal;
-        n.seq = self.nominal_seq;
-        n.contract_version = CONTRACT_VERSION;
-        if n.stamp_ns == 0 {
-            n.stamp_ns = monotonic_ns();
+        if !self.raw {
+            n.seq = self.nominal_seq;
+            n.contract_version = CONTRACT_VERSION;
+            if n.stamp_ns == 0 {
+                n.stamp_ns = monotonic_ns();
+            }
         }
         let name = &self.services.names.nominal;
         let sample = self
@@ -274,7 +290,8 @@ impl Client {
     ) -> Result<FilteredCommand, ClientError> {
         self.publish_state(state)?;
         let seq = self.publish_nominal(nominal)?;
-        self.wait_for(timeout, |cmd| cmd.nominal_seq == seq)
+        let wanted = if self.raw { nominal.seq } else { seq };
+        self.wait_for(timeout, |cmd| cmd.nominal_seq == wanted)
     }
 
     fn wait_for(

@@ -1,0 +1,306 @@
+//! Fault injection with real processes: clients killed in a loop, the daemon paused, and
+//! adversarial samples sent through shared memory exactly as given.
+
+use client_sdk::prelude::*;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const DAEMON: &str = env!("CARGO_BIN_EXE_filter-daemon");
+const DEADLINE: Duration = Duration::from_millis(200);
+
+fn vehicle(test: &str) -> String {
+    format!("f{}-{test}", std::process::id())
+}
+
+struct Daemon(Child);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start_daemon(v: &str) -> Daemon {
+    let dir = std::env::temp_dir().join(format!("leash-faults-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg: PathBuf = dir.join(format!("{v}.toml"));
+    let mut f = std::fs::File::create(&cfg).unwrap();
+    writeln!(
+        f,
+        "[daemon]\nvehicles = [\"{v}\"]\n[filter.solver]\ntime-limit-us = 1000000"
+    )
+    .unwrap();
+    let child = Command::new(DAEMON)
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    Daemon(child)
+}
+
+fn connected(v: &str) -> Client {
+    let start = Instant::now();
+    loop {
+        if let Ok(c) = Client::builder().vehicle(v).deadline(DEADLINE).create()
+            && c.daemon_connected()
+        {
+            return c;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "daemon for {v} did not come up"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn fds(pid: u32) -> usize {
+    std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|d| d.count())
+        .unwrap_or(0)
+}
+
+fn hover() -> VehicleState {
+    VehicleState {
+        position_m: [2.0, 1.0, 5.0],
+        tether_length_m: 6.0,
+        ..VehicleState::default()
+    }
+}
+
+/// Runs as a client in a child process when LEASH_FAULT_VEHICLE is set; a no-op otherwise.
+#[test]
+fn fault_child_client() {
+    let Ok(v) = std::env::var("LEASH_FAULT_VEHICLE") else {
+        return;
+    };
+    let mut c = Client::builder()
+        .vehicle(&v)
+        .deadline(DEADLINE)
+        .create()
+        .unwrap();
+    loop {
+        let _ = c.filter(&hover(), &NominalCommand::default(), DEADLINE);
+    }
+}
+
+#[test]
+fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
+    let v = vehicle("kill20");
+    let daemon = start_daemon(&v);
+    drop(connected(&v));
+    std::thread::sleep(Duration::from_millis(300));
+    let fds_before = fds(daemon.0.id());
+    for round in 0..20 {
+        let mut child = Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--exact",
+                "fault_child_client",
+                "--nocapture",
+                "--test-threads",
+                "1",
+            ])
+            .env("LEASH_FAULT_VEHICLE", &v)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(150));
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let start = Instant::now();
+        let mut c = loop {
+            match Client::builder().vehicle(&v).deadline(DEADLINE).create() {
+                Ok(c) => break c,
+                Err(e) => assert!(
+                    start.elapsed() < Duration::from_secs(5),
+                    "round {round}: {e}"
+                ),
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let cmd = c
+            .filter(&hover(), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+        assert_eq!(
+            cmd.status(),
+            Some(CommandStatus::Passthrough),
+            "round {round}"
+        );
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        fds(daemon.0.id()) <= fds_before,
+        "daemon descriptors grew: {} → {}",
+        fds_before,
+        fds(daemon.0.id())
+    );
+}
+
+#[test]
+fn a_paused_daemon_is_reported_and_the_loop_recovers() {
+    let v = vehicle("sigstop");
+    let daemon = start_daemon(&v);
+    let mut c = connected(&v);
+    let short = Duration::from_millis(50);
+    for _ in 0..20 {
+        c.filter(&hover(), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(daemon.0.id() as i32, libc::SIGSTOP) };
+    let paused = Instant::now();
+    let err = c
+        .filter(&hover(), &NominalCommand::default(), short)
+        .unwrap_err();
+    assert!(
+        matches!(err, ClientError::DaemonUnavailable { .. }),
+        "client-side watchdog: {err}"
+    );
+    std::thread::sleep(Duration::from_millis(200).saturating_sub(paused.elapsed()));
+    // SAFETY: as above.
+    unsafe { libc::kill(daemon.0.id() as i32, libc::SIGCONT) };
+    // After the pause the daemon answers the command sent during it, late, against the
+    // freshest state it has; the answer's stamps show the stall.
+    let late = c
+        .recv_filtered(DEADLINE)
+        .expect("the queued command is answered after SIGCONT");
+    let age_ns = late.stamp_ns.saturating_sub(late.nominal_stamp_ns);
+    assert!(
+        age_ns >= 150_000_000,
+        "answer age {age_ns} ns after a 200 ms pause"
+    );
+    let start = Instant::now();
+    loop {
+        match c.filter(&hover(), &NominalCommand::default(), DEADLINE) {
+            Ok(cmd) if cmd.status() == Some(CommandStatus::Passthrough) => break,
+            Ok(_) | Err(_) => {}
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "the loop did not recover"
+        );
+    }
+}
+
+#[test]
+fn adversarial_samples_through_shared_memory_get_the_right_reason() {
+    let v = vehicle("adversarial");
+    let _daemon = start_daemon(&v);
+    drop(connected(&v));
+    let mut c = Client::builder()
+        .vehicle(&v)
+        .deadline(DEADLINE)
+        .raw(true)
+        .create()
+        .unwrap();
+    let now = monotonic_ns;
+    let good = |seq: u64| {
+        (
+            VehicleState {
+                seq,
+                stamp_ns: now(),
+                ..hover()
+            },
+            NominalCommand {
+                seq,
+                stamp_ns: now(),
+                ..NominalCommand::default()
+            },
+        )
+    };
+    let mut seq = 100;
+    let mut next = || {
+        seq += 1;
+        seq
+    };
+    let expect =
+        |c: &mut Client, s: VehicleState, n: NominalCommand, reason: FallbackReason, what: &str| {
+            let cmd = c
+                .filter(&s, &n, DEADLINE)
+                .unwrap_or_else(|e| panic!("{what}: {e}"));
+            assert_eq!(cmd.reason(), Some(reason), "{what}");
+            assert!(cmd.accel_mps2.iter().all(|a| a.is_finite()), "{what}");
+        };
+    let (s, n) = good(next());
+    expect(&mut c, s, n, FallbackReason::None, "a good sample");
+    for (value, reason) in [
+        (f64::NAN, FallbackReason::NonFiniteState),
+        (f64::INFINITY, FallbackReason::NonFiniteState),
+        (1e308, FallbackReason::StateOutOfEnvelope),
+        (f64::from_bits(1), FallbackReason::None),
+    ] {
+        let (mut s, n) = good(next());
+        s.position_m[0] = value; // f64::from_bits(1) is a subnormal: valid, tiny
+        expect(&mut c, s, n, reason, &format!("position {value:e}"));
+    }
+    for (value, reason) in [
+        (f64::NEG_INFINITY, FallbackReason::NonFiniteNominal),
+        (-1e308, FallbackReason::NominalOutOfRange),
+    ] {
+        let (s, mut n) = good(next());
+        n.accel_mps2[2] = value;
+        expect(&mut c, s, n, reason, &format!("nominal {value:e}"));
+    }
+    let (mut s, n) = good(next());
+    s.stamp_ns = 0;
+    expect(&mut c, s, n, FallbackReason::StaleState, "zero stamp");
+    let (mut s, n) = good(next());
+    s.stamp_ns = now() + 10_000_000_000;
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::StaleState,
+        "stamp from the future",
+    );
+    let (s, mut n) = good(next());
+    n.seq = 5;
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::OutOfOrder,
+        "nominal sequence going backwards",
+    );
+    let (s, mut n) = good(next());
+    n.contract_version = 7;
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::ContractMismatch,
+        "wrong contract version",
+    );
+    let (mut s, n) = good(next());
+    s.position_m = [900.0, 0.0, 5.0];
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::StateOutOfEnvelope,
+        "far outside the envelope",
+    );
+    let (mut s, n) = good(next());
+    s.tether_length_m = -3.0;
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::NegativeTetherLength,
+        "negative tether length",
+    );
+    // The daemon is still serving normally.
+    let (s, n) = good(next());
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::None,
+        "a good sample after the attack",
+    );
+}
