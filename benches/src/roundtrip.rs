@@ -447,3 +447,78 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     println!("{}", crate::report::markdown(&[ip, row]));
     Ok(())
 }
+
+/// Vehicle A's round trips while a second client floods vehicle B of the same daemon with
+/// nominal commands at `flood_hz`. Returns A's row (named `flood`) and the flood rate achieved.
+pub fn measure_flood(
+    inputs: &[(VehicleState, NominalCommand)],
+    ticks: usize,
+    flood_hz: f64,
+    daemon: &Path,
+    rt: bool,
+) -> anyhow::Result<(Row, Histogram<u64>, f64)> {
+    let a = format!("bench{}fa", std::process::id());
+    let b = format!("bench{}fb", std::process::id());
+    let mut cmd = Command::new(daemon);
+    cmd.args(["run", "--vehicle", &a, "--vehicle", &b])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    if rt {
+        cmd.arg("--rt");
+    }
+    let _child = ChildGuard(cmd.spawn().context("starting filter-daemon")?);
+    let mut client = Client::builder()
+        .vehicle(&a)
+        .deadline(Duration::from_millis(50))
+        .create()?;
+    let start = Instant::now();
+    while !client.daemon_connected() {
+        if start.elapsed() > Duration::from_secs(15) {
+            bail!("filter-daemon did not come up");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = std::sync::Arc::clone(&stop);
+    let flood_inputs: Vec<_> = inputs.iter().take(256).copied().collect();
+    let flooder = std::thread::spawn(move || -> u64 {
+        let Ok(mut c) = Client::builder().vehicle(&b).create() else {
+            return 0;
+        };
+        let period = Duration::from_secs_f64(1.0 / flood_hz);
+        let mut next = Instant::now();
+        let mut sent = 0u64;
+        while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+            let (s, n) = &flood_inputs[sent as usize % flood_inputs.len()];
+            if c.publish_state(s).is_ok() && c.publish_nominal(n).is_ok() {
+                sent += 1;
+            }
+            // Drain the answers so that the flood keeps flowing.
+            while c.recv_filtered(Duration::ZERO).is_ok() {}
+            next += period;
+            while Instant::now() < next {
+                std::hint::spin_loop();
+            }
+        }
+        sent
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    let mut hist = histogram();
+    let t0 = Instant::now();
+    for i in 0..ticks + 1000 {
+        let (s, n) = &inputs[i % inputs.len()];
+        let t = Instant::now();
+        let ok = client.filter(s, n, Duration::from_millis(50)).is_ok();
+        let ns = t.elapsed().as_nanos() as u64;
+        if i >= 1000 && ok {
+            hist.saturating_record(ns.max(1));
+        }
+    }
+    let elapsed = t0.elapsed().as_secs_f64() + 0.2;
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = flooder.join().unwrap_or(0);
+    let rate = sent as f64 / elapsed;
+    let mut row = Row::from_histogram("event+flood", "event", false, 2, 0.0, &hist, None, None);
+    row.note = format!("vehicle B flooded at {rate:.0} Hz");
+    Ok((row, hist, rate))
+}
