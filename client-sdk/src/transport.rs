@@ -117,9 +117,11 @@ impl VehicleServices {
     ) -> Result<Self, TransportError> {
         let names = ServiceNames::for_vehicle(vehicle);
         Ok(Self {
-            state: pubsub(node, &names.state, STATE_BUFFER, 0)?,
+            // History 1 on the inputs: a subscriber that connects after the first sample (a
+            // daemon starting while the autopilot already publishes) still receives it.
+            state: pubsub(node, &names.state, STATE_BUFFER, 1)?,
             state_event: event_service(node, &names.state)?,
-            nominal: pubsub(node, &names.nominal, COMMAND_BUFFER, 0)?,
+            nominal: pubsub(node, &names.nominal, COMMAND_BUFFER, 1)?,
             nominal_event: event_service(node, &names.nominal)?,
             filtered: pubsub(node, &names.filtered, COMMAND_BUFFER, 0)?,
             filtered_event: event_service(node, &names.filtered)?,

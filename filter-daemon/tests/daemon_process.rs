@@ -402,6 +402,30 @@ fn a_second_state_publisher_is_refused() {
 }
 
 #[test]
+fn sigint_exits_cleanly_and_sigstop_sigcont_does_not() {
+    let v = vehicle("sigint");
+    let mut daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    // A stop/continue interrupts the daemon's wait; it must keep serving.
+    daemon.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(50));
+    daemon.signal(libc::SIGCONT);
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(
+        daemon.child.try_wait().unwrap().is_none(),
+        "SIGSTOP/SIGCONT stopped the daemon"
+    );
+    let cmd = c
+        .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.status(), Some(CommandStatus::Passthrough));
+    daemon.signal(libc::SIGINT);
+    let status = daemon.wait_exit(Duration::from_secs(10));
+    assert!(status.success(), "exit {status:?}");
+    assert!(daemon.log_text().contains("final latency summary"));
+}
+
+#[test]
 fn sigterm_exits_cleanly_and_leaves_no_service_behind() {
     let v = vehicle("sigterm");
     let mut daemon = DaemonProcess::start(&v, &[]);

@@ -188,8 +188,13 @@ impl Daemon {
                     CallbackProgression::Continue
                 });
                 match outcome {
-                    Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
-                        break Ok(());
+                    Ok(WaitSetRunResult::TerminationRequest) => break Ok(()),
+                    // EINTR: SIGINT, or any interrupted wait (epoll_wait is not restarted after
+                    // SIGSTOP/SIGCONT). Only a termination request stops the daemon.
+                    Ok(WaitSetRunResult::Interrupt) => {
+                        if self.node.wait(Duration::ZERO).is_err() {
+                            break Ok(());
+                        }
                     }
                     Ok(_) => {}
                     Err(e) => break Err(anyhow::anyhow!("WaitSet failed: {e:?}")),
@@ -207,6 +212,9 @@ impl Daemon {
                 let now = monotonic_ns();
                 if std::mem::take(&mut watchdog_due) {
                     for w in workers.iter_mut() {
+                        // A command whose notification was lost (published while the listener
+                        // was being created) is answered here, at the latest one period late.
+                        w.process_nominals();
                         w.watchdog(now);
                     }
                 }

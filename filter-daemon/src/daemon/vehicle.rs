@@ -117,6 +117,18 @@ impl VehicleWorker {
         let services = VehicleServices::open_or_create(node, &id)?;
         let n = &services.names;
         let filter = SafetyFilter::new(filter_config.clone())?;
+        let state_sub = services
+            .state
+            .subscriber_builder()
+            .create()
+            .map_err(|e| transport(&n.state, e))?;
+        let nominal_sub = services
+            .nominal
+            .subscriber_builder()
+            .create()
+            .map_err(|e| transport(&n.nominal, e))?;
+        // The filtered publisher comes last: clients take its existence as "daemon ready", so
+        // the input subscribers must already be there.
         let filtered_pub = services
             .filtered
             .publisher_builder()
@@ -133,16 +145,6 @@ impl VehicleWorker {
             .default_event_id(event_ids::SAMPLE)
             .create()
             .map_err(|e| transport(&n.filtered, e))?;
-        let state_sub = services
-            .state
-            .subscriber_builder()
-            .create()
-            .map_err(|e| transport(&n.state, e))?;
-        let nominal_sub = services
-            .nominal
-            .subscriber_builder()
-            .create()
-            .map_err(|e| transport(&n.nominal, e))?;
         Ok(Self {
             latency: LatencyStats::new(params.tick_budget_us * 1000),
             id,
