@@ -90,20 +90,18 @@ impl DaemonChild {
     }
 
     fn wait_ready(&mut self, vehicle: &str) -> anyhow::Result<()> {
+        let node = iceoryx2::prelude::NodeBuilder::new()
+            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+            .create::<iceoryx2::prelude::ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let id = VehicleId::new(vehicle)?;
         let start = Instant::now();
         loop {
             if let Some(status) = self.child.try_wait()? {
                 let log = std::fs::read_to_string(&self.log).unwrap_or_default();
                 bail!("filter-daemon exited at start ({status}):\n{log}");
             }
-            let node = iceoryx2::prelude::NodeBuilder::new()
-                .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
-                .create::<iceoryx2::prelude::ipc::Service>()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let svc = client_sdk::transport::VehicleServices::open_or_create(
-                &node,
-                &VehicleId::new(vehicle)?,
-            )?;
+            let svc = client_sdk::transport::VehicleServices::open_or_create(&node, &id)?;
             if svc.filtered.dynamic_config().number_of_publishers() > 0 {
                 return Ok(());
             }
