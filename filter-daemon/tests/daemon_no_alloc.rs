@@ -1,9 +1,8 @@
 //! The daemon's steady-state tick (receive the state and the nominal command, filter, publish,
-//! notify, record the histograms) allocates exactly once: inside iceoryx2 0.10's
-//! `Publisher::loan_uninit`, which boxes a reference-counted handle for every loaned sample
-//! (`iceoryx2::port::details::chunk_mut_shared_state`). Everything Leash does on the tick
-//! allocates nothing; any allocation added to it makes this test fail. The client runs in the
-//! same process; only the daemon side is counted.
+//! notify, record the histograms, the watchdog check) allocates nothing. Upstream iceoryx2 0.10
+//! allocated once per loaned sample; the vendored patch removes it
+//! (vendor/LEASH-PATCH-iceoryx2.md). The client runs in the same process; only the daemon side
+//! is counted. `daemon_loop_no_alloc_*.rs` count the whole serving loop, wake-ups included.
 
 mod common;
 use client_sdk::prelude::*;
@@ -18,7 +17,7 @@ use std::time::Duration;
 static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[test]
-fn steady_state_daemon_tick_allocates_only_the_iceoryx2_loan() {
+fn steady_state_daemon_tick_allocates_nothing() {
     let vehicle = format!("alloc{}", std::process::id());
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -72,11 +71,7 @@ fn steady_state_daemon_tick_allocates_only_the_iceoryx2_loan() {
         }
     }
     assert!(modified > 100, "the QP path must be exercised ({modified})");
-    // One per published filtered command (the iceoryx2 loan), none from Leash.
-    let loans = 4 * inputs.len() as u64;
-    assert_eq!(
-        allocs, loans,
-        "{allocs} allocations in {loans} daemon ticks, expected one iceoryx2 loan each"
-    );
+    let ticks = 4 * inputs.len();
+    assert_eq!(allocs, 0, "{allocs} allocations in {ticks} daemon ticks");
     assert_eq!(worker.counters.ticks, 5 * inputs.len() as u64);
 }
