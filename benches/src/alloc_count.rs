@@ -1,12 +1,13 @@
 //! Allocation counts per tick, measured in this process with a counting global allocator: the
-//! filter call alone, and the daemon's tick (its `VehicleWorker` against an in-process client,
-//! only the daemon side counted).
+//! filter call alone, and the daemon's serving loop (an embedded daemon against an in-process
+//! client, only the daemon's thread counted).
 
 use client_sdk::prelude::*;
-use filter_daemon::alloc_counter::count_allocations as counted;
-use filter_daemon::daemon::{DaemonParams, VehicleWorker};
+use filter_daemon::alloc_counter::{
+    count_allocations as counted, watch_this_thread, watched_allocations,
+};
+use filter_daemon::daemon::{DaemonConfig, LoopMode, RunOptions, spawn};
 use filter_daemon::{FilterConfig, SafetyFilter};
-use iceoryx2::prelude::*;
 use std::sync::OnceLock;
 use std::time::Duration;
 
@@ -24,38 +25,41 @@ pub fn filter_allocs_per_tick(inputs: &[(VehicleState, NominalCommand)]) -> f64 
     allocs as f64 / inputs.len() as f64
 }
 
-/// Allocations per daemon tick in steady state (measured once, then cached).
+/// Allocations per tick of the daemon's whole serving loop in event mode (WaitSet wake-up,
+/// receive, filter, publish, notify, histograms), in steady state: a daemon embedded on a
+/// thread of this process, only that thread counted. Measured once, then cached.
 pub fn daemon_tick_allocs() -> Option<f64> {
     static CACHE: OnceLock<Option<f64>> = OnceLock::new();
     *CACHE.get_or_init(|| {
         let vehicle = format!("benchalloc{}", std::process::id());
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .ok()?;
-        let params = DaemonParams {
-            vehicles: vec![vehicle.clone()],
-            ..DaemonParams::default()
+        let mut config = DaemonConfig::default();
+        config.daemon.vehicles = vec![vehicle.clone()];
+        // Housekeeping and summaries are periodic work, not tick work: keep them out.
+        config.daemon.housekeeping_period_ms = 30_000.0;
+        config.daemon.summary_period_s = 600.0;
+        let options = RunOptions {
+            vehicles: vec![VehicleId::new(&vehicle).ok()?],
+            mode: LoopMode::Event,
+            histogram_log: None,
+            handle_signals: false,
         };
-        let mut worker = VehicleWorker::new(
-            &node,
-            VehicleId::new(&vehicle).ok()?,
-            &FilterConfig::default(),
-            &params,
-        )
-        .ok()?;
-        let mut client = Client::builder().vehicle(&vehicle).create().ok()?;
+        let daemon = spawn(config, options, watch_this_thread).ok()?;
+        let mut client = Client::builder()
+            .vehicle(&vehicle)
+            .deadline(Duration::from_secs(1))
+            .create()
+            .ok()?;
         let inputs = crate::roundtrip::envelope_inputs(1000);
-        let mut total = 0;
+        let mut before = 0;
+        let mut answered = true;
         for (pass, (s, n)) in inputs.iter().cycle().take(3000).enumerate() {
-            client.publish_state(s).ok()?;
-            client.publish_nominal(n).ok()?;
-            let (_, a) = counted(|| worker.process_nominals());
-            if pass >= 1000 {
-                total += a;
+            if pass == 1000 {
+                before = watched_allocations();
             }
-            client.recv_filtered(Duration::from_secs(1)).ok()?;
+            answered &= client.filter(s, n, Duration::from_secs(1)).is_ok();
         }
-        Some(total as f64 / 2000.0)
+        let allocs = watched_allocations() - before;
+        daemon.stop().ok()?;
+        answered.then_some(allocs as f64 / 2000.0)
     })
 }

@@ -349,10 +349,17 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
             if x >= 50.0 { "met" } else { "MISSED" }
         ));
     }
+    let filter_allocs = find("in-process").and_then(|r| r.allocs_per_tick);
+    let loop_allocs = alloc_count::daemon_tick_allocs();
     md.push_str(&format!(
-        "- allocations per tick: {} in the filter, {} in the daemon tick (the iceoryx2 0.10 loan)\n",
-        find("in-process").and_then(|r| r.allocs_per_tick).map_or("–".into(), |a| format!("{a:.2}")),
-        alloc_count::daemon_tick_allocs().map_or("–".into(), |a| format!("{a:.2}"))
+        "- allocations per tick: {} in the filter, {} in the daemon's serving loop (event mode) against 0: {}\n",
+        filter_allocs.map_or("–".into(), |a| format!("{a:.2}")),
+        loop_allocs.map_or("–".into(), |a| format!("{a:.2}")),
+        match (filter_allocs, loop_allocs) {
+            (Some(f), Some(l)) if f == 0.0 && l == 0.0 => "met",
+            (Some(_), Some(_)) => "MISSED",
+            _ => "not measured",
+        }
     ));
     md.push_str(&format!("\nFigures: `latency-percentiles.svg`; HdrHistogram interval log: `roundtrip.hlog`. Took {:.0} s.\n", started.elapsed().as_secs_f64()));
     std::fs::write(args.out.join("report.md"), &md)?;

@@ -193,6 +193,7 @@ fn run(
         vehicles,
         mode,
         histogram_log,
+        handle_signals: true,
     };
     let mut daemon = Daemon::new(cfg, &options)?;
     tracing::info!(mode = ?mode, "filter-daemon running");

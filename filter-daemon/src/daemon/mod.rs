@@ -15,5 +15,5 @@ pub mod runner;
 pub mod vehicle;
 
 pub use config::{DaemonConfig, DaemonParams};
-pub use runner::{Daemon, LoopMode, RunOptions};
+pub use runner::{Daemon, LoopMode, RunOptions, RunningDaemon, StopHandle, spawn};
 pub use vehicle::VehicleWorker;

@@ -9,6 +9,8 @@ use iceoryx2::waitset::WaitSetRunResult;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// How the loop waits for input.
@@ -29,6 +31,9 @@ pub struct RunOptions {
     pub mode: LoopMode,
     /// Where to write the HdrHistogram interval log, if anywhere.
     pub histogram_log: Option<PathBuf>,
+    /// Stop on SIGINT/SIGTERM (the binary). An embedded daemon leaves the process's signals
+    /// alone and is stopped through [`Daemon::stop_handle`].
+    pub handle_signals: bool,
 }
 
 /// A running daemon.
@@ -43,6 +48,29 @@ pub struct Daemon {
     started_ns: u64,
     last_summary_ns: u64,
     last_housekeeping_ns: u64,
+    stop: Arc<AtomicBool>,
+    signals: SignalHandlingMode,
+}
+
+fn signal_mode(handle_signals: bool) -> SignalHandlingMode {
+    if handle_signals {
+        SignalHandlingMode::HandleTerminationRequests
+    } else {
+        SignalHandlingMode::Disabled
+    }
+}
+
+/// Stops a [`Daemon`] running on another thread of the same process (an embedded daemon, a
+/// test). The daemon notices within one watchdog-fallback period in event mode and at once in
+/// spin mode, then shuts down as on SIGTERM.
+#[derive(Debug, Clone)]
+pub struct StopHandle(Arc<AtomicBool>);
+
+impl StopHandle {
+    /// Asks the daemon to stop.
+    pub fn stop(&self) {
+        self.0.store(true, Ordering::Release);
+    }
 }
 
 impl std::fmt::Debug for Daemon {
@@ -57,9 +85,10 @@ impl Daemon {
     /// Cleans up the resources of dead iceoryx2 nodes (a crashed earlier daemon or client), then
     /// opens every vehicle's services and ports.
     pub fn new(config: DaemonConfig, options: &RunOptions) -> anyhow::Result<Self> {
+        let signals = signal_mode(options.handle_signals);
         let node = NodeBuilder::new()
             .name(&NodeName::new("leash-filter-daemon").map_err(|e| anyhow::anyhow!("{e:?}"))?)
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .signal_handling_mode(signals)
             .create::<ipc::Service>()
             .map_err(|e| anyhow::anyhow!("cannot create the iceoryx2 node: {e:?}"))?;
         // iceoryx2 installs its SIGINT/SIGTERM handler on the first termination check; do it
@@ -111,7 +140,18 @@ impl Daemon {
             started_ns: now,
             last_summary_ns: now,
             last_housekeeping_ns: 0,
+            stop: Arc::new(AtomicBool::new(false)),
+            signals,
         })
+    }
+
+    /// A handle that stops [`Daemon::run`] from another thread.
+    pub fn stop_handle(&self) -> StopHandle {
+        StopHandle(self.stop.clone())
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.stop.load(Ordering::Acquire)
     }
 
     /// The workers, one per vehicle.
@@ -119,7 +159,7 @@ impl Daemon {
         &mut self.workers
     }
 
-    /// Runs until SIGINT or SIGTERM, then announces "stopping" and logs the final summary.
+    /// Runs until SIGINT, SIGTERM or [`StopHandle::stop`], then announces "stopping" and logs the final summary.
     pub fn run(&mut self, mode: LoopMode) -> anyhow::Result<()> {
         // systemd (Type=notify): ready once every vehicle's ports exist. A no-op elsewhere.
         if let Err(e) = sd_notify::notify(&[sd_notify::NotifyState::Ready]) {
@@ -135,7 +175,7 @@ impl Daemon {
 
     fn run_event(&mut self) -> anyhow::Result<()> {
         let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .signal_handling_mode(self.signals)
             .create::<ipc::Service>()
             .map_err(|e| anyhow::anyhow!("cannot create the WaitSet: {e:?}"))?;
         let watchdog = Duration::from_secs_f64(self.config.daemon.watchdog_timeout_ms * 1e-3);
@@ -199,6 +239,9 @@ impl Daemon {
                     Ok(_) => {}
                     Err(e) => break Err(anyhow::anyhow!("WaitSet failed: {e:?}")),
                 }
+                if self.stop_requested() {
+                    break Ok(());
+                }
                 for ((w, l), ready) in workers
                     .iter_mut()
                     .zip(&listeners)
@@ -244,6 +287,9 @@ impl Daemon {
             }
             if now.saturating_sub(self.last_housekeeping_ns) >= housekeeping_ns {
                 self.housekeeping(&mut workers, now);
+            }
+            if self.stop_requested() {
+                break;
             }
             // Signals are checked every millisecond, not every spin.
             if now.saturating_sub(last_signal_check) >= 1_000_000 {
@@ -332,4 +378,55 @@ fn log_summary(w: &VehicleWorker, what: &str) {
         e2e_p99_us = us(d.end_to_end.p99_ns),
         "{what}"
     );
+}
+
+/// A [`Daemon`] serving on a thread of this process (see [`spawn`]).
+#[derive(Debug)]
+pub struct RunningDaemon {
+    stop: StopHandle,
+    thread: std::thread::JoinHandle<anyhow::Result<()>>,
+}
+
+impl RunningDaemon {
+    /// Stops the daemon and waits for its clean shutdown.
+    pub fn stop(self) -> anyhow::Result<()> {
+        self.stop.stop();
+        self.thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the daemon thread panicked"))?
+    }
+}
+
+/// Starts a daemon on a new thread of this process, for embedding and for tests. `on_thread`
+/// runs first on the serving thread (to pin it, or to mark it for an allocation count). Returns
+/// once the ports exist; start-up errors come back here.
+pub fn spawn(
+    config: DaemonConfig,
+    options: RunOptions,
+    on_thread: impl FnOnce() + Send + 'static,
+) -> anyhow::Result<RunningDaemon> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let thread = std::thread::Builder::new()
+        .name("leash-daemon".into())
+        .spawn(move || {
+            on_thread();
+            let mut daemon = match Daemon::new(config, &options) {
+                Ok(d) => d,
+                Err(e) => {
+                    let message = format!("{e:#}");
+                    let _ = ready_tx.send(Err(e));
+                    return Err(anyhow::anyhow!(message));
+                }
+            };
+            let _ = ready_tx.send(Ok(daemon.stop_handle()));
+            daemon.run(options.mode)
+        })?;
+    match ready_rx.recv() {
+        Ok(Ok(stop)) => Ok(RunningDaemon { stop, thread }),
+        Ok(Err(e)) => {
+            let _ = thread.join();
+            Err(e)
+        }
+        Err(_) => Err(anyhow::anyhow!("the daemon thread died during start-up")),
+    }
 }

@@ -1,0 +1,15 @@
+//! The daemon's serving loop in spin mode allocates nothing in steady state (see loop_alloc/mod.rs).
+
+mod common;
+mod loop_alloc;
+
+use filter_daemon::alloc_counter::CountingAlloc;
+use filter_daemon::daemon::LoopMode;
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+#[test]
+fn serving_loop_allocates_nothing_in_spin_mode() {
+    loop_alloc::serving_loop_allocates_nothing_in_steady_state(LoopMode::Spin);
+}
