@@ -320,8 +320,11 @@ impl Client {
                 return Err(ClientError::DaemonUnavailable { waited });
             }
             if !self.spin {
+                wait_readable(&self.filtered_listener, timeout - waited)
+                    .map_err(|e| TransportError::new(name, e))?;
+                // Consume the wake-up notifications without blocking.
                 self.filtered_listener
-                    .timed_wait(|_| {}, timeout - waited)
+                    .try_wait(|_| {})
                     .map_err(|e| TransportError::new(name, e))?;
             }
         }
@@ -331,4 +334,31 @@ impl Client {
     pub fn node(&self) -> &Node<ipc::Service> {
         &self.node
     }
+}
+
+/// Sleeps until `listener` has a notification or `timeout` passes, on the kernel's
+/// high-resolution timer (`ppoll`). iceoryx2's `Listener::timed_wait` times out through
+/// `SO_RCVTIMEO`, which Linux rounds up to whole scheduler ticks: a 2 ms deadline lasted 8 ms on
+/// a HZ=250 kernel, four times the autopilot's budget for failing safe.
+fn wait_readable(listener: &Listener<ipc::Service>, timeout: Duration) -> std::io::Result<()> {
+    let mut pfd = libc::pollfd {
+        // SAFETY: the descriptor stays open as long as the listener, which outlives this call.
+        fd: unsafe { listener.file_descriptor().native_handle() },
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+    if rc < 0 {
+        let e = std::io::Error::last_os_error();
+        // A signal: the caller re-checks its deadline and waits again.
+        if e.kind() != std::io::ErrorKind::Interrupted {
+            return Err(e);
+        }
+    }
+    Ok(())
 }
