@@ -2,8 +2,12 @@
 //! adversarial samples sent through shared memory exactly as given.
 
 use client_sdk::prelude::*;
+use client_sdk::transport::{PubSub, VehicleServices};
+use iceoryx2::identifiers::UniqueNodeId;
+use iceoryx2::prelude::*;
+use std::collections::BTreeSet;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -64,6 +68,77 @@ fn fds(pid: u32) -> usize {
         .unwrap_or(0)
 }
 
+/// The iceoryx2 ids (decimal, as iceoryx2 spells them in file names) of the nodes of process
+/// `pid` and of every port they hold on the vehicle's services.
+fn iceoryx2_ids_of(pid: u32, svc: &VehicleServices) -> BTreeSet<String> {
+    iceoryx2_ids(svc, |node| {
+        node.pid::<ipc::Service>()
+            .is_ok_and(|p| p.value() as u32 == pid)
+    })
+}
+
+/// The ids of the ports on the vehicle's services, and of their nodes, that `keep` selects.
+fn iceoryx2_ids(svc: &VehicleServices, keep: impl Fn(&UniqueNodeId) -> bool) -> BTreeSet<String> {
+    let mut ids = BTreeSet::new();
+    let mut add = |node: &UniqueNodeId, port: u128| {
+        if keep(node) {
+            ids.insert(node.value().to_string());
+            ids.insert(port.to_string());
+        }
+    };
+    fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
+        svc: &PubSub<T>,
+        add: &mut impl FnMut(&UniqueNodeId, u128),
+    ) {
+        svc.dynamic_config().list_publishers(|p| {
+            add(&p.node_id, p.publisher_id.value());
+            CallbackProgression::Continue
+        });
+        svc.dynamic_config().list_subscribers(|p| {
+            add(&p.node_id, p.subscriber_id.value());
+            CallbackProgression::Continue
+        });
+    }
+    pubsub(&svc.state, &mut add);
+    pubsub(&svc.nominal, &mut add);
+    pubsub(&svc.filtered, &mut add);
+    for ev in [&svc.state_event, &svc.nominal_event, &svc.filtered_event] {
+        ev.dynamic_config().list_notifiers(|n| {
+            add(&n.node_id, n.notifier_id.value());
+            CallbackProgression::Continue
+        });
+        ev.dynamic_config().list_listeners(|l| {
+            add(&l.node_id, l.listener_id.value());
+            CallbackProgression::Continue
+        });
+    }
+    ids
+}
+
+/// Every file or directory under iceoryx2's roots (shared memory in /dev/shm, sockets, node and
+/// port records under /tmp/iceoryx2) whose name holds one of `ids`.
+fn iceoryx2_files_naming(ids: &BTreeSet<String>) -> Vec<PathBuf> {
+    fn walk(dir: &Path, ids: &BTreeSet<String>, found: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if ids.iter().any(|id| name.contains(id.as_str())) {
+                found.push(e.path());
+            }
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                walk(&e.path(), ids, found);
+            }
+        }
+    }
+    let mut found = Vec::new();
+    for root in ["/dev/shm", "/tmp/iceoryx2"] {
+        walk(Path::new(root), ids, &mut found);
+    }
+    found
+}
+
 fn hover() -> VehicleState {
     VehicleState {
         position_m: [2.0, 1.0, 5.0],
@@ -95,6 +170,13 @@ fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
     drop(connected(&v));
     std::thread::sleep(Duration::from_millis(300));
     let fds_before = fds(daemon.0.id());
+    let census_node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let services =
+        VehicleServices::open_or_create(&census_node, &VehicleId::new(&v).unwrap()).unwrap();
+    let mut killed_ids = BTreeSet::new();
     for round in 0..20 {
         let mut child = Command::new(std::env::current_exe().unwrap())
             .args([
@@ -110,6 +192,18 @@ fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
             .spawn()
             .unwrap();
         std::thread::sleep(Duration::from_millis(150));
+        // Census of what the client holds, taken while it runs: its node and its ports, and the
+        // files that carry their ids (which shows the census can see them).
+        let ids = iceoryx2_ids_of(child.id(), &services);
+        assert!(
+            ids.len() >= 7,
+            "round {round}: the client's node and its 6 ports, found {ids:?}"
+        );
+        assert!(
+            !iceoryx2_files_naming(&ids).is_empty(),
+            "round {round}: the running client's files must be visible"
+        );
+        killed_ids.extend(ids);
         child.kill().unwrap();
         child.wait().unwrap();
         let start = Instant::now();
@@ -133,6 +227,21 @@ fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
         );
     }
     std::thread::sleep(Duration::from_millis(300));
+    // No iceoryx2 resource of the 20 killed clients is left: no port in any of the vehicle's
+    // services, and no shared-memory segment, socket, node or port record on disk.
+    let ports_left: Vec<_> = iceoryx2_ids(&services, |_| true)
+        .intersection(&killed_ids)
+        .cloned()
+        .collect();
+    assert!(
+        ports_left.is_empty(),
+        "ports of killed clients still registered: {ports_left:?}"
+    );
+    let stale_files = iceoryx2_files_naming(&killed_ids);
+    assert!(
+        stale_files.is_empty(),
+        "leaked iceoryx2 files of killed clients: {stale_files:?}"
+    );
     assert!(
         fds(daemon.0.id()) <= fds_before,
         "daemon descriptors grew: {} → {}",
