@@ -1,19 +1,62 @@
 //! Shared body of `daemon_loop_no_alloc_{event,spin}.rs`: the whole serving loop of a real
 //! `Daemon` (WaitSet wake-ups or busy polling, receiving, filtering, publishing, notifying, the
 //! histograms, the watchdog's fallback commands) runs on a thread whose every allocation is
-//! counted. Steady state must allocate nothing. One daemon per test binary, since the count
-//! covers every watched thread of the process.
+//! counted. Steady state must allocate nothing and log nothing: a tracing subscriber with every
+//! level enabled counts the events logged on the serving thread. In spin mode the serving thread
+//! must also never block (no lock wait, no sleep, no blocking call): its voluntary context
+//! switches, from /proc, stay constant. One daemon per test binary, since the counts cover the
+//! whole process.
 
 use crate::common::{Rng, envelope_state, nominal_command};
 use client_sdk::prelude::*;
 use filter_daemon::alloc_counter::{watch_this_thread, watched_allocations};
 use filter_daemon::daemon::{DaemonConfig, LoopMode, RunOptions, spawn};
 use filter_daemon::{FilterConfig, SafetyFilter};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
+use tracing_subscriber::layer::{Context, SubscriberExt};
+use tracing_subscriber::util::SubscriberInitExt;
+
+static DAEMON_EVENTS: AtomicU64 = AtomicU64::new(0);
+static DAEMON_TID: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
+/// The serving thread's (voluntary, involuntary) context switches.
+fn switches() -> (u64, u64) {
+    let tid = DAEMON_TID.load(Ordering::Relaxed);
+    let status = std::fs::read_to_string(format!("/proc/self/task/{tid}/status")).unwrap();
+    let get = |k: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(k))
+            .unwrap()
+            .trim()
+            .parse::<u64>()
+            .unwrap()
+    };
+    (
+        get("voluntary_ctxt_switches:"),
+        get("nonvoluntary_ctxt_switches:"),
+    )
+}
+
+/// Counts every tracing event (all levels enabled) logged on the daemon's serving thread.
+struct CountDaemonEvents;
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for CountDaemonEvents {
+    fn on_event(&self, _event: &tracing::Event<'_>, _ctx: Context<'_, S>) {
+        if std::thread::current().name() == Some("leash-daemon") {
+            DAEMON_EVENTS.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
 
 const TIMEOUT: Duration = Duration::from_secs(1);
 
 pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
+    tracing_subscriber::registry()
+        .with(CountDaemonEvents)
+        .with(tracing_subscriber::filter::LevelFilter::TRACE)
+        .init();
     let vehicle = format!("loopalloc{}", std::process::id());
     let mut config = DaemonConfig::default();
     config.daemon.vehicles = vec![vehicle.clone()];
@@ -26,7 +69,12 @@ pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
         histogram_log: None,
         handle_signals: false,
     };
-    let daemon = spawn(config, options, watch_this_thread).expect("the daemon starts");
+    let daemon = spawn(config, options, || {
+        watch_this_thread();
+        // SAFETY: gettid has no preconditions.
+        DAEMON_TID.store(unsafe { libc::gettid() }, Ordering::Relaxed);
+    })
+    .expect("the daemon starts");
     let mut client = Client::builder()
         .vehicle(&vehicle)
         .deadline(TIMEOUT)
@@ -75,11 +123,15 @@ pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
     round_trips(&mut client);
 
     let before = watched_allocations();
+    let events_before = DAEMON_EVENTS.load(Ordering::Relaxed);
+    let sw0 = switches();
     let mut modified = 0;
     for _ in 0..4 {
         modified += round_trips(&mut client);
     }
     let steady = watched_allocations() - before;
+    let steady_events = DAEMON_EVENTS.load(Ordering::Relaxed) - events_before;
+    let sw1 = switches();
     watchdog_episode(&mut client);
     round_trips(&mut client);
     let with_watchdog = watched_allocations() - before;
@@ -87,10 +139,26 @@ pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
     daemon.stop().expect("the daemon stops cleanly");
 
     assert!(modified > 100, "the QP path must be exercised ({modified})");
+    assert!(
+        DAEMON_EVENTS.load(Ordering::Relaxed) > 0,
+        "the counter must see the daemon's start-up and watchdog logs"
+    );
+    assert_eq!(
+        steady_events, 0,
+        "{steady_events} log events on the serving thread in 2000 steady-state ticks"
+    );
     assert_eq!(
         steady, 0,
         "{steady} allocations on the serving thread in 2000 steady-state ticks"
     );
+    if mode == LoopMode::Spin {
+        assert_eq!(
+            sw1.0,
+            sw0.0,
+            "the spinning serving thread blocked {} times in 2000 ticks",
+            sw1.0 - sw0.0
+        );
+    }
     assert_eq!(
         with_watchdog, 0,
         "{with_watchdog} allocations on the serving thread across a watchdog episode"
