@@ -303,18 +303,14 @@ impl Daemon {
         Ok(())
     }
 
-    /// The periodic summary (peer tracking and dead-node cleanup run on the housekeeper thread).
+    /// The periodic summary. Peer tracking and dead-node cleanup run on the housekeeper thread:
+    /// a cleanup pass walks iceoryx2's node directory and retries every dead node it cannot
+    /// remove, which took ~300 µs with a few unremovable leftovers, once per housekeeping period
+    /// (it showed as the p99 of 1 kHz round trips while it ran here).
     fn housekeeping(&mut self, workers: &mut [VehicleWorker], now: u64) {
         self.last_housekeeping_ns = now;
         // systemd watchdog: pinged from the serving thread, so a stalled loop is restarted.
         let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
-        let cleaned = self.node.try_cleanup_dead_nodes();
-        if cleaned.cleanups > 0 {
-            tracing::warn!(
-                cleaned = cleaned.cleanups,
-                "removed resources of dead iceoryx2 nodes"
-            );
-        }
         let period_ns = (self.config.daemon.summary_period_s * 1e9) as u64;
         if now.saturating_sub(self.last_summary_ns) >= period_ns {
             let start = Duration::from_nanos(self.last_summary_ns.saturating_sub(self.started_ns));
