@@ -184,9 +184,14 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
     // Flood: vehicle A's round trip while vehicle B of the same daemon gets ≥ 20 kHz of commands (25 kHz asked),
     // against A alone (the "event" row above, same daemon settings, no load).
     let (flood_row, flood_hist, flood_rate) =
-        roundtrip::measure_flood(&inputs, free / 2, 25_000.0, &daemon, rt)?;
+        roundtrip::measure_flood(&inputs, free / 2, 25_000.0, &daemon, rt, false)?;
     eprintln!("leash-bench: flood rate achieved {flood_rate:.0} Hz");
     push(&mut rows, (flood_row, flood_hist));
+    // The same with A's client and the flooder on separate CPUs: the daemon's isolation alone.
+    let (pinned_row, pinned_hist, pinned_rate) =
+        roundtrip::measure_flood(&inputs, free / 2, 25_000.0, &daemon, rt, true)?;
+    eprintln!("leash-bench: flood rate achieved {pinned_rate:.0} Hz (pinned)");
+    push(&mut rows, (pinned_row, pinned_hist));
     for load in [false, true] {
         let (mut r, h) = roundtrip::measure_udp(&inputs, free, load)?;
         r.name = format!("udp-loopback{}", if load { "+load" } else { "" });
@@ -261,6 +266,11 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
         find("event+flood"),
         find("event"),
         &format!("vehicle A while vehicle B of the same daemon is flooded at {flood_rate:.0} Hz, against A alone (floor: p99 ≤ 2×)"),
+    ));
+    md.push_str(&ratio(
+        find("event+flood-pinned"),
+        find("event"),
+        &format!("the same, A's client and the flooder pinned to separate CPUs (B at {pinned_rate:.0} Hz): the daemon's isolation alone"),
     ));
     md.push_str("\n## Scaling\n\nSolve time against extra keep-out spheres (rows) through the same API:\n\n| k | filter p50 µs | Clarabel-only p50 µs |\n|---|---|---|\n");
     for (k, f, c) in &scaling {

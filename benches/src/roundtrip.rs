@@ -448,17 +448,45 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Pins the calling thread to `cpu`; returns the mask it had, for [`restore_affinity`].
+fn pin_current_thread(cpu: usize) -> Option<libc::cpu_set_t> {
+    // SAFETY: plain affinity calls on the calling thread with properly sized masks.
+    unsafe {
+        let mut old: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut old) != 0 {
+            return None;
+        }
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        (libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0)
+            .then_some(old)
+    }
+}
+
+fn restore_affinity(old: Option<libc::cpu_set_t>) {
+    if let Some(old) = old {
+        // SAFETY: restores a mask read by sched_getaffinity.
+        unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &old) };
+    }
+}
+
 /// Vehicle A's round trips while a second client floods vehicle B of the same daemon with
-/// nominal commands at `flood_hz`. Returns A's row (named `flood`) and the flood rate achieved.
+/// nominal commands at `flood_hz`. Returns A's row and the flood rate achieved.
+///
+/// The flooder busy-waits between commands, so on two cores it also competes with A's client
+/// for a CPU. With `pin`, A's client runs on CPU 0 and the flooder on CPU 1 (the daemon is left
+/// free): what remains is the daemon's own isolation of A from B.
 pub fn measure_flood(
     inputs: &[(VehicleState, NominalCommand)],
     ticks: usize,
     flood_hz: f64,
     daemon: &Path,
     rt: bool,
+    pin: bool,
 ) -> anyhow::Result<(Row, Histogram<u64>, f64)> {
-    let a = format!("bench{}fa", std::process::id());
-    let b = format!("bench{}fb", std::process::id());
+    let tag = if pin { "p" } else { "" };
+    let a = format!("bench{}fa{tag}", std::process::id());
+    let b = format!("bench{}fb{tag}", std::process::id());
     let mut cmd = Command::new(daemon);
     cmd.args(["run", "--vehicle", &a, "--vehicle", &b])
         .stdout(Stdio::null())
@@ -482,6 +510,9 @@ pub fn measure_flood(
     let flag = std::sync::Arc::clone(&stop);
     let flood_inputs: Vec<_> = inputs.iter().take(256).copied().collect();
     let flooder = std::thread::spawn(move || -> u64 {
+        if pin {
+            pin_current_thread(1);
+        }
         let Ok(mut c) = Client::builder().vehicle(&b).create() else {
             return 0;
         };
@@ -503,6 +534,7 @@ pub fn measure_flood(
         sent
     });
     std::thread::sleep(Duration::from_millis(200));
+    let old_affinity = if pin { pin_current_thread(0) } else { None };
     let mut hist = histogram();
     let t0 = Instant::now();
     for i in 0..ticks + 1000 {
@@ -515,10 +547,23 @@ pub fn measure_flood(
         }
     }
     let elapsed = t0.elapsed().as_secs_f64() + 0.2;
+    restore_affinity(old_affinity);
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let sent = flooder.join().unwrap_or(0);
     let rate = sent as f64 / elapsed;
-    let mut row = Row::from_histogram("event+flood", "event", false, 2, 0.0, &hist, None, None);
-    row.note = format!("vehicle B flooded at {rate:.0} Hz");
+    let name = if pin {
+        "event+flood-pinned"
+    } else {
+        "event+flood"
+    };
+    let mut row = Row::from_histogram(name, "event", false, 2, 0.0, &hist, None, None);
+    row.note = format!(
+        "vehicle B flooded at {rate:.0} Hz{}",
+        if pin {
+            "; A's client on CPU 0, the flooder on CPU 1"
+        } else {
+            ""
+        }
+    );
     Ok((row, hist, rate))
 }
