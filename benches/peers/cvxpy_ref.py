@@ -3,7 +3,8 @@
 
 Usage: cvxpy_ref.py PARAMS.json INPUTS.csv OUT.json
   PARAMS.json: the filter's derived constants (written by leash-bench);
-  INPUTS.csv : px,py,pz,vx,vy,vz,tension,ux_nom,uy_nom,uz_nom,ux_leash,uy_leash,uz_leash.
+  INPUTS.csv : tether row normal (3), tether bound, ground bound, u_nom (3), u_leash (3): the
+               rows Leash built on that tick (they depend on its disturbance observer's state).
 Writes per-tick latency percentiles and the largest difference from Leash's answers.
 """
 import csv
@@ -19,8 +20,6 @@ def main():
     params = json.load(open(sys.argv[1]))
     rows = [[float(x) for x in r] for r in csv.reader(open(sys.argv[2]))]
     g, m = params["gravity_mps2"], params["mass_kg"]
-    drag = np.array(params["drag_coeff_nspm"])
-    l_eff, k_t, k_g, z_min = params["l_eff_m"], params["tether_gain_per_s"], params["ground_gain_per_s"], params["z_min_m"]
     a_max, tan_tilt, min_tw = params["thrust_max_mps2"], params["tan_tilt"], params["min_thrust_to_weight"]
 
     u = cp.Variable(3)
@@ -35,23 +34,15 @@ def main():
     times, diffs = [], []
     for r in rows:
         t0 = time.perf_counter_ns()
-        p, v, tension, nominal = np.array(r[0:3]), np.array(r[3:6]), r[6], np.array(r[7:10])
-        dist = np.linalg.norm(p)
-        t_hat = p / dist if dist > 1e-9 else np.zeros(3)
-        f = -(max(tension, 0.0) * t_hat + drag * v) / m
-        h = l_eff * l_eff - p @ p
-        hdot = -2.0 * p @ v
-        scale = max(dist, 0.1)
-        tether_b = (-(v @ v) - p @ f + k_t * hdot + 0.5 * k_t * k_t * h) / scale
-        ground_b = f[2] + 2.0 * k_g * v[2] + k_g * k_g * (p[2] - z_min)
-        a.value = np.array([p / scale, [0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+        n_t, tether_b, ground_b, nominal = np.array(r[0:3]), r[3], r[4], np.array(r[5:8])
+        a.value = np.array([n_t, [0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
         b.value = np.array([tether_b, ground_b, g * (1.0 - min_tw)])
         u0.value = nominal
         problem.solve(solver=cp.CLARABEL)
         t1 = time.perf_counter_ns()
         times.append((t1 - t0) / 1000.0)
         if u.value is not None:
-            diffs.append(float(np.max(np.abs(u.value - np.array(r[10:13])))))
+            diffs.append(float(np.max(np.abs(u.value - np.array(r[8:11])))))
     times = np.array(times[min(50, len(times) // 10):])  # first solves compile the problem
     out = {
         "ticks": int(len(times)),

@@ -333,6 +333,10 @@ pub fn measure_udp(
 
 /// The Python reference (cvxpy, Clarabel backend) on the same inputs, via benches/peers.
 /// `None` with a message when Python is not available.
+mod client_sdk_rows {
+    pub use filter_daemon::qp::{ROW_GROUND as GROUND, ROW_TETHER as TETHER};
+}
+
 pub fn measure_python(
     inputs: &[(VehicleState, NominalCommand)],
     ticks: usize,
@@ -348,9 +352,7 @@ pub fn measure_python(
         "mass_kg": cfg.vehicle.mass_kg,
         "drag_coeff_nspm": cfg.vehicle.drag_coeff_nspm,
         "l_eff_m": g.l_eff_m,
-        "tether_gain_per_s": g.tether_gain_per_s,
-        "ground_gain_per_s": g.ground_gain_per_s,
-        "z_min_m": cfg.barrier.ground_z_min_m,
+        "braking_accel_mps2": g.braking_accel_mps2,
         "thrust_max_mps2": cones.thrust_max_mps2,
         "tan_tilt": cones.tan_tilt,
         "min_thrust_to_weight": cfg.limits.min_thrust_to_weight,
@@ -360,19 +362,19 @@ pub fn measure_python(
     let csv_path = out.join("python-inputs.csv");
     let mut csv = String::new();
     for (s, n) in inputs.iter().cycle().take(ticks) {
+        // The rows depend on the observer's state: hand Python the rows Leash solved.
+        let problem = filter.problem(s, n);
         let u = filter.filter(s, n).accel_mps2;
-        let p = s.position_m;
-        let v = s.velocity_mps;
+        let t = problem.rows[client_sdk_rows::TETHER];
+        let gr = problem.rows[client_sdk_rows::GROUND];
         let a = n.accel_mps2;
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            p[0],
-            p[1],
-            p[2],
-            v[0],
-            v[1],
-            v[2],
-            s.tether_tension_n,
+            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            t.normal.x,
+            t.normal.y,
+            t.normal.z,
+            t.bound,
+            gr.bound,
             a[0],
             a[1],
             a[2],

@@ -114,7 +114,7 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
     let vehicle = format!("soak{}", std::process::id());
     let mut cfg = filter_daemon::daemon::DaemonConfig::default();
     cfg.daemon.vehicles = vec![vehicle.clone()];
-    cfg.filter = filter_config(&scenarios[0], scenarios[0].dt_s);
+    cfg.filter = filter_config(&scenarios[0]);
     let config_path = args.out.join("soak-daemon.toml");
     std::fs::write(&config_path, toml::to_string(&cfg)?)?;
     let mut cmd = Command::new(daemon_path(&args.daemon)?);

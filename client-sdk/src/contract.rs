@@ -10,7 +10,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this wire contract. Bump it on every change of layout or meaning.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// Largest number of constraint rows that can be reported in the bitmask (see [`constraint_bit`]).
 pub const MAX_CONSTRAINT_BITS: u32 = 64;
@@ -18,12 +18,12 @@ pub const MAX_CONSTRAINT_BITS: u32 = 64;
 /// Vehicle state as measured by the autopilot's estimator.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("leash::VehicleState::v1")]
+#[type_name("leash::VehicleState::v2")]
 pub struct VehicleState {
     /// Must equal [`CONTRACT_VERSION`].
     pub contract_version: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Validity bits, see [`state_flags`]; a field whose bit is clear is ignored.
+    pub flags: u32,
     /// Sequence number assigned by the publisher, strictly increasing.
     pub seq: u64,
     /// Time of the measurement, ns since CLOCK_MONOTONIC.
@@ -40,13 +40,31 @@ pub struct VehicleState {
     pub tether_length_m: f64,
     /// Measured tether tension at the vehicle, N (0 when slack).
     pub tether_tension_n: f64,
+    /// The estimator's inertial acceleration p̈ (z up), m/s². Used only when
+    /// [`state_flags::ACCEL_VALID`] is set in `flags` (PX4's `vehicle_local_position.a{x,y,z}`).
+    pub accel_mps2: [f64; 3],
+}
+
+/// Bits of [`VehicleState::flags`].
+pub mod state_flags {
+    /// `accel_mps2` carries a measured or estimated acceleration.
+    pub const ACCEL_VALID: u32 = 1 << 0;
+    /// Every bit this contract version defines; a receiver refuses others.
+    pub const KNOWN: u32 = ACCEL_VALID;
+}
+
+impl VehicleState {
+    /// The measured acceleration, if the publisher marked it valid.
+    pub fn measured_accel(&self) -> Option<[f64; 3]> {
+        (self.flags & state_flags::ACCEL_VALID != 0).then_some(self.accel_mps2)
+    }
 }
 
 impl Default for VehicleState {
     fn default() -> Self {
         Self {
             contract_version: CONTRACT_VERSION,
-            reserved: 0,
+            flags: 0,
             seq: 0,
             stamp_ns: 0,
             position_m: [0.0, 0.0, 1.0],
@@ -55,6 +73,7 @@ impl Default for VehicleState {
             body_rates_radps: [0.0; 3],
             tether_length_m: 1.0,
             tether_tension_n: 0.0,
+            accel_mps2: [0.0; 3],
         }
     }
 }
@@ -66,7 +85,7 @@ impl Default for VehicleState {
 /// tether and no wind is `u = 0`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("leash::NominalCommand::v1")]
+#[type_name("leash::NominalCommand::v2")]
 pub struct NominalCommand {
     /// Must equal [`CONTRACT_VERSION`].
     pub contract_version: u32,
@@ -221,7 +240,7 @@ pub mod constraint_bit {
 /// The safe command, one per nominal command (or per watchdog period while inputs are missing).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("leash::FilteredCommand::v1")]
+#[type_name("leash::FilteredCommand::v2")]
 pub struct FilteredCommand {
     /// Must equal [`CONTRACT_VERSION`].
     pub contract_version: u32,
@@ -229,8 +248,8 @@ pub struct FilteredCommand {
     pub status: u8,
     /// [`FallbackReason`] as u8.
     pub reason: u8,
-    /// Reserved, zero.
-    pub reserved: u16,
+    /// Bits of [`command_flags`]: what the robust layer saw on this tick.
+    pub flags: u16,
     /// Sequence number of this filtered command, per vehicle.
     pub seq: u64,
     /// Publication time, ns since CLOCK_MONOTONIC.
@@ -255,14 +274,34 @@ pub struct FilteredCommand {
     pub tether_barrier_m2: f64,
     /// Ground barrier h = z − z_min, m.
     pub ground_barrier_m: f64,
-    /// Tether high-order barrier ψ1 = ḣ + k1·h, m²/s (≥ 0 inside the envelope).
-    pub tether_psi1_m2ps: f64,
+    /// Tether braking-curve barrier h_b = s(h) + ḣ, m²/s (≥ 0 inside the envelope).
+    pub tether_curve_m2ps: f64,
     /// Wall time spent in the filter for this command, ns.
     pub solve_ns: u64,
     /// Interior-point iterations (0 for the exact fast path and fallbacks).
     pub iterations: u32,
     /// Reserved, zero.
     pub reserved2: u32,
+    /// The disturbance observer's estimate of the unmodelled acceleration, m/s².
+    pub disturbance_mps2: [f64; 3],
+    /// Bound on the observer's error that this tick's rows were tightened by, m/s².
+    pub observer_error_mps2: f64,
+    /// Command period the filter measured (smoothed peak), s; 0 before two commands.
+    pub command_period_s: f64,
+}
+
+/// Bits of [`FilteredCommand::flags`].
+pub mod command_flags {
+    /// The disturbance estimate exceeds what the declared bounds allow: the model is wrong or
+    /// the world is harsher than declared. The command still enforces the barrier with the
+    /// estimate as measured, or is the maximum brake.
+    pub const BOUND_EXCEEDED: u16 = 1 << 0;
+    /// The observer is still converging after a start or reset (its error bound is decaying).
+    pub const OBSERVER_TRANSIENT: u16 = 1 << 1;
+    /// The measured command period is longer than the configured one; the margin was widened.
+    pub const PERIOD_WIDENED: u16 = 1 << 2;
+    /// The answer is the maximum-authority brake along the barrier gradient.
+    pub const MAX_BRAKE: u16 = 1 << 3;
 }
 
 impl Default for FilteredCommand {
@@ -271,7 +310,7 @@ impl Default for FilteredCommand {
             contract_version: CONTRACT_VERSION,
             status: CommandStatus::Fallback as u8,
             reason: FallbackReason::Watchdog as u8,
-            reserved: 0,
+            flags: 0,
             seq: 0,
             stamp_ns: 0,
             state_seq: 0,
@@ -284,10 +323,13 @@ impl Default for FilteredCommand {
             active_constraints: 0,
             tether_barrier_m2: 0.0,
             ground_barrier_m: 0.0,
-            tether_psi1_m2ps: 0.0,
+            tether_curve_m2ps: 0.0,
             solve_ns: 0,
             iterations: 0,
             reserved2: 0,
+            disturbance_mps2: [0.0; 3],
+            observer_error_mps2: 0.0,
+            command_period_s: 0.0,
         }
     }
 }
@@ -301,6 +343,11 @@ impl FilteredCommand {
     /// Decoded fallback reason; `None` if the wire byte is not a known reason.
     pub fn reason(&self) -> Option<FallbackReason> {
         FallbackReason::from_u8(self.reason)
+    }
+
+    /// True when the disturbance estimate was beyond the declared bounds on this tick.
+    pub fn bound_exceeded(&self) -> bool {
+        self.flags & command_flags::BOUND_EXCEEDED != 0
     }
 
     /// True when the command is a fallback (or carries an unknown status, which is treated alike).
@@ -325,7 +372,7 @@ pub enum DaemonState {
 /// Latency percentiles of one histogram, ns.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("leash::LatencySummary::v1")]
+#[type_name("leash::LatencySummary::v2")]
 pub struct LatencySummary {
     /// Samples recorded since the daemon started.
     pub count: u64,
@@ -342,7 +389,7 @@ pub struct LatencySummary {
 /// Periodic per-vehicle summary published by the daemon.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("leash::Diagnostics::v1")]
+#[type_name("leash::Diagnostics::v2")]
 pub struct Diagnostics {
     /// Must equal [`CONTRACT_VERSION`].
     pub contract_version: u32,
@@ -376,4 +423,14 @@ pub struct Diagnostics {
     pub tick: LatencySummary,
     /// Nominal command stamp to publication.
     pub end_to_end: LatencySummary,
+    /// Ticks whose disturbance estimate exceeded the declared bounds.
+    pub bound_exceeded: u64,
+    /// Ticks answered with the maximum-authority brake.
+    pub max_brake: u64,
+    /// The vehicle's command period as the filter measures it (smoothed peak), s.
+    pub command_period_s: f64,
+    /// The sampling and lag margin in force, m (widened when the period is longer than configured).
+    pub margin_m: f64,
+    /// The current disturbance estimate, m/s².
+    pub disturbance_mps2: [f64; 3],
 }

@@ -5,12 +5,14 @@ use std::mem::{align_of, offset_of, size_of};
 
 #[test]
 fn contract_version_is_pinned() {
-    assert_eq!(CONTRACT_VERSION, 1);
+    assert_eq!(CONTRACT_VERSION, 2);
 }
 
 #[test]
 fn vehicle_state_layout() {
-    assert_eq!(size_of::<VehicleState>(), 136);
+    assert_eq!(size_of::<VehicleState>(), 160);
+    assert_eq!(offset_of!(VehicleState, flags), 4);
+    assert_eq!(offset_of!(VehicleState, accel_mps2), 136);
     assert_eq!(align_of::<VehicleState>(), 8);
     assert_eq!(offset_of!(VehicleState, seq), 8);
     assert_eq!(offset_of!(VehicleState, stamp_ns), 16);
@@ -33,7 +35,11 @@ fn nominal_command_layout() {
 
 #[test]
 fn filtered_command_layout() {
-    assert_eq!(size_of::<FilteredCommand>(), 144);
+    assert_eq!(size_of::<FilteredCommand>(), 184);
+    assert_eq!(offset_of!(FilteredCommand, flags), 6);
+    assert_eq!(offset_of!(FilteredCommand, disturbance_mps2), 144);
+    assert_eq!(offset_of!(FilteredCommand, observer_error_mps2), 168);
+    assert_eq!(offset_of!(FilteredCommand, command_period_s), 176);
     assert_eq!(align_of::<FilteredCommand>(), 8);
     assert_eq!(offset_of!(FilteredCommand, status), 4);
     assert_eq!(offset_of!(FilteredCommand, reason), 5);
@@ -50,7 +56,10 @@ fn filtered_command_layout() {
 #[test]
 fn diagnostics_layout() {
     assert_eq!(size_of::<LatencySummary>(), 40);
-    assert_eq!(size_of::<Diagnostics>(), 328);
+    assert_eq!(size_of::<Diagnostics>(), 384);
+    assert_eq!(offset_of!(Diagnostics, bound_exceeded), 328);
+    assert_eq!(offset_of!(Diagnostics, margin_m), 352);
+    assert_eq!(offset_of!(Diagnostics, disturbance_mps2), 360);
     assert_eq!(align_of::<Diagnostics>(), 8);
     assert_eq!(offset_of!(Diagnostics, fallback_by_reason), 64);
     assert_eq!(offset_of!(Diagnostics, solve), 208);

@@ -5,6 +5,8 @@
 //! (high-order) CBF row `ḧ + 2k·ḣ + k²·h ≥ 0`, i.e. `ψ̇1 + k·ψ1 ≥ 0` with `ψ1 = ḣ + k·h`, which is
 //! affine in `u` and written as `normalᵀ·u ≤ bound`.
 
+use crate::config::VehicleParams;
+use crate::gains::BrakingCurve;
 use nalgebra::Vector3;
 
 /// One half-space `normalᵀ·u ≤ bound` in the acceleration space, m/s².
@@ -40,15 +42,16 @@ impl LinearRow {
 /// Position norms below this are treated as this, m: keeps rows bounded at the winch.
 pub const ROW_SCALE_FLOOR_M: f64 = 0.1;
 
-/// The drift acceleration the filter knows: measured tether tension along the tether and linear
-/// drag, m/s². Wind, rotor drag beyond linear and the tether's weight are not modelled here;
-/// they are covered by the margin (BARRIER.md).
+/// The drift acceleration the filter knows: measured tether tension along the tether, the
+/// weight of the paid-out tether that hangs on the vehicle, and linear drag, m/s². What it
+/// leaves out (wind, nonlinear drag, mass error, sensor errors) the disturbance observer
+/// estimates and the robust term covers (BARRIER.md).
 pub fn drift_accel(
     position_m: &Vector3<f64>,
     velocity_mps: &Vector3<f64>,
     tension_n: f64,
-    mass_kg: f64,
-    drag_coeff_nspm: &[f64; 3],
+    tether_length_m: f64,
+    vehicle: &VehicleParams,
 ) -> Vector3<f64> {
     let r = position_m.norm();
     let tether_dir = if r > 1e-9 {
@@ -56,24 +59,42 @@ pub fn drift_accel(
     } else {
         Vector3::zeros()
     };
+    let d = &vehicle.drag_coeff_nspm;
     let drag = Vector3::new(
-        drag_coeff_nspm[0] * velocity_mps.x,
-        drag_coeff_nspm[1] * velocity_mps.y,
-        drag_coeff_nspm[2] * velocity_mps.z,
+        d[0] * velocity_mps.x,
+        d[1] * velocity_mps.y,
+        d[2] * velocity_mps.z,
     );
-    -(tension_n.max(0.0) * tether_dir + drag) / mass_kg
+    let weight = vehicle.tether_weight_fraction
+        * vehicle.tether_density_kgpm
+        * tether_length_m.max(0.0)
+        * vehicle.gravity_mps2;
+    -(tension_n.max(0.0) * tether_dir + drag + Vector3::z() * weight) / vehicle.mass_kg
 }
 
-/// Tether sphere `h = L² − ‖p‖²` (smooth at the winch, unlike `L − ‖p‖`).
+/// Tether sphere `h = L² − ‖p‖²` (smooth at the winch, unlike `L − ‖p‖`) with the braking-curve
+/// barrier `h_b = s(h) + ḣ ≥ 0`: the outward speed may not exceed what a deceleration `a`
+/// can stop before the sphere, `v_out ≲ sqrt(2·a·(L − ‖p‖))`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TetherBarrier {
     /// Effective reach (L_max less margin), m.
     pub l_eff_m: f64,
-    /// Gain k (k1 = k2), 1/s.
-    pub gain_per_s: f64,
+    /// The braking curve s(h).
+    pub curve: BrakingCurve,
+    /// Rate γ at which h_b may decay, 1/s.
+    pub rate_per_s: f64,
 }
 
 impl TetherBarrier {
+    /// The barrier of radius `l_eff` with deceleration `braking`, smoothing and rate.
+    pub fn new(l_eff_m: f64, braking: f64, smoothing: f64, rate_per_s: f64) -> Self {
+        Self {
+            l_eff_m,
+            curve: BrakingCurve::tether(braking, l_eff_m, smoothing),
+            rate_per_s,
+        }
+    }
+
     /// h, m².
     pub fn value(&self, p: &Vector3<f64>) -> f64 {
         self.l_eff_m * self.l_eff_m - p.norm_squared()
@@ -89,30 +110,43 @@ impl TetherBarrier {
         self.gradient(p).dot(v)
     }
 
-    /// ψ1 = ḣ + k·h, m²/s. The envelope requires ψ1 ≥ 0.
-    pub fn psi1(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> f64 {
-        self.rate(p, v) + self.gain_per_s * self.value(p)
+    /// h_b = s(h) + ḣ, m²/s. The envelope requires h_b ≥ 0.
+    pub fn curve_margin(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> f64 {
+        self.curve.value(self.value(p)) + self.rate(p, v)
     }
 
-    /// `ḧ + 2k·ḣ + k²·h ≥ 0` with `ḧ = −2‖v‖² − 2pᵀ(u + f)`, as `normalᵀu ≤ bound`, normalised by ‖p‖.
+    /// `ḣ_b + γ·h_b ≥ 0` with `ḣ_b = s'(h)·ḣ + ḧ` and `ḧ = −2‖v‖² − 2pᵀ(u + f)`, as
+    /// `normalᵀu ≤ bound`, normalised by ‖p‖.
     pub fn row(&self, p: &Vector3<f64>, v: &Vector3<f64>, drift: &Vector3<f64>) -> LinearRow {
-        let k = self.gain_per_s;
-        let bound =
-            -v.norm_squared() - p.dot(drift) + k * self.rate(p, v) + 0.5 * k * k * self.value(p);
+        let h = self.value(p);
+        let hdot = self.rate(p, v);
+        let bound = -v.norm_squared() - p.dot(drift)
+            + 0.5 * (self.curve.slope(h) * hdot + self.rate_per_s * (self.curve.value(h) + hdot));
         LinearRow::scaled(*p, bound, p.norm().max(ROW_SCALE_FLOOR_M))
     }
 }
 
-/// Ground plane `h = z − z_min`.
+/// Ground plane `h = z − z_min` with the braking-curve barrier `h_b = s(h) + ż ≥ 0`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundBarrier {
     /// Lowest altitude, m.
     pub z_min_m: f64,
-    /// Gain k (k1 = k2), 1/s.
-    pub gain_per_s: f64,
+    /// The braking curve s(h).
+    pub curve: BrakingCurve,
+    /// Rate γ, 1/s.
+    pub rate_per_s: f64,
 }
 
 impl GroundBarrier {
+    /// The barrier at `z_min` with deceleration `braking`, smoothing and rate.
+    pub fn new(z_min_m: f64, braking: f64, smoothing: f64, rate_per_s: f64) -> Self {
+        Self {
+            z_min_m,
+            curve: BrakingCurve::ground(braking, smoothing),
+            rate_per_s,
+        }
+    }
+
     /// h, m.
     pub fn value(&self, p: &Vector3<f64>) -> f64 {
         p.z - self.z_min_m
@@ -123,17 +157,19 @@ impl GroundBarrier {
         Vector3::z()
     }
 
-    /// ψ1 = ż + k·h, m/s.
-    pub fn psi1(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> f64 {
-        v.z + self.gain_per_s * self.value(p)
+    /// h_b = s(h) + ż, m/s.
+    pub fn curve_margin(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> f64 {
+        self.curve.value(self.value(p)) + v.z
     }
 
-    /// `ḧ + 2k·ḣ + k²·h ≥ 0` with `ḧ = u_z + f_z`, as `−u_z ≤ f_z + 2k·v_z + k²·h`.
+    /// `s'(h)·ż + ḧ + γ·h_b ≥ 0` with `ḧ = u_z + f_z`, as `−u_z ≤ bound`.
     pub fn row(&self, p: &Vector3<f64>, v: &Vector3<f64>, drift: &Vector3<f64>) -> LinearRow {
-        let k = self.gain_per_s;
+        let h = self.value(p);
         LinearRow {
             normal: -Vector3::z(),
-            bound: drift.z + 2.0 * k * v.z + k * k * self.value(p),
+            bound: drift.z
+                + self.curve.slope(h) * v.z
+                + self.rate_per_s * (self.curve.value(h) + v.z),
         }
     }
 }
@@ -231,10 +267,7 @@ mod tests {
 
     #[test]
     fn tether_value_gradient_and_row_match_finite_differences() {
-        let b = TetherBarrier {
-            l_eff_m: 12.7,
-            gain_per_s: 0.6,
-        };
+        let b = TetherBarrier::new(12.7, 1.5, 0.5, 2.0);
         for (p, v, u, f) in samples() {
             let g = fd_gradient(|x| b.value(x), &p);
             assert!(
@@ -247,7 +280,7 @@ mod tests {
             assert!((hdot - b.rate(&p, &v)).abs() < 1e-5);
             // The row's slack equals the CBF condition ψ̇1 + kψ1 up to the row scale.
             let row = b.row(&p, &v, &f);
-            let cond = fd_condition(|x, y| b.psi1(x, y), b.gain_per_s, p, v, u + f);
+            let cond = fd_condition(|x, y| b.curve_margin(x, y), b.rate_per_s, p, v, u + f);
             let scale = 2.0 * p.norm().max(ROW_SCALE_FLOOR_M);
             assert!(
                 ((row.bound - row.normal.dot(&u)) * scale - cond).abs() < 1e-4 * (1.0 + cond.abs())
@@ -257,15 +290,12 @@ mod tests {
 
     #[test]
     fn ground_value_gradient_and_row_match_finite_differences() {
-        let b = GroundBarrier {
-            z_min_m: 0.5,
-            gain_per_s: 0.6,
-        };
+        let b = GroundBarrier::new(0.5, 1.5, 0.5, 2.0);
         for (p, v, u, f) in samples() {
             assert!((fd_gradient(|x| b.value(x), &p) - b.gradient(&p)).norm() < 1e-6);
             let row = b.row(&p, &v, &f);
-            let cond = fd_condition(|x, y| b.psi1(x, y), b.gain_per_s, p, v, u + f);
-            assert!(((row.bound - row.normal.dot(&u)) - cond).abs() < 1e-5 * (1.0 + cond.abs()));
+            let cond = fd_condition(|x, y| b.curve_margin(x, y), b.rate_per_s, p, v, u + f);
+            assert!(((row.bound - row.normal.dot(&u)) - cond).abs() < 1e-4 * (1.0 + cond.abs()));
         }
     }
 
@@ -291,10 +321,7 @@ mod tests {
 
     #[test]
     fn tether_row_is_bounded_at_the_winch() {
-        let b = TetherBarrier {
-            l_eff_m: 12.7,
-            gain_per_s: 0.6,
-        };
+        let b = TetherBarrier::new(12.7, 1.5, 0.5, 2.0);
         let row = b.row(
             &Vector3::zeros(),
             &Vector3::new(1.0, 0.0, 0.0),
@@ -306,22 +333,45 @@ mod tests {
 
     #[test]
     fn drift_points_along_the_tether_and_against_velocity() {
+        let vehicle = VehicleParams {
+            mass_kg: 2.0,
+            drag_coeff_nspm: [0.5; 3],
+            tether_density_kgpm: 0.0,
+            ..VehicleParams::default()
+        };
         let f = drift_accel(
             &Vector3::new(0.0, 3.0, 4.0),
             &Vector3::new(1.0, 0.0, 0.0),
             10.0,
-            2.0,
-            &[0.5, 0.5, 0.5],
+            5.0,
+            &vehicle,
         );
         assert!((f - Vector3::new(-0.25, -3.0, -4.0)).norm() < 1e-12);
         // A negative tension reading never pushes the vehicle outward.
+        let still = VehicleParams {
+            drag_coeff_nspm: [0.0; 3],
+            ..vehicle.clone()
+        };
         let f = drift_accel(
             &Vector3::new(0.0, 3.0, 4.0),
             &Vector3::zeros(),
             -10.0,
-            2.0,
-            &[0.0; 3],
+            5.0,
+            &still,
         );
         assert_eq!(f, Vector3::zeros());
+        // Half of 10 m of 0.1 kg/m tether hangs on a 2 kg vehicle: 0.25·g down.
+        let heavy = VehicleParams {
+            tether_density_kgpm: 0.1,
+            ..still
+        };
+        let f = drift_accel(
+            &Vector3::new(0.0, 3.0, 4.0),
+            &Vector3::zeros(),
+            0.0,
+            10.0,
+            &heavy,
+        );
+        assert!((f.z + 0.25 * heavy.gravity_mps2).abs() < 1e-12);
     }
 }

@@ -61,6 +61,10 @@ pub struct VehicleParams {
     pub gravity_mps2: f64,
     /// Linear drag coefficients A_x, A_y, A_z, N·s/m (the paper gives none; see BARRIER.md).
     pub drag_coeff_nspm: [f64; 3],
+    /// Tether linear density, kg/m: its weight pulls the vehicle down (paper Table 1: 0.034).
+    pub tether_density_kgpm: f64,
+    /// Share of the paid-out tether's weight that hangs on the vehicle (½ for a free catenary).
+    pub tether_weight_fraction: f64,
 }
 
 impl Default for VehicleParams {
@@ -69,6 +73,8 @@ impl Default for VehicleParams {
             mass_kg: 2.84,
             gravity_mps2: 9.81,
             drag_coeff_nspm: [0.25, 0.25, 0.35],
+            tether_density_kgpm: 0.034,
+            tether_weight_fraction: 0.5,
         }
     }
 }
@@ -104,12 +110,20 @@ pub struct BarrierParams {
     /// Lowest allowed altitude, m (the ground barrier z ≥ z-min-m).
     pub ground_z_min_m: f64,
     /// Speed bound of the operating envelope, m/s: the QP is proven feasible for ‖v‖ ≤ this.
-    pub envelope_speed_mps: f64,
-    /// Tether barrier gain k1 = k2, 1/s. Absent: derived by the gain rule (BARRIER.md).
-    pub tether_gain_per_s: Option<f64>,
-    /// Ground barrier gain k1 = k2, 1/s. Absent: derived by the gain rule.
-    pub ground_gain_per_s: Option<f64>,
-    /// Control period of the loop the filter runs in, s (sampling margin).
+    /// Absent: the largest speed the feasibility proof admits (BARRIER.md).
+    pub envelope_speed_mps: Option<f64>,
+    /// Deceleration of the braking curve `v_out ≤ sqrt(2·a·distance)`, m/s². Absent: half of
+    /// the authority left after the declared disturbances (the gain rule, BARRIER.md).
+    pub braking_accel_mps2: Option<f64>,
+    /// Rate at which the barrier lets the vehicle close on its braking curve, 1/s.
+    pub recovery_rate_per_s: f64,
+    /// Smoothing of the braking curve at the boundary, m/s: within it the curve turns into an
+    /// exponential approach, so its slope stays finite.
+    pub curve_smoothing_mps: f64,
+    /// Gain of the exponential barriers around keep-out spheres, 1/s. Absent: a_b / (2·v_max).
+    pub keep_out_gain_per_s: Option<f64>,
+    /// Control period of the loop the filter runs in, s (sampling margin). The filter measures
+    /// the real period and widens the margin when that is longer.
     pub sample_period_s: f64,
     /// Inner (attitude) loop lag: time for the realised acceleration to follow the command, s.
     pub inner_loop_lag_s: f64,
@@ -122,12 +136,55 @@ impl Default for BarrierParams {
         Self {
             l_max_m: 13.0,
             ground_z_min_m: 0.5,
-            envelope_speed_mps: 4.0,
-            tether_gain_per_s: None,
-            ground_gain_per_s: None,
+            envelope_speed_mps: None,
+            braking_accel_mps2: None,
+            recovery_rate_per_s: 2.0,
+            curve_smoothing_mps: 0.5,
+            keep_out_gain_per_s: None,
             sample_period_s: 0.001,
             inner_loop_lag_s: 0.05,
             extra_margin_m: 0.0,
+        }
+    }
+}
+
+/// Declared bounds on what the model leaves out, and the disturbance observer that estimates
+/// it. The robust margin of every row is derived from these (BARRIER.md, "Robustness").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct RobustParams {
+    /// Largest additive unmodelled acceleration (wind and gust drag, rotor effects), m/s².
+    pub max_disturbance_mps2: f64,
+    /// Largest rate of change of the unmodelled acceleration, m/s³.
+    pub max_disturbance_rate_mps3: f64,
+    /// Largest error of the tension reading, N (bias and noise together).
+    pub tension_error_n: f64,
+    /// Largest relative error of the model mass: the plant weighs (1 ± this)·mass-kg.
+    pub mass_error: f64,
+    /// Largest error of the velocity estimate, m/s (noise; enters the observer's error bound).
+    pub velocity_noise_mps: f64,
+    /// Largest error of a measured acceleration (`VehicleState::accel_mps2`), m/s².
+    pub accel_noise_mps2: f64,
+    /// Observer bandwidth λ, 1/s: its error decays as e^(−λt) and its steady error is ḋ/λ.
+    pub observer_bandwidth_per_s: f64,
+    /// A state gap longer than this resets the observer, s.
+    pub observer_max_gap_s: f64,
+    /// At or below this altitude the vehicle may rest on the ground: the observer resets, m.
+    pub ground_contact_z_m: f64,
+}
+
+impl Default for RobustParams {
+    fn default() -> Self {
+        Self {
+            max_disturbance_mps2: 2.0,
+            max_disturbance_rate_mps3: 3.0,
+            tension_error_n: 2.0,
+            mass_error: 0.2,
+            velocity_noise_mps: 0.02,
+            accel_noise_mps2: 0.3,
+            observer_bandwidth_per_s: 6.0,
+            observer_max_gap_s: 0.1,
+            ground_contact_z_m: 0.1,
         }
     }
 }
@@ -159,12 +216,12 @@ pub struct InputEnvelope {
 impl Default for InputEnvelope {
     fn default() -> Self {
         Self {
-            max_range_m: 100.0,
+            max_range_m: 1000.0,
             max_speed_mps: 40.0,
             max_roll_pitch_rad: std::f64::consts::PI,
             max_abs_yaw_rad: 1.0e4,
             max_rate_radps: 35.0,
-            max_tether_length_m: 100.0,
+            max_tether_length_m: 1000.0,
             max_tension_n: 2000.0,
             max_nominal_accel_mps2: 100.0,
             max_winch_torque_nm: 50.0,
@@ -217,6 +274,8 @@ pub struct FilterConfig {
     pub limits: InputLimits,
     /// Barriers.
     pub barrier: BarrierParams,
+    /// Declared disturbance bounds and the observer.
+    pub robust: RobustParams,
     /// Input plausibility envelope.
     pub envelope: InputEnvelope,
     /// Solver.
@@ -287,6 +346,20 @@ impl FilterConfig {
                 "N·s/m",
             )?;
         }
+        check(
+            "vehicle.tether-density-kgpm",
+            v.tether_density_kgpm,
+            0.0,
+            10.0,
+            "kg/m",
+        )?;
+        check(
+            "vehicle.tether-weight-fraction",
+            v.tether_weight_fraction,
+            0.0,
+            1.0,
+            "",
+        )?;
         let l = &self.limits;
         check_open("limits.thrust-to-weight", l.thrust_to_weight, 1.0, 20.0, "")?;
         check(
@@ -306,11 +379,24 @@ impl FilterConfig {
             b.l_max_m * 0.5,
             "m",
         )?;
+        if let Some(v) = b.envelope_speed_mps {
+            check_open("barrier.envelope-speed-mps", v, 0.0, 100.0, "m/s")?;
+        }
+        if let Some(a) = b.braking_accel_mps2 {
+            check_open("barrier.braking-accel-mps2", a, 0.0, 100.0, "m/s²")?;
+        }
         check_open(
-            "barrier.envelope-speed-mps",
-            b.envelope_speed_mps,
+            "barrier.recovery-rate-per-s",
+            b.recovery_rate_per_s,
             0.0,
             100.0,
+            "1/s",
+        )?;
+        check_open(
+            "barrier.curve-smoothing-mps",
+            b.curve_smoothing_mps,
+            0.0,
+            10.0,
             "m/s",
         )?;
         check_open("barrier.sample-period-s", b.sample_period_s, 0.0, 0.1, "s")?;
@@ -328,12 +414,61 @@ impl FilterConfig {
             b.l_max_m * 0.5,
             "m",
         )?;
-        if let Some(k) = b.tether_gain_per_s {
-            check_open("barrier.tether-gain-per-s", k, 0.0, 100.0, "1/s")?;
+        if let Some(k) = b.keep_out_gain_per_s {
+            check_open("barrier.keep-out-gain-per-s", k, 0.0, 100.0, "1/s")?;
         }
-        if let Some(k) = b.ground_gain_per_s {
-            check_open("barrier.ground-gain-per-s", k, 0.0, 100.0, "1/s")?;
-        }
+        let r = &self.robust;
+        check(
+            "robust.max-disturbance-mps2",
+            r.max_disturbance_mps2,
+            0.0,
+            50.0,
+            "m/s²",
+        )?;
+        check(
+            "robust.max-disturbance-rate-mps3",
+            r.max_disturbance_rate_mps3,
+            0.0,
+            1000.0,
+            "m/s³",
+        )?;
+        check("robust.tension-error-n", r.tension_error_n, 0.0, 1.0e4, "N")?;
+        check("robust.mass-error", r.mass_error, 0.0, 0.5, "")?;
+        check(
+            "robust.velocity-noise-mps",
+            r.velocity_noise_mps,
+            0.0,
+            5.0,
+            "m/s",
+        )?;
+        check(
+            "robust.accel-noise-mps2",
+            r.accel_noise_mps2,
+            0.0,
+            50.0,
+            "m/s²",
+        )?;
+        check_open(
+            "robust.observer-bandwidth-per-s",
+            r.observer_bandwidth_per_s,
+            0.0,
+            200.0,
+            "1/s",
+        )?;
+        check_open(
+            "robust.observer-max-gap-s",
+            r.observer_max_gap_s,
+            0.0,
+            10.0,
+            "s",
+        )?;
+        check(
+            "robust.ground-contact-z-m",
+            r.ground_contact_z_m,
+            -100.0,
+            b.ground_z_min_m,
+            "m (at most barrier.ground-z-min-m)",
+        )?;
         let e = &self.envelope;
         check_open(
             "envelope.max-range-m",

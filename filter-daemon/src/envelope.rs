@@ -79,7 +79,7 @@ pub fn envelope_state(filter: &SafetyFilter, rng: &mut Rng) -> VehicleState {
         } else {
             rng.in_ball(g.envelope_speed_mps)
         };
-        if tether.psi1(&p, &v) < 0.0 || ground.psi1(&p, &v) < 0.0 {
+        if tether.curve_margin(&p, &v) < 0.0 || ground.curve_margin(&p, &v) < 0.0 {
             continue;
         }
         let tension = if rng.one_in(2) {

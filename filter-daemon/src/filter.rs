@@ -4,13 +4,16 @@
 use crate::barrier::{GroundBarrier, KeepOutBarrier, LinearRow, TetherBarrier, drift_accel};
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
-use crate::gains::BarrierGains;
+use crate::gains::{BarrierGains, InputSet, sampling_margin, thrust_factor_range};
+use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::qp::{
     ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
     ROW_MIN_THRUST, ROW_TETHER,
 };
 use crate::validate::{check_nominal, check_state};
-use client_sdk::{CommandStatus, FallbackReason, FilteredCommand, NominalCommand, VehicleState};
+use client_sdk::{
+    CommandStatus, FallbackReason, FilteredCommand, NominalCommand, VehicleState, command_flags,
+};
 use nalgebra::Vector3;
 use std::time::Instant;
 
@@ -40,7 +43,10 @@ impl FilterOutcome {
     }
 }
 
-/// The CBF-QP tether safety filter of one vehicle.
+/// Of each new command interval, this share enters the smoothed peak of the command period.
+const PERIOD_DECAY: f64 = 0.01;
+
+/// The CBF-QP tether safety filter of one vehicle, with its disturbance observer.
 #[derive(Debug)]
 pub struct SafetyFilter {
     config: FilterConfig,
@@ -50,8 +56,26 @@ pub struct SafetyFilter {
     keep_out: [Option<KeepOutBarrier>; MAX_KEEP_OUT_ZONES],
     n_linear: usize,
     cones: InputCones,
+    input_set: InputSet,
     weights: Vector3<f64>,
     qp: ClarabelQp,
+    observer: DisturbanceObserver,
+    /// κ = m_model/m_plant at the ends of the declared mass error.
+    thrust_factor: (f64, f64),
+    /// Declared additive bound plus the tension error over the mass, m/s².
+    additive_bound_mps2: f64,
+    last_nominal_stamp_ns: Option<u64>,
+    period_peak_s: f64,
+    margin_m: f64,
+}
+
+/// What the robust layer found while building one tick's rows.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RobustInfo {
+    /// The estimate was beyond what the declared bounds allow on some barrier row.
+    pub bound_exceeded: bool,
+    /// The observer error bound the rows were tightened by, m/s².
+    pub observer_error_mps2: f64,
 }
 
 impl SafetyFilter {
@@ -70,11 +94,16 @@ impl SafetyFilter {
             *slot = Some(KeepOutBarrier {
                 center_m: Vector3::from(zone.center_m),
                 radius_m: zone.radius_m + gains.margin_m,
-                gain_per_s: gains.tether_gain_per_s,
+                gain_per_s: gains.keep_out_gain_per_s,
             });
         }
         let n_linear = ROW_KEEP_OUT_0 + config.keep_out.len();
         let weights = Vector3::from(config.solver.weights);
+        let observer = DisturbanceObserver::new(
+            &config.robust,
+            config.barrier.inner_loop_lag_s,
+            gains.observer_initial_error_mps2,
+        );
         let qp = ClarabelQp::new(
             n_linear,
             &weights,
@@ -83,15 +112,28 @@ impl SafetyFilter {
             config.solver.time_limit_us as f64 * 1e-6,
         )
         .map_err(|e| ConfigError::Parse(format!("solver setup failed: {e}")))?;
+        let b = &config.barrier;
         Ok(Self {
-            tether: TetherBarrier {
-                l_eff_m: gains.l_eff_m,
-                gain_per_s: gains.tether_gain_per_s,
-            },
-            ground: GroundBarrier {
-                z_min_m: config.barrier.ground_z_min_m,
-                gain_per_s: gains.ground_gain_per_s,
-            },
+            tether: TetherBarrier::new(
+                gains.l_eff_m,
+                gains.braking_accel_mps2,
+                gains.curve_smoothing_mps,
+                gains.recovery_rate_per_s,
+            ),
+            ground: GroundBarrier::new(
+                b.ground_z_min_m,
+                gains.braking_accel_mps2,
+                gains.curve_smoothing_mps,
+                gains.recovery_rate_per_s,
+            ),
+            input_set: InputSet::of(&config),
+            thrust_factor: thrust_factor_range(config.robust.mass_error),
+            additive_bound_mps2: config.robust.max_disturbance_mps2
+                + config.robust.tension_error_n / config.vehicle.mass_kg,
+            last_nominal_stamp_ns: None,
+            period_peak_s: 0.0,
+            margin_m: gains.margin_m,
+            observer,
             config,
             gains,
             keep_out,
@@ -110,6 +152,28 @@ impl SafetyFilter {
     /// Gains, margin and envelope derived from the configuration.
     pub fn gains(&self) -> &BarrierGains {
         &self.gains
+    }
+
+    /// The disturbance observer.
+    pub fn observer(&self) -> &DisturbanceObserver {
+        &self.observer
+    }
+
+    /// The command period measured from the nominal commands' stamps (a peak that decays by
+    /// 1 % per command), s; 0 before two commands.
+    pub fn measured_period_s(&self) -> f64 {
+        self.period_peak_s
+    }
+
+    /// The sampling and lag margin in force, m: at the configured period, or wider when the
+    /// measured period is longer.
+    pub fn margin_m(&self) -> f64 {
+        self.margin_m
+    }
+
+    /// The input set (thrust ball, tilt cone, minimum thrust).
+    pub fn input_set(&self) -> &InputSet {
+        &self.input_set
     }
 
     /// The thrust and tilt cones.
@@ -132,33 +196,134 @@ impl SafetyFilter {
         &self.ground
     }
 
-    /// Builds the QP of a validated state and nominal command.
+    /// The drift the filter knows at `state`: tension, tether weight, linear drag.
+    pub fn drift(&self, state: &VehicleState) -> Vector3<f64> {
+        drift_accel(
+            &Vector3::from(state.position_m),
+            &Vector3::from(state.velocity_mps),
+            state.tether_tension_n,
+            state.tether_length_m,
+            &self.config.vehicle,
+        )
+    }
+
+    /// Builds the QP of a validated state and nominal command with the observer as it stands
+    /// (it does not advance the observer).
     pub fn problem(&self, state: &VehicleState, nominal: &NominalCommand) -> QpProblem {
+        self.problem_with_info(state, nominal).0
+    }
+
+    fn problem_with_info(
+        &self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+    ) -> (QpProblem, RobustInfo) {
         let p = Vector3::from(state.position_m);
         let v = Vector3::from(state.velocity_mps);
-        let drift = drift_accel(
-            &p,
-            &v,
-            state.tether_tension_n,
-            self.config.vehicle.mass_kg,
-            &self.config.vehicle.drag_coeff_nspm,
-        );
+        let drift = self.drift(state);
         let mut rows = [LinearRow::SLACK; MAX_LINEAR_ROWS];
         rows[ROW_TETHER] = self.tether.row(&p, &v, &drift);
         rows[ROW_GROUND] = self.ground.row(&p, &v, &drift);
+        for (i, zone) in self.keep_out.iter().flatten().enumerate() {
+            rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, &drift);
+        }
+        let mut info = RobustInfo {
+            observer_error_mps2: self.observer.error_bound(),
+            ..RobustInfo::default()
+        };
+        for row in rows[..self.n_linear]
+            .iter_mut()
+            .enumerate()
+            .filter(|(i, _)| *i != ROW_MIN_THRUST)
+            .map(|(_, r)| r)
+        {
+            info.bound_exceeded |= self.robustify(row, info.observer_error_mps2);
+        }
         let g = self.config.vehicle.gravity_mps2;
         rows[ROW_MIN_THRUST] = LinearRow {
             normal: -Vector3::z(),
             bound: g * (1.0 - self.config.limits.min_thrust_to_weight),
         };
-        for (i, zone) in self.keep_out.iter().flatten().enumerate() {
-            rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, &drift);
+        (
+            QpProblem {
+                nominal: Vector3::from(nominal.accel_mps2),
+                rows,
+                n_linear: self.n_linear,
+            },
+            info,
+        )
+    }
+
+    /// Tightens one barrier row `nᵀ(u + f) ≤ b` for what the model leaves out (BARRIER.md,
+    /// "The robust row"). The plant realises `κ·(u + g·e3) − g·e3 + f + d_add` with κ in the
+    /// declared mass range; for each end of κ the additive part along n is what the estimate
+    /// implies for that κ, widened by the observer's error bound and capped by the declared
+    /// additive bound: `nᵀu ≤ min_κ (b − W_κ − (κ − 1)·g·n_z)/κ`. Returns true if no κ of the
+    /// declared range explains the estimate within the declared additive bound.
+    fn robustify(&self, row: &mut LinearRow, error_bound: f64) -> bool {
+        let n = row.normal;
+        let scale = n.norm();
+        if scale <= 0.0 {
+            return false;
         }
-        QpProblem {
-            nominal: Vector3::from(nominal.accel_mps2),
-            rows,
-            n_linear: self.n_linear,
+        let g = self.config.vehicle.gravity_mps2;
+        let a_a = self.observer.applied() + Vector3::z() * g;
+        let along_est = n.dot(&self.observer.estimate());
+        let (cap, e) = (self.additive_bound_mps2 * scale, error_bound * scale);
+        let mut bound = f64::INFINITY;
+        let mut explained = false;
+        for k in [self.thrust_factor.0, self.thrust_factor.1] {
+            let additive_est = along_est - (k - 1.0) * n.dot(&a_a);
+            explained |= additive_est <= cap + e;
+            let worst = (additive_est + e).min(cap).max(additive_est);
+            bound = bound.min((row.bound - worst - (k - 1.0) * g * n.z) / k);
         }
+        row.bound = bound;
+        !explained
+    }
+
+    /// Advances the period estimate with a nominal command's stamp and widens the margin and
+    /// the enforced sphere when the period is longer than configured.
+    fn track_period(&mut self, stamp_ns: u64) {
+        if let Some(last) = self.last_nominal_stamp_ns
+            && stamp_ns > last
+        {
+            let dt = (stamp_ns - last) as f64 * 1e-9;
+            if dt <= self.config.robust.observer_max_gap_s {
+                self.period_peak_s =
+                    dt.max(self.period_peak_s * (1.0 - PERIOD_DECAY) + dt * PERIOD_DECAY);
+            }
+        }
+        if self
+            .last_nominal_stamp_ns
+            .is_none_or(|last| stamp_ns > last)
+        {
+            self.last_nominal_stamp_ns = Some(stamp_ns);
+        }
+        let b = &self.config.barrier;
+        let period = b.sample_period_s.max(self.period_peak_s);
+        let margin = (sampling_margin(
+            self.gains.envelope_speed_mps,
+            self.input_set.thrust_max_mps2,
+            period,
+            b.inner_loop_lag_s,
+        ) + b.extra_margin_m)
+            .min(0.5 * b.l_max_m);
+        if margin != self.margin_m {
+            self.margin_m = margin;
+            self.tether = TetherBarrier::new(
+                b.l_max_m - margin,
+                self.gains.braking_accel_mps2,
+                self.gains.curve_smoothing_mps,
+                self.gains.recovery_rate_per_s,
+            );
+        }
+    }
+
+    /// Records a command the daemon published without [`SafetyFilter::filter`] (a fallback
+    /// for a refused nominal, a watchdog), so that the observer knows what was applied.
+    pub fn note_applied(&mut self, cmd: &FilteredCommand) {
+        self.observer.set_applied(&Vector3::from(cmd.accel_mps2));
     }
 
     /// Solves `problem` with Clarabel only (no fast path); for cross-checks and benchmarks.
@@ -181,12 +346,20 @@ impl SafetyFilter {
         nominal: &NominalCommand,
     ) -> FilteredCommand {
         if let Err(reason) = check_state(state, &self.config.envelope) {
+            self.observer.reset();
             return self.fallback(state, nominal, reason);
         }
         if let Err(reason) = check_nominal(nominal, &self.config.envelope) {
             return self.fallback(state, nominal, reason);
         }
-        let problem = self.problem(state, nominal);
+        self.track_period(nominal.stamp_ns);
+        let drift = self.drift(state);
+        let step = self.observer.update(state, &drift);
+        let (problem, info) = self.problem_with_info(state, nominal);
+        let mut flags = self.flags(&info);
+        if step == ObserverStep::OutOfOrder {
+            flags |= command_flags::OBSERVER_TRANSIENT;
+        }
         let u_nom = problem.nominal;
         let (status, u, iterations) = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
             (CommandStatus::Passthrough, u_nom, 0)
@@ -202,28 +375,110 @@ impl SafetyFilter {
             match self.qp.solve(&problem, &self.weights, &self.cones) {
                 QpOutcome::Solved { u, iterations } => (CommandStatus::Modified, u, iterations),
                 QpOutcome::Infeasible { iterations } => {
-                    let mut fb = self.fallback(state, nominal, FallbackReason::Infeasible);
-                    fb.iterations = iterations;
-                    return fb;
+                    return self.max_brake(
+                        state,
+                        nominal,
+                        &problem,
+                        FallbackReason::Infeasible,
+                        flags,
+                        iterations,
+                    );
                 }
                 QpOutcome::Failed { iterations } => {
-                    let mut fb = self.fallback(state, nominal, FallbackReason::SolverFailure);
-                    fb.iterations = iterations;
-                    return fb;
+                    return self.max_brake(
+                        state,
+                        nominal,
+                        &problem,
+                        FallbackReason::SolverFailure,
+                        flags,
+                        iterations,
+                    );
                 }
             }
         };
         let mut out = self.annotate(state, nominal);
         out.status = status as u8;
         out.reason = FallbackReason::None as u8;
+        out.flags = flags;
         out.accel_mps2 = [u.x, u.y, u.z];
         out.yaw_rad = nominal.yaw_rad;
         out.winch_torque_nm = nominal.winch_torque_nm;
         out.active_constraints = problem.active_set(&u, &self.cones);
         out.iterations = iterations;
         if !is_finite_command(&out) {
-            return self.fallback(state, nominal, FallbackReason::SolverFailure);
+            return self.max_brake(
+                state,
+                nominal,
+                &problem,
+                FallbackReason::SolverFailure,
+                flags,
+                iterations,
+            );
         }
+        self.observer.set_applied(&u);
+        out
+    }
+
+    fn flags(&self, info: &RobustInfo) -> u16 {
+        let mut flags = 0;
+        if info.bound_exceeded {
+            flags |= command_flags::BOUND_EXCEEDED;
+        }
+        if self.observer.transient_error() > 0.05 {
+            flags |= command_flags::OBSERVER_TRANSIENT;
+        }
+        if self.period_peak_s > self.config.barrier.sample_period_s * 1.05 {
+            flags |= command_flags::PERIOD_WIDENED;
+        }
+        flags
+    }
+
+    /// The answer when no command satisfies every row: the command of the input set that goes
+    /// furthest against the barrier gradient of the rows that cannot be met (the best the vehicle
+    /// can do to get back), flagged. Rows are weighted by how far beyond reach they are.
+    fn max_brake(
+        &mut self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+        problem: &QpProblem,
+        reason: FallbackReason,
+        flags: u16,
+        iterations: u32,
+    ) -> FilteredCommand {
+        let mut push = Vector3::zeros();
+        for (i, row) in problem.rows[..problem.n_linear].iter().enumerate() {
+            let scale = row.normal.norm();
+            if i == ROW_MIN_THRUST || scale <= 0.0 {
+                continue;
+            }
+            let n = row.normal / scale;
+            // How far the best single-row effort still misses this row, m/s² (≥ 0: out of reach).
+            let reach = -self.input_set.support(&-n) * scale - row.bound;
+            let need = -row.bound / scale;
+            let w = reach.max(0.0) + 1e-3 * need.max(0.0);
+            push -= n * w;
+        }
+        if push.norm() <= 1e-12 {
+            let mut fb = self.fallback(state, nominal, reason);
+            fb.flags = flags;
+            fb.iterations = iterations;
+            self.observer.set_applied(&Vector3::from(fb.accel_mps2));
+            return fb;
+        }
+        let u = self.input_set.furthest_along(&push);
+        let mut out = self.annotate(state, nominal);
+        out.status = CommandStatus::Fallback as u8;
+        out.reason = reason as u8;
+        out.flags = flags | command_flags::MAX_BRAKE;
+        out.accel_mps2 = [u.x, u.y, u.z];
+        out.yaw_rad = nominal.yaw_rad;
+        out.winch_torque_nm = 0.0;
+        out.active_constraints = 0;
+        out.iterations = iterations;
+        if !is_finite_command(&out) {
+            return self.fallback(state, nominal, reason);
+        }
+        self.observer.set_applied(&u);
         out
     }
 
@@ -273,7 +528,10 @@ impl SafetyFilter {
             nominal_stamp_ns: nominal.stamp_ns,
             tether_barrier_m2: finite_or_zero(self.tether.value(&p)),
             ground_barrier_m: finite_or_zero(self.ground.value(&p)),
-            tether_psi1_m2ps: finite_or_zero(self.tether.psi1(&p, &v)),
+            tether_curve_m2ps: finite_or_zero(self.tether.curve_margin(&p, &v)),
+            disturbance_mps2: self.observer.estimate().into(),
+            observer_error_mps2: self.observer.error_bound(),
+            command_period_s: self.period_peak_s,
             ..FilteredCommand::default()
         }
     }
@@ -285,5 +543,5 @@ fn is_finite_command(c: &FilteredCommand) -> bool {
         && c.winch_torque_nm.is_finite()
         && c.tether_barrier_m2.is_finite()
         && c.ground_barrier_m.is_finite()
-        && c.tether_psi1_m2ps.is_finite()
+        && c.tether_curve_m2ps.is_finite()
 }

@@ -1,129 +1,356 @@
-//! The gain rule: barrier gains, margin and operating envelope derived from the braking
-//! acceleration that the input limits leave available. The derivation is in BARRIER.md.
+//! The gain rule: the braking curve, the robust margins and the operating envelope, derived once
+//! from the input limits and the declared disturbance bounds. The derivation is in BARRIER.md.
 
 use crate::config::{ConfigError, FilterConfig};
+use nalgebra::Vector3;
+
+/// The input set in thrust-acceleration space `a = u + g·e3`: thrust ball, tilt cone, and the
+/// minimum-thrust plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InputSet {
+    /// g, m/s².
+    pub gravity_mps2: f64,
+    /// ‖a‖ ≤ this, m/s².
+    pub thrust_max_mps2: f64,
+    /// ‖a_h‖ ≤ tan_tilt·a_z.
+    pub tan_tilt: f64,
+    /// a_z ≥ this, m/s².
+    pub thrust_min_mps2: f64,
+}
+
+impl InputSet {
+    /// The input set of `cfg`.
+    pub fn of(cfg: &FilterConfig) -> Self {
+        let g = cfg.vehicle.gravity_mps2;
+        Self {
+            gravity_mps2: g,
+            thrust_max_mps2: cfg.limits.thrust_to_weight * g,
+            tan_tilt: cfg.limits.max_tilt_deg.to_radians().tan(),
+            thrust_min_mps2: cfg.limits.min_thrust_to_weight * g,
+        }
+    }
+
+    /// The `u` of the input set that goes furthest along `dir` (maximises `dirᵀu`), in closed
+    /// form: the optimum of a linear function over ball ∩ cone ∩ half-space lies on one of
+    /// their faces or rims, in the azimuth of `dir`.
+    pub fn furthest_along(&self, dir: &Vector3<f64>) -> Vector3<f64> {
+        let (t, tmax, amin) = (self.tan_tilt, self.thrust_max_mps2, self.thrust_min_mps2);
+        let n = dir.norm();
+        let c = if n > 1e-12 { dir / n } else { Vector3::z() };
+        let h = c.xy().norm();
+        let ch = if h > 1e-12 {
+            c.xy() / h
+        } else {
+            nalgebra::Vector2::x()
+        };
+        let inside = |a: &Vector3<f64>| {
+            a.norm() <= tmax * (1.0 + 1e-12)
+                && a.xy().norm() <= t * a.z * (1.0 + 1e-12) + 1e-12
+                && a.z >= amin * (1.0 - 1e-12)
+        };
+        let cos = 1.0 / (1.0 + t * t).sqrt();
+        let sin = t * cos;
+        let plane_r = (amin * t).min((tmax * tmax - amin * amin).max(0.0).sqrt());
+        let candidates = [
+            c * tmax,
+            Vector3::new(ch.x * sin, ch.y * sin, cos) * tmax,
+            Vector3::new(ch.x * plane_r, ch.y * plane_r, amin),
+            Vector3::new(0.0, 0.0, amin),
+            Vector3::new(0.0, 0.0, tmax),
+        ];
+        let mut best = Vector3::new(0.0, 0.0, amin.max(1e-9));
+        let mut best_val = f64::NEG_INFINITY;
+        for a in candidates.iter().filter(|a| inside(a)) {
+            let val = c.dot(a);
+            if val > best_val {
+                best_val = val;
+                best = *a;
+            }
+        }
+        // A hair toward the set's interior, so that rounding never leaves it.
+        let centre = Vector3::new(0.0, 0.0, 0.5 * (amin + tmax));
+        let best = centre + (best - centre) * (1.0 - 1e-9);
+        best - Vector3::z() * self.gravity_mps2
+    }
+
+    /// Support value `max_{u∈S} dirᵀu` for a unit `dir`, m/s².
+    pub fn support(&self, dir: &Vector3<f64>) -> f64 {
+        dir.dot(&self.furthest_along(dir))
+    }
+
+    /// Radius of the largest ball around hover (`u = 0`) inside the set, m/s².
+    pub fn hover_ball(&self) -> f64 {
+        let g = self.gravity_mps2;
+        let sin = self.tan_tilt / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
+        (self.thrust_max_mps2 - g)
+            .min(g * sin)
+            .min(g - self.thrust_min_mps2)
+    }
+}
+
+/// The factor κ = m_model / m_plant by which the plant realises a commanded thrust acceleration,
+/// at the two ends of the declared mass error.
+pub fn thrust_factor_range(mass_error: f64) -> (f64, f64) {
+    (1.0 / (1.0 + mass_error), 1.0 / (1.0 - mass_error))
+}
 
 /// Numbers derived once from a validated [`FilterConfig`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BarrierGains {
     /// Radius of the largest ball around u = 0 (hover) inside the input set, m/s².
     pub hover_ball_mps2: f64,
-    /// Braking acceleration guaranteed in every direction at envelope speed, m/s²:
-    /// the hover ball less the worst drag at that speed.
+    /// Braking authority left in the worst direction after the declared disturbances (additive,
+    /// tension error and mass error), m/s² (BARRIER.md, "The budget").
+    pub authority_mps2: f64,
+    /// Same, for the ground row (the upward direction), m/s².
+    pub ground_authority_mps2: f64,
+    /// Deceleration of the braking curve a_b, m/s².
     pub braking_accel_mps2: f64,
-    /// Sampling and inner-loop-lag margin plus the configured extra, m.
+    /// Rate γ at which the vehicle may close on its braking curve, 1/s.
+    pub recovery_rate_per_s: f64,
+    /// Smoothing speed of the braking curve at the boundary, m/s.
+    pub curve_smoothing_mps: f64,
+    /// Sampling and inner-loop-lag margin at the configured period, plus the extra, m.
     pub margin_m: f64,
-    /// The sphere the barrier enforces: L_max less the margin, m.
+    /// The sphere the barrier enforces at the configured period: L_max less the margin, m.
     pub l_eff_m: f64,
-    /// Tether barrier gain k1 = k2, 1/s.
-    pub tether_gain_per_s: f64,
-    /// Ground barrier gain k1 = k2, 1/s.
-    pub ground_gain_per_s: f64,
     /// Envelope speed, m/s.
     pub envelope_speed_mps: f64,
-    /// Largest envelope speed the rule's gain makes feasible: sqrt(a_b·L_eff / (2√3)), m/s.
+    /// Largest envelope speed the feasibility check admits with this braking curve, m/s.
     pub max_envelope_speed_mps: f64,
-    /// Largest measured tension for which the ground barrier is proven feasible, N.
+    /// Largest measured tension for which the ground row is proven feasible, N.
     pub envelope_tension_n: f64,
+    /// Largest tether weight on the vehicle the budget allows for (at L_max), N.
+    pub tether_weight_n: f64,
+    /// Steady part of the observer's error bound (rate, noise and tension terms), m/s².
+    pub observer_error_mps2: f64,
+    /// Initial error of the observer after a reset: the largest disturbance at hover, m/s².
+    pub observer_initial_error_mps2: f64,
+    /// Gain of the keep-out barriers (exponential CBF), 1/s.
+    pub keep_out_gain_per_s: f64,
+    /// Distance from L_eff at which a vehicle pushed outward comes to rest when the observer is
+    /// at its steady error bound, m (BARRIER.md, "Use of the tether").
+    pub rest_offset_m: f64,
 }
 
-/// Worst value over r ∈ (0, L] of the tether feasibility margin (BARRIER.md, "Feasibility"):
-/// non-negative means every state of the envelope admits a feasible tether row.
-pub fn tether_feasibility_margin(braking: f64, l_eff: f64, speed: f64, gain: f64) -> f64 {
-    // Condition at the origin: the barrier alone must tolerate the envelope speed.
-    let at_origin = gain * gain * l_eff * l_eff / 2.0 - speed * speed;
-    // Condition at r*, where the ψ1 ≥ 0 bound on radial speed meets the speed bound.
-    let d = speed / gain;
-    let r_star = (d * d + l_eff * l_eff).sqrt() - d;
-    let at_knee = r_star * (braking - gain * speed) - speed * speed;
-    at_origin.min(at_knee)
+/// The sampling and lag margin for a command period `period_s`: over one period plus the lag
+/// the vehicle moves at most `v·s` and the realised acceleration may differ from the command by
+/// the full thrust range.
+pub fn sampling_margin(speed_mps: f64, thrust_max_mps2: f64, period_s: f64, lag_s: f64) -> f64 {
+    let s = period_s + lag_s;
+    speed_mps * s + thrust_max_mps2 * s * s
+}
+
+/// The braking curve `s(h) = sign(h)·(sqrt(4·a·L·|h| + s0²) − s0)` of the tether barrier in
+/// `h = L² − ‖p‖²` units (m²/s), and its slope. `s0 = 2·L·v_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakingCurve {
+    /// 4·a·L (tether) or 2·a (ground).
+    pub scale: f64,
+    /// Smoothing s0.
+    pub s0: f64,
+}
+
+impl BrakingCurve {
+    /// Curve of the tether sphere of radius `l`.
+    pub fn tether(braking: f64, l: f64, smoothing: f64) -> Self {
+        Self {
+            scale: 4.0 * braking * l,
+            s0: 2.0 * l * smoothing,
+        }
+    }
+
+    /// Curve of the ground plane.
+    pub fn ground(braking: f64, smoothing: f64) -> Self {
+        Self {
+            scale: 2.0 * braking,
+            s0: smoothing,
+        }
+    }
+
+    /// s(h).
+    pub fn value(&self, h: f64) -> f64 {
+        let r = (self.scale * h.abs() + self.s0 * self.s0).sqrt() - self.s0;
+        if h >= 0.0 { r } else { -r }
+    }
+
+    /// ds/dh.
+    pub fn slope(&self, h: f64) -> f64 {
+        0.5 * self.scale / (self.scale * h.abs() + self.s0 * self.s0).sqrt()
+    }
+}
+
+/// Largest braking demand of the tether row over the envelope states at speed `speed`
+/// (radius in (0, L], every split of the speed into radial and tangential parts, inside the
+/// braking curve), m/s². BARRIER.md, "Feasibility".
+pub fn tether_demand(
+    curve: &BrakingCurve,
+    l: f64,
+    speed: f64,
+    rate: f64,
+    drag_per_mps: f64,
+) -> f64 {
+    let mut worst = f64::NEG_INFINITY;
+    let n_r = 400;
+    let n_v = 60;
+    for i in 1..=n_r {
+        let r = l * (i as f64 / n_r as f64);
+        let h = l * l - r * r;
+        let s = curve.value(h);
+        let slope = curve.slope(h);
+        for j in 0..=n_v {
+            let vr = speed * (2.0 * j as f64 / n_v as f64 - 1.0);
+            let hdot = -2.0 * r * vr;
+            let hb = s + hdot;
+            if hb < 0.0 {
+                continue;
+            }
+            // Row: t̂ᵀu ≤ [−2‖v‖² + s'·ḣ + γ·h_b]/(2r) − t̂ᵀf − D; demand = −(first part) + drag.
+            let bound = (-2.0 * speed * speed + slope * hdot + rate * hb) / (2.0 * r);
+            worst = worst.max(-bound + drag_per_mps * speed);
+        }
+    }
+    worst
 }
 
 impl BarrierGains {
-    /// Derives gains and margin from `cfg`, and refuses gains outside the feasible range.
+    /// Derives the braking curve, margins and envelope from `cfg`, and refuses a configuration
+    /// whose declared bounds leave no feasible envelope, naming the key.
     pub fn derive(cfg: &FilterConfig) -> Result<Self, ConfigError> {
-        let g = cfg.vehicle.gravity_mps2;
-        let l = &cfg.limits;
+        let set = InputSet::of(cfg);
+        let g = set.gravity_mps2;
+        let m = cfg.vehicle.mass_kg;
         let b = &cfg.barrier;
-        let thrust_max = l.thrust_to_weight * g;
-        let tilt = l.max_tilt_deg.to_radians();
-        let hover_ball = (thrust_max - g)
-            .min(g * tilt.sin())
-            .min(g * (1.0 - l.min_thrust_to_weight));
+        let r = &cfg.robust;
+        let (k_lo, k_hi) = thrust_factor_range(r.mass_error);
+        let additive = r.max_disturbance_mps2 + r.tension_error_n / m;
+        // Authority in direction −n that the plant surely realises, less the declared additive
+        // disturbances: min over κ of κ·σ(n) − (κ − 1)·g·n_z (BARRIER.md, "The budget").
+        let authority_along = |n: &Vector3<f64>| {
+            let sigma = set.support(&-n);
+            [k_lo, k_hi]
+                .iter()
+                .map(|k| k * sigma - (k - 1.0) * g * n.z)
+                .fold(f64::INFINITY, f64::min)
+                - additive
+        };
+        let mut authority = f64::INFINITY;
+        for i in 0..=720 {
+            let th = std::f64::consts::PI * (i as f64 / 720.0 - 0.5);
+            authority = authority.min(authority_along(&Vector3::new(th.cos(), 0.0, th.sin())));
+        }
+        let ground_authority = authority_along(&-Vector3::z());
+        let tether_weight =
+            cfg.vehicle.tether_weight_fraction * cfg.vehicle.tether_density_kgpm * b.l_max_m * g;
+        if authority <= 0.0 {
+            return Err(ConfigError::OutOfRange {
+                key: "robust.max-disturbance-mps2".into(),
+                value: r.max_disturbance_mps2.to_string(),
+                allowed: format!(
+                    "bounds that leave braking authority: with mass-error {} and tension-error-n {} \
+                     the input limits leave {:.3} m/s² for the additive disturbance",
+                    r.mass_error,
+                    r.tension_error_n,
+                    authority + r.max_disturbance_mps2
+                ),
+            });
+        }
         let drag_max = cfg
             .vehicle
             .drag_coeff_nspm
             .iter()
             .copied()
-            .fold(0.0, f64::max);
-        let speed = b.envelope_speed_mps;
-        let braking = hover_ball - drag_max * speed / cfg.vehicle.mass_kg;
-        if braking <= 0.0 {
+            .fold(0.0, f64::max)
+            / m;
+        let braking = b.braking_accel_mps2.unwrap_or(0.5 * authority);
+        if braking >= authority {
+            return Err(ConfigError::OutOfRange {
+                key: "barrier.braking-accel-mps2".into(),
+                value: braking.to_string(),
+                allowed: format!("< {authority:.3} m/s², the authority the declared bounds leave"),
+            });
+        }
+        let rate = b.recovery_rate_per_s;
+        let lag = b.inner_loop_lag_s;
+        let thrust_max = set.thrust_max_mps2;
+        // Speed and L_eff depend on each other through the margin; iterate (converges in a few
+        // steps: the margin grows slowly with speed).
+        let feasible_at = |speed: f64| -> Option<f64> {
+            let margin =
+                sampling_margin(speed, thrust_max, b.sample_period_s, lag) + b.extra_margin_m;
+            let l_eff = b.l_max_m - margin;
+            if l_eff < 0.5 * b.l_max_m {
+                return None;
+            }
+            let curve = BrakingCurve::tether(braking, l_eff, b.curve_smoothing_mps);
+            (tether_demand(&curve, l_eff, speed, rate, drag_max) <= authority).then_some(l_eff)
+        };
+        let max_speed = {
+            let (mut lo, mut hi) = (0.0, 50.0);
+            for _ in 0..40 {
+                let mid = 0.5 * (lo + hi);
+                if feasible_at(mid).is_some() {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            lo
+        };
+        let speed = b.envelope_speed_mps.unwrap_or(max_speed);
+        let Some(l_eff) = feasible_at(speed).filter(|_| speed > 0.05) else {
             return Err(ConfigError::OutOfRange {
                 key: "barrier.envelope-speed-mps".into(),
-                value: speed.to_string(),
+                value: format!("{speed:.3}"),
                 allowed: format!(
-                    "a speed whose drag leaves braking authority: < {:.3} m/s",
-                    hover_ball * cfg.vehicle.mass_kg / drag_max.max(1e-12)
+                    "≤ {max_speed:.3} m/s, the largest speed the feasibility check admits with \
+                     a braking curve of {braking:.3} m/s² (and > 0.05 m/s)"
                 ),
             });
-        }
-        // Sampling and lag: the command may be stale by one period plus the lag, during which
-        // the vehicle moves at envelope speed and the realised acceleration may differ by up to
-        // the full thrust range.
-        let stale_s = b.sample_period_s + b.inner_loop_lag_s;
-        let margin = speed * stale_s + thrust_max * stale_s * stale_s + b.extra_margin_m;
-        let l_eff = b.l_max_m - margin;
-        if l_eff < 0.5 * b.l_max_m {
-            return Err(ConfigError::OutOfRange {
-                key: "barrier.inner-loop-lag-s".into(),
-                value: b.inner_loop_lag_s.to_string(),
-                allowed: format!(
-                    "a lag and period whose margin ({margin:.3} m) stays below half of l-max-m"
-                ),
-            });
-        }
-        let max_speed = (braking * l_eff / (2.0 * 3f64.sqrt())).sqrt();
-        let rule_gain = braking / (2.0 * speed);
-        let tether_gain = b.tether_gain_per_s.unwrap_or(rule_gain);
-        let ground_gain = b.ground_gain_per_s.unwrap_or(rule_gain);
-        if b.tether_gain_per_s.is_none() && speed > max_speed {
-            return Err(ConfigError::OutOfRange {
-                key: "barrier.envelope-speed-mps".into(),
-                value: speed.to_string(),
-                allowed: format!(
-                    "≤ {max_speed:.3} m/s = sqrt(a_b·L_eff/(2√3)) with a_b = {braking:.3} m/s²"
-                ),
-            });
-        }
-        if tether_feasibility_margin(braking, l_eff, speed, tether_gain) < 0.0 {
-            return Err(ConfigError::OutOfRange {
-                key: "barrier.tether-gain-per-s".into(),
-                value: tether_gain.to_string(),
-                allowed: format!(
-                    "a gain that keeps the envelope feasible; the rule gives {rule_gain:.4} 1/s"
-                ),
-            });
-        }
-        // The ground row needs k·v_max of authority plus the downward pull of the tether.
-        let ground_left = braking - ground_gain * speed;
+        };
+        let margin = b.l_max_m - l_eff;
+        // Ground row: braking curve, drag, tether weight and measured tension all pull down.
+        let ground_left = ground_authority - braking - drag_max * speed - tether_weight / m;
         if ground_left <= 0.0 {
             return Err(ConfigError::OutOfRange {
-                key: "barrier.ground-gain-per-s".into(),
-                value: ground_gain.to_string(),
-                allowed: format!("< {:.4} 1/s (a_b / v_max)", braking / speed),
+                key: "vehicle.tether-density-kgpm".into(),
+                value: cfg.vehicle.tether_density_kgpm.to_string(),
+                allowed: format!(
+                    "a tether whose weight at L_max ({tether_weight:.2} N) leaves upward \
+                     authority: {:.3} m/s² are left for it after the braking curve and the \
+                     declared bounds",
+                    ground_authority - braking - drag_max * speed
+                ),
             });
         }
+        let lambda = r.observer_bandwidth_per_s;
+        let observer_error =
+            r.max_disturbance_rate_mps3 / lambda + 2.0 * lambda * r.velocity_noise_mps;
+        let initial = r.max_disturbance_mps2
+            + r.tension_error_n / m
+            + (k_hi - 1.0).max(1.0 - k_lo) * g
+            + tether_weight / m;
+        // Rest point when pushed outward: γ·s(h) = 2·r·e with the steady error e.
+        let e = observer_error;
+        let vs = b.curve_smoothing_mps;
+        let rest_offset = ((vs + e / rate).powi(2) - vs * vs) / (2.0 * braking);
         Ok(Self {
-            hover_ball_mps2: hover_ball,
+            hover_ball_mps2: set.hover_ball(),
+            authority_mps2: authority,
+            ground_authority_mps2: ground_authority,
             braking_accel_mps2: braking,
+            recovery_rate_per_s: rate,
+            curve_smoothing_mps: vs,
             margin_m: margin,
             l_eff_m: l_eff,
-            tether_gain_per_s: tether_gain,
-            ground_gain_per_s: ground_gain,
             envelope_speed_mps: speed,
             max_envelope_speed_mps: max_speed,
-            envelope_tension_n: ground_left * cfg.vehicle.mass_kg,
+            envelope_tension_n: ground_left * m,
+            tether_weight_n: tether_weight,
+            observer_error_mps2: observer_error,
+            observer_initial_error_mps2: initial,
+            keep_out_gain_per_s: b.keep_out_gain_per_s.unwrap_or(braking / (2.0 * speed)),
+            rest_offset_m: rest_offset,
         })
     }
 }
@@ -133,35 +360,89 @@ mod tests {
     use super::*;
 
     #[test]
-    fn default_gains_follow_the_rule() {
+    fn support_matches_a_brute_force_search() {
+        let set = InputSet::of(&FilterConfig::default());
+        let mut rng = crate::envelope::Rng::new(7);
+        for _ in 0..200 {
+            let dir = rng.direction();
+            let best = set.support(&dir);
+            // Brute force over a grid of the set.
+            let mut brute = f64::NEG_INFINITY;
+            for i in 0..=60 {
+                for j in 0..=60 {
+                    let az = (i as f64 / 60.0) * std::f64::consts::TAU;
+                    let a_z = set.thrust_min_mps2
+                        + (set.thrust_max_mps2 - set.thrust_min_mps2) * j as f64 / 60.0;
+                    let rmax = (set.tan_tilt * a_z)
+                        .min((set.thrust_max_mps2.powi(2) - a_z * a_z).max(0.0).sqrt());
+                    let a = Vector3::new(rmax * az.cos(), rmax * az.sin(), a_z);
+                    brute = brute.max(dir.dot(&(a - Vector3::z() * set.gravity_mps2)));
+                }
+            }
+            assert!(
+                best >= brute - 1e-6,
+                "closed form {best} below brute force {brute}"
+            );
+            assert!(
+                best <= brute + 0.5,
+                "closed form {best} far above brute force {brute}"
+            );
+        }
+    }
+
+    #[test]
+    fn horizontal_braking_while_climbing_is_about_11_mps2() {
+        let set = InputSet::of(&FilterConfig::default());
+        let u = set.furthest_along(&-Vector3::x());
+        assert!((u.x + 19.62 * 35f64.to_radians().sin()).abs() < 1e-6, "{u}");
+        assert!(u.z > 6.0, "climbs while braking: {u}");
+    }
+
+    #[test]
+    fn default_bounds_leave_a_feasible_envelope() {
         let g = BarrierGains::derive(&FilterConfig::default()).unwrap();
-        // Hover ball of the default limits is the tilt bound g·sin 35°.
-        assert!((g.hover_ball_mps2 - 9.81 * 35f64.to_radians().sin()).abs() < 1e-12);
-        assert!((g.tether_gain_per_s - g.braking_accel_mps2 / 8.0).abs() < 1e-12);
-        assert!(g.envelope_speed_mps <= g.max_envelope_speed_mps);
-        assert!(
-            g.margin_m > 0.2 && g.margin_m < 0.5,
-            "margin {}",
-            g.margin_m
-        );
-        assert!(
-            tether_feasibility_margin(g.braking_accel_mps2, g.l_eff_m, 4.0, g.tether_gain_per_s)
-                >= 0.0
-        );
+        assert!(g.braking_accel_mps2 > 0.5, "{g:?}");
+        assert!(g.envelope_speed_mps >= 2.0, "{g:?}");
+        assert!(g.margin_m > 0.0 && g.margin_m < 0.6, "{g:?}");
+        assert!(g.rest_offset_m < 0.3, "{g:?}");
     }
 
     #[test]
-    fn too_high_a_gain_is_refused_with_its_key() {
+    fn short_and_long_tethers_derive_an_envelope() {
+        // The paper's tether (0.034 kg/m) up to where its weight leaves no upward authority.
+        for l in [3.0, 5.0, 13.0, 20.0, 25.0] {
+            let mut cfg = FilterConfig::default();
+            cfg.barrier.l_max_m = l;
+            let g = BarrierGains::derive(&cfg).unwrap_or_else(|e| panic!("L_max {l}: {e}"));
+            assert!(g.envelope_speed_mps > 0.3, "L_max {l}: {g:?}");
+        }
         let mut cfg = FilterConfig::default();
-        cfg.barrier.tether_gain_per_s = Some(2.0);
-        let err = BarrierGains::derive(&cfg).unwrap_err();
-        assert_eq!(err.key(), Some("barrier.tether-gain-per-s"));
+        cfg.barrier.l_max_m = 60.0;
+        assert_eq!(
+            BarrierGains::derive(&cfg).unwrap_err().key(),
+            Some("vehicle.tether-density-kgpm"),
+            "10 N of tether at 60 m: refused, naming the key"
+        );
+        // A light tether (5 g/m, a thin data and strength line) from 3 m to 100 m.
+        for l in [3.0, 30.0, 60.0, 100.0] {
+            let mut cfg = FilterConfig::default();
+            cfg.barrier.l_max_m = l;
+            cfg.vehicle.tether_density_kgpm = 0.005;
+            let g = BarrierGains::derive(&cfg).unwrap_or_else(|e| panic!("L_max {l}: {e}"));
+            assert!(g.envelope_speed_mps > 0.3, "L_max {l}: {g:?}");
+        }
     }
 
     #[test]
-    fn too_fast_an_envelope_is_refused() {
+    fn bounds_without_authority_are_refused_with_their_key() {
         let mut cfg = FilterConfig::default();
-        cfg.barrier.envelope_speed_mps = 8.0;
+        cfg.robust.max_disturbance_mps2 = 20.0;
+        assert_eq!(
+            BarrierGains::derive(&cfg).unwrap_err().key(),
+            Some("robust.max-disturbance-mps2")
+        );
+        let mut cfg = FilterConfig::default();
+        cfg.barrier.envelope_speed_mps = Some(30.0);
         assert_eq!(
             BarrierGains::derive(&cfg).unwrap_err().key(),
             Some("barrier.envelope-speed-mps")

@@ -23,6 +23,7 @@ pub mod envelope;
 pub mod exact;
 pub mod filter;
 pub mod gains;
+pub mod observer;
 pub mod qp;
 pub mod replay;
 pub mod validate;

@@ -224,17 +224,34 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
         "  thrust / weight        {:.2} (min {:.2}), tilt ≤ {:.1}°",
         f.limits.thrust_to_weight, f.limits.min_thrust_to_weight, f.limits.max_tilt_deg
     );
+    let r = &f.robust;
     println!(
-        "  braking accel a_b      {:.3} m/s² (hover ball {:.3})",
-        g.braking_accel_mps2, g.hover_ball_mps2
+        "  declared bounds        ‖d‖ ≤ {:.2} m/s², ‖ḋ‖ ≤ {:.2} m/s³, tension ±{:.2} N, mass ±{:.0} %, velocity noise {:.3} m/s",
+        r.max_disturbance_mps2,
+        r.max_disturbance_rate_mps3,
+        r.tension_error_n,
+        r.mass_error * 100.0,
+        r.velocity_noise_mps
     );
     println!(
-        "  gains tether / ground  {:.4} / {:.4} 1/s",
-        g.tether_gain_per_s, g.ground_gain_per_s
+        "  authority left         {:.3} m/s² (worst direction), {:.3} m/s² upward; hover ball {:.3}",
+        g.authority_mps2, g.ground_authority_mps2, g.hover_ball_mps2
     );
     println!(
-        "  envelope               ‖v‖ ≤ {:.2} m/s (rule allows {:.2}), tension ≤ {:.2} N",
-        g.envelope_speed_mps, g.max_envelope_speed_mps, g.envelope_tension_n
+        "  braking curve          a_b {:.3} m/s², recovery γ {:.2} 1/s, smoothing {:.2} m/s",
+        g.braking_accel_mps2, g.recovery_rate_per_s, g.curve_smoothing_mps
+    );
+    println!(
+        "  observer               λ {:.1} 1/s, error ≤ {:.3} m/s² steady, {:.3} m/s² after a reset",
+        r.observer_bandwidth_per_s, g.observer_error_mps2, g.observer_initial_error_mps2
+    );
+    println!(
+        "  envelope               ‖v‖ ≤ {:.2} m/s (proof admits {:.2}), tension ≤ {:.2} N, tether weight {:.2} N",
+        g.envelope_speed_mps, g.max_envelope_speed_mps, g.envelope_tension_n, g.tether_weight_n
+    );
+    println!(
+        "  rest offset            {:.3} m inside L_eff when pushed outward at the steady error bound",
+        g.rest_offset_m
     );
     println!(
         "  solver                 ≤ {} iterations, ≤ {} µs, fast path {}",

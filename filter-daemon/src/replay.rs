@@ -159,7 +159,7 @@ mod tests {
         let input = "\
 stamp_ns,px_m,py_m,pz_m,vx_mps,vy_mps,vz_mps,roll_rad,pitch_rad,yaw_rad,tether_length_m,tether_tension_n,ax_nom_mps2,ay_nom_mps2,az_nom_mps2,note
 1,1,0,5,0,0,0,0,0,0,5,0,0.5,0,0,ok
-2,12.5,0,2,3,0,0,0,0,0,12,0,5,0,0,outward
+2,12.0,0,2,0.5,0,0,0,0,0,12,0,5,0,0,outward
 3,NaN,0,5,0,0,0,0,0,0,5,0,0,0,0,nan
 4,1,0,5,0,0,0,0,0,0,5,0,inf,0,0,inf
 5,garbage,0,5

@@ -77,7 +77,7 @@ fn assert_safe_fallback(
         &out.winch_torque_nm,
         &out.tether_barrier_m2,
         &out.ground_barrier_m,
-        &out.tether_psi1_m2ps,
+        &out.tether_curve_m2ps,
     ]);
     assert!(
         all.into_iter().all(|v| v.is_finite()),

@@ -61,8 +61,10 @@ fn fly(
         let (r, r_dot) = reference(t);
         let u_nom = nominal(&p, &v, &r, &r_dot);
         let u = if filter_on {
+            let stamp_ns = 1_000_000 + (t * 1e9) as u64;
             let state = VehicleState {
                 seq: k as u64 + 1,
+                stamp_ns,
                 position_m: p.into(),
                 velocity_mps: v.into(),
                 tether_length_m: p.norm(),
@@ -70,6 +72,7 @@ fn fly(
             };
             let nom = NominalCommand {
                 seq: k as u64 + 1,
+                stamp_ns,
                 accel_mps2: u_nom.into(),
                 ..Default::default()
             };

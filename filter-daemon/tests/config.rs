@@ -47,8 +47,6 @@ fn every_key_out_of_range_is_named() {
         ("barrier", "ground-z-min-m", "20.0"),
         ("barrier", "envelope-speed-mps", "0.0"),
         ("barrier", "envelope-speed-mps", "9.0"),
-        ("barrier", "tether-gain-per-s", "5.0"),
-        ("barrier", "ground-gain-per-s", "5.0"),
         ("barrier", "sample-period-s", "0.0"),
         ("barrier", "inner-loop-lag-s", "2.0"),
         ("barrier", "extra-margin-m", "-1.0"),

@@ -153,6 +153,18 @@ fn round_trip_equals_the_in_process_filter() {
         let s = envelope_state(&local, &mut rng);
         let n = nominal_command(&mut rng);
         let remote = c.filter(&s, &n, DEADLINE).expect("the daemon answers");
+        // The client numbers and stamps what it sends; the filter is stateful (its observer),
+        // so the local copy must see the same sequence and stamps.
+        let s = VehicleState {
+            seq: remote.state_seq,
+            stamp_ns: remote.state_stamp_ns,
+            ..s
+        };
+        let n = NominalCommand {
+            seq: remote.nominal_seq,
+            stamp_ns: remote.nominal_stamp_ns,
+            ..n
+        };
         let expected = local.filter(&s, &n);
         assert_eq!(remote.status, expected.status, "status for {s:?} {n:?}");
         assert_eq!(remote.iterations, expected.iterations, "{s:?} {n:?}");
@@ -495,8 +507,8 @@ fn replay_keeps_every_row() {
     );
     for i in 0..50 {
         text.push_str(&format!(
-            "{i},{},0,5,1,0,0,0,0,0,10,0,3,0,0\n",
-            8.0 + 0.1 * i as f64
+            "{i},{},0,5,0.2,0,0,0,0,0,10,0,3,0,0\n",
+            8.0 + 0.08 * i as f64
         ));
     }
     text.push_str("50,nan,0,5,1,0,0,0,0,0,10,0,3,0,0\n51,x,y\n52,1,0,5,0,0,0,0,0,0,5,0,inf,0,0\n");

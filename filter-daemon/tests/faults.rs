@@ -386,7 +386,7 @@ fn adversarial_samples_through_shared_memory_get_the_right_reason() {
         "wrong contract version",
     );
     let (mut s, n) = good(next());
-    s.position_m = [900.0, 0.0, 5.0];
+    s.position_m = [9000.0, 0.0, 5.0];
     expect(
         &mut c,
         s,

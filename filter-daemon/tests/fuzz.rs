@@ -75,7 +75,7 @@ fn arbitrary_bit_patterns_never_break_the_filter() {
                 &out.winch_torque_nm,
                 &out.tether_barrier_m2,
                 &out.ground_barrier_m,
-                &out.tether_psi1_m2ps,
+                &out.tether_curve_m2ps,
             ]);
             prop_assert!(numbers.into_iter().all(|v| v.is_finite()), "{out:?}");
             prop_assert!(out.status().is_some() && out.reason().is_some());

@@ -40,8 +40,8 @@ fn envelope_state() -> impl Strategy<Value = VehicleState> {
             let v = Vector3::from(s.velocity_mps);
             p.norm() <= l
                 && v.norm() <= vmax
-                && tether.psi1(&p, &v) >= 0.0
-                && ground.psi1(&p, &v) >= 0.0
+                && tether.curve_margin(&p, &v) >= 0.0
+                && ground.curve_margin(&p, &v) >= 0.0
         })
 }
 
@@ -192,7 +192,7 @@ proptest! {
         };
         let nom = NominalCommand { accel_mps2: [x(14), x(15), x(16)], yaw_rad: x(17), winch_torque_nm: x(18), ..NominalCommand::default() };
         let out = f.filter(&state, &nom);
-        prop_assert!(out.accel_mps2.iter().chain([&out.yaw_rad, &out.winch_torque_nm, &out.tether_barrier_m2, &out.ground_barrier_m, &out.tether_psi1_m2ps]).all(|v| v.is_finite()));
+        prop_assert!(out.accel_mps2.iter().chain([&out.yaw_rad, &out.winch_torque_nm, &out.tether_barrier_m2, &out.ground_barrier_m, &out.tether_curve_m2ps]).all(|v| v.is_finite()));
         prop_assert!(out.status().is_some() && out.reason().is_some());
         if !out.is_fallback() {
             let problem = f.problem(&state, &nom);

@@ -70,7 +70,8 @@ impl DaemonChild {
     ) -> anyhow::Result<Self> {
         let mut cfg = DaemonConfig::default();
         cfg.daemon.vehicles = vec![vehicle.to_owned()];
-        cfg.filter = filter_config(scenario, scenario.dt_s);
+        cfg.filter = filter_config(scenario);
+        cfg.daemon.clock = filter_daemon::daemon::DaemonClock::Stamps;
         // Lockstep runs faster than real time, so state age is measured in wall time: keep the
         // default; the loop publishes the state right before each command.
         let config_path = dir.join(format!("{}-daemon.toml", scenario.name));

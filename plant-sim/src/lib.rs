@@ -9,3 +9,4 @@ pub mod output;
 pub mod plant;
 pub mod scenario;
 pub mod sim;
+pub mod sweep;

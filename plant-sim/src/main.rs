@@ -59,6 +59,20 @@ enum Cmd {
         #[arg(long)]
         daemon: Option<PathBuf>,
     },
+    /// Fly a grid of disturbances, errors, periods and targets in process, in parallel; write
+    /// sweep.json, sweep.md and heat maps. Exits non-zero if a cell inside the declared bounds
+    /// left the sphere or hit the ground, or a cell beyond them did so without a flag.
+    Sweep {
+        /// Grid file (TOML, see plant-sim/SCENARIOS.md).
+        #[arg(long, default_value_os_t = default_sweep())]
+        grid: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "out/sweep")]
+        out: PathBuf,
+        /// Worker threads; default: the available cores.
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
     /// Run every shipped scenario through a spawned filter-daemon and write everything to --out.
     Demo {
         /// Output directory.
@@ -73,16 +87,19 @@ enum Cmd {
     },
 }
 
+fn default_sweep() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("sweeps/default.toml")
+}
+
 fn default_scenarios() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios")
 }
 
 fn link_for(mode: Mode, scenario: &Scenario, vehicle: &str) -> anyhow::Result<FilterLink> {
     Ok(match mode {
-        Mode::InProcess => FilterLink::InProcess(Box::new(SafetyFilter::new(filter_config(
-            scenario,
-            scenario.dt_s,
-        ))?)),
+        Mode::InProcess => {
+            FilterLink::InProcess(Box::new(SafetyFilter::new(filter_config(scenario))?))
+        }
         Mode::Off => FilterLink::Off,
         Mode::Lockstep | Mode::Realtime => FilterLink::Daemon {
             client: Box::new(
@@ -177,6 +194,23 @@ fn main() -> anyhow::Result<()> {
                     sc.name,
                     o.summary.violation_ticks
                 );
+            }
+        }
+        Cmd::Sweep { grid, out, jobs } => {
+            let g = plant_sim::sweep::Grid::from_file(&grid)?;
+            let jobs =
+                jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let cells = plant_sim::sweep::run_grid(&g, jobs, true);
+            let md = plant_sim::sweep::write_report(&g, &cells, &out)?;
+            println!("{md}");
+            println!("sweep.json, sweep.md and heat maps in {}", out.display());
+            let bad = cells.iter().filter(|c| {
+                (c.inside_bounds && (c.violation_ticks > 0 || c.ground_violation_ticks > 0))
+                    || c.error.is_some()
+            });
+            let n = bad.count();
+            if n > 0 {
+                bail!("{n} cells inside the declared bounds failed (or did not run)");
             }
         }
         Cmd::Demo {

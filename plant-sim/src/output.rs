@@ -467,3 +467,100 @@ pub fn write_summary_json(path: &Path, runs: &[RunSummary]) -> anyhow::Result<()
     std::fs::write(path, serde_json::to_string_pretty(&json)?)?;
     Ok(())
 }
+
+/// A heat map of `metric` (worst over the other axes) against two axes of a sweep, each cell
+/// labelled with its value; cells beyond the declared bounds are outlined.
+#[allow(clippy::too_many_arguments)]
+pub fn heat_map(
+    path: &Path,
+    cells: &[crate::sweep::Cell],
+    x_label: &str,
+    x_of: fn(&crate::sweep::CellParams) -> f64,
+    y_label: &str,
+    y_of: fn(&crate::sweep::CellParams) -> f64,
+    metric_label: &str,
+    metric: fn(&crate::sweep::Cell) -> f64,
+) -> anyhow::Result<()> {
+    let mut xs: Vec<f64> = cells.iter().map(|c| x_of(&c.params)).collect();
+    let mut ys: Vec<f64> = cells.iter().map(|c| y_of(&c.params)).collect();
+    for v in [&mut xs, &mut ys] {
+        v.sort_by(f64::total_cmp);
+        v.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    }
+    let idx = |v: &[f64], x: f64| v.iter().position(|a| (a - x).abs() < 1e-9).unwrap_or(0);
+    let mut grid = vec![vec![(f64::NEG_INFINITY, true); xs.len()]; ys.len()];
+    for c in cells.iter().filter(|c| c.error.is_none()) {
+        let slot = &mut grid[idx(&ys, y_of(&c.params))][idx(&xs, x_of(&c.params))];
+        slot.0 = slot.0.max(metric(c));
+        slot.1 &= c.inside_bounds;
+    }
+    let finite: Vec<f64> = grid
+        .iter()
+        .flatten()
+        .map(|g| g.0)
+        .filter(|v| v.is_finite())
+        .collect();
+    let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let root = SVGBackend::new(path, (720, 480)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(metric_label, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..xs.len() as f64, 0f64..ys.len() as f64)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .x_labels(xs.len())
+        .y_labels(ys.len())
+        .x_label_formatter(&|v| {
+            xs.get(v.floor() as usize)
+                .map_or(String::new(), |x| format!("{x:.3}"))
+        })
+        .y_label_formatter(&|v| {
+            ys.get(v.floor() as usize)
+                .map_or(String::new(), |y| format!("{y:.3}"))
+        })
+        .draw()?;
+    for (j, row) in grid.iter().enumerate() {
+        for (i, (v, inside)) in row.iter().enumerate() {
+            let t = if v.is_finite() && hi > lo {
+                (v - lo) / (hi - lo)
+            } else {
+                0.0
+            };
+            let color = RGBColor(
+                (40.0 + 215.0 * t) as u8,
+                (90.0 + 100.0 * (1.0 - t)) as u8,
+                (200.0 * (1.0 - t)) as u8,
+            );
+            let (x0, y0) = (i as f64, j as f64);
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(x0, y0), (x0 + 1.0, y0 + 1.0)],
+                color.filled(),
+            )))?;
+            if !inside {
+                chart.draw_series(std::iter::once(Rectangle::new(
+                    [(x0 + 0.03, y0 + 0.03), (x0 + 0.97, y0 + 0.97)],
+                    BLACK.stroke_width(2),
+                )))?;
+            }
+            let label = if v.is_finite() {
+                format!("{v:.2}")
+            } else {
+                "–".into()
+            };
+            chart.draw_series(std::iter::once(Text::new(
+                label,
+                (x0 + 0.3, y0 + 0.55),
+                ("sans-serif", 12),
+            )))?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}

@@ -16,6 +16,9 @@ pub struct PlantParams {
     pub inertia_kgm2: [f64; 3],
     /// Linear drag A_x, A_y, A_z, N·s/m.
     pub drag_coeff_nspm: [f64; 3],
+    /// Quadratic drag per axis, N·s²/m²: `c·|v_air|·v_air`, as rotors and airframe see it at
+    /// speed (0: linear drag only). The filter's model stays linear; the rest is disturbance.
+    pub quadratic_drag_nspm2: [f64; 3],
     /// Winch drum radius r_w, m.
     pub winch_radius_m: f64,
     /// Winch friction β_w, N·m·s/rad.
@@ -39,6 +42,7 @@ impl Default for PlantParams {
             gravity_mps2: 9.81,
             inertia_kgm2: [0.5192, 0.4929, 0.0947],
             drag_coeff_nspm: [0.25, 0.25, 0.35],
+            quadratic_drag_nspm2: [0.0; 3],
             winch_radius_m: 0.05,
             winch_friction_nmspr: 0.01,
             winch_inertia_kgm2: 0.002,
@@ -104,11 +108,8 @@ impl PlantParams {
         let tether_dir = if r > 1e-9 { s.p / r } else { Vector3::zeros() };
         let tension = self.tension_n(s);
         let air = s.v - wind_mps;
-        let drag = Vector3::new(
-            self.drag_coeff_nspm[0] * air.x,
-            self.drag_coeff_nspm[1] * air.y,
-            self.drag_coeff_nspm[2] * air.z,
-        );
+        let (d, q) = (&self.drag_coeff_nspm, &self.quadratic_drag_nspm2);
+        let drag = Vector3::from_fn(|i, _| (d[i] + q[i] * air[i].abs()) * air[i]);
         let tether_weight = if self.tether_weight {
             0.5 * self.tether_density_kgpm * s.tether_length_m.max(0.0) * self.gravity_mps2
         } else {

@@ -85,6 +85,55 @@ pub struct Disturbances {
     pub seed: u64,
 }
 
+/// What the autopilot's estimator gets wrong: seeded noise (uniform in a ball of the given
+/// radius, so it is bounded) and a delay of the state it sees.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct Sensors {
+    /// Position noise bound, m.
+    pub position_noise_m: f64,
+    /// Velocity noise bound, m/s.
+    pub velocity_noise_mps: f64,
+    /// Tension noise bound, N.
+    pub tension_noise_n: f64,
+    /// Age of the state when the autopilot and the filter see it, s.
+    pub delay_s: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+/// Filter keys a user would change, applied on top of the defaults the scenario implies.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct FilterKeys {
+    /// `barrier.envelope-speed-mps`.
+    pub envelope_speed_mps: Option<f64>,
+    /// `barrier.braking-accel-mps2`.
+    pub braking_accel_mps2: Option<f64>,
+    /// `barrier.recovery-rate-per-s`.
+    pub recovery_rate_per_s: Option<f64>,
+    /// `barrier.curve-smoothing-mps`.
+    pub curve_smoothing_mps: Option<f64>,
+    /// `barrier.inner-loop-lag-s`.
+    pub inner_loop_lag_s: Option<f64>,
+    /// `barrier.extra-margin-m`.
+    pub extra_margin_m: Option<f64>,
+    /// `barrier.ground-z-min-m`.
+    pub ground_z_min_m: Option<f64>,
+    /// `robust.max-disturbance-mps2`.
+    pub max_disturbance_mps2: Option<f64>,
+    /// `robust.max-disturbance-rate-mps3`.
+    pub max_disturbance_rate_mps3: Option<f64>,
+    /// `robust.tension-error-n`.
+    pub tension_error_n: Option<f64>,
+    /// `robust.mass-error`.
+    pub mass_error: Option<f64>,
+    /// `robust.velocity-noise-mps`.
+    pub velocity_noise_mps: Option<f64>,
+    /// `robust.observer-bandwidth-per-s`.
+    pub observer_bandwidth_per_s: Option<f64>,
+}
+
 /// Initial state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
@@ -121,6 +170,10 @@ pub struct Scenario {
     /// Physics step, s (≤ 0.001).
     #[serde(default = "default_dt")]
     pub dt_s: f64,
+    /// Control period: the autopilot and the filter run every this, and the command is held
+    /// in between (zero-order hold), s (1–20 ms; default: the physics step).
+    #[serde(default)]
+    pub control_period_s: Option<f64>,
     /// Tether reach override, m (default 13).
     #[serde(default)]
     pub l_max_m: Option<f64>,
@@ -138,6 +191,12 @@ pub struct Scenario {
     /// Disturbances.
     #[serde(default)]
     pub disturbance: Disturbances,
+    /// Sensor errors.
+    #[serde(default)]
+    pub sensors: Sensors,
+    /// Filter keys.
+    #[serde(default)]
+    pub filter: FilterKeys,
 }
 
 fn default_dt() -> f64 {
@@ -170,6 +229,24 @@ impl Scenario {
                 self.dt_s
             ));
         }
+        if let Some(c) = self.control_period_s
+            && !(c.is_finite() && (self.dt_s..=0.020 + 1e-12).contains(&c))
+        {
+            return Err(format!(
+                "control-period-s = {c} must be in [dt-s, 0.02] s (1 to 20 ms)"
+            ));
+        }
+        let sn = &self.sensors;
+        for (key, v, hi) in [
+            ("sensors.position-noise-m", sn.position_noise_m, 10.0),
+            ("sensors.velocity-noise-mps", sn.velocity_noise_mps, 10.0),
+            ("sensors.tension-noise-n", sn.tension_noise_n, 1000.0),
+            ("sensors.delay-s", sn.delay_s, 0.5),
+        ] {
+            if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+                return Err(format!("{key} = {v} must be in [0, {hi}]"));
+            }
+        }
         if let Some(l) = self.l_max_m.filter(|l| !(l.is_finite() && *l > 1.0)) {
             return Err(format!("l-max-m = {l} must be > 1 m"));
         }
@@ -187,6 +264,12 @@ impl Scenario {
     /// L_max of this scenario, m.
     pub fn l_max(&self) -> f64 {
         self.l_max_m.unwrap_or(13.0)
+    }
+
+    /// Physics steps per control period (≥ 1).
+    pub fn control_steps(&self) -> u64 {
+        self.control_period_s
+            .map_or(1, |c| (c / self.dt_s).round().max(1.0) as u64)
     }
 }
 

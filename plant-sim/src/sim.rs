@@ -40,15 +40,48 @@ impl FilterLink {
     }
 }
 
-/// The filter configuration a scenario implies: the defaults with its L_max and model mass.
-pub fn filter_config(scenario: &Scenario, dt_s: f64) -> FilterConfig {
+/// Stamps of lockstep and in-process runs: simulated time after this epoch, ns (the daemon runs
+/// with `clock = "stamps"` for them).
+pub const SIM_EPOCH_NS: u64 = 1_000_000_000_000;
+
+/// The filter configuration a scenario implies: the defaults with its L_max, its model vehicle
+/// (the filter knows the model, not the plant's mass error), its control period, and the keys
+/// of its `[filter]` table.
+pub fn filter_config(scenario: &Scenario) -> FilterConfig {
     let mut cfg = FilterConfig::default();
+    let v = &scenario.vehicle;
     cfg.barrier.l_max_m = scenario.l_max();
-    cfg.barrier.sample_period_s = dt_s;
-    cfg.vehicle.mass_kg = scenario.vehicle.mass_kg;
-    cfg.vehicle.gravity_mps2 = scenario.vehicle.gravity_mps2;
-    cfg.vehicle.drag_coeff_nspm = scenario.vehicle.drag_coeff_nspm;
-    cfg.limits.thrust_to_weight = scenario.vehicle.thrust_to_weight;
+    cfg.barrier.sample_period_s = scenario.control_steps() as f64 * scenario.dt_s;
+    cfg.vehicle.mass_kg = v.mass_kg;
+    cfg.vehicle.gravity_mps2 = v.gravity_mps2;
+    cfg.vehicle.drag_coeff_nspm = v.drag_coeff_nspm;
+    cfg.vehicle.tether_density_kgpm = if v.tether_weight {
+        v.tether_density_kgpm
+    } else {
+        0.0
+    };
+    cfg.limits.thrust_to_weight = v.thrust_to_weight;
+    cfg.envelope.max_range_m = cfg.envelope.max_range_m.max(4.0 * scenario.l_max());
+    let k = &scenario.filter;
+    let b = &mut cfg.barrier;
+    b.envelope_speed_mps = k.envelope_speed_mps.or(b.envelope_speed_mps);
+    b.braking_accel_mps2 = k.braking_accel_mps2.or(b.braking_accel_mps2);
+    b.recovery_rate_per_s = k.recovery_rate_per_s.unwrap_or(b.recovery_rate_per_s);
+    b.curve_smoothing_mps = k.curve_smoothing_mps.unwrap_or(b.curve_smoothing_mps);
+    b.inner_loop_lag_s = k.inner_loop_lag_s.unwrap_or(b.inner_loop_lag_s);
+    b.extra_margin_m = k.extra_margin_m.unwrap_or(b.extra_margin_m);
+    b.ground_z_min_m = k.ground_z_min_m.unwrap_or(b.ground_z_min_m);
+    let r = &mut cfg.robust;
+    r.max_disturbance_mps2 = k.max_disturbance_mps2.unwrap_or(r.max_disturbance_mps2);
+    r.max_disturbance_rate_mps3 = k
+        .max_disturbance_rate_mps3
+        .unwrap_or(r.max_disturbance_rate_mps3);
+    r.tension_error_n = k.tension_error_n.unwrap_or(r.tension_error_n);
+    r.mass_error = k.mass_error.unwrap_or(r.mass_error);
+    r.velocity_noise_mps = k.velocity_noise_mps.unwrap_or(r.velocity_noise_mps);
+    r.observer_bandwidth_per_s = k
+        .observer_bandwidth_per_s
+        .unwrap_or(r.observer_bandwidth_per_s);
     cfg
 }
 
@@ -109,16 +142,29 @@ pub struct RunSummary {
     pub min_tether_barrier: f64,
     /// Ticks with ‖p‖ > L_max.
     pub violation_ticks: u64,
+    /// Lowest altitude, m.
+    pub min_altitude_m: f64,
+    /// Ticks with z < 0 (below the ground).
+    pub ground_violation_ticks: u64,
+    /// L_max less the mean ‖p‖ over the last 10 % of the run, m: the tether left unused at
+    /// rest when the target is outside.
+    pub unused_tether_m: f64,
+    /// Control ticks whose disturbance estimate exceeded the declared bounds.
+    pub bound_exceeded_ticks: u64,
+    /// Control ticks answered with the maximum-authority brake.
+    pub max_brake_ticks: u64,
     /// ‖p − r‖ at the end, m.
     pub final_tracking_error_m: f64,
     /// Largest ‖p − r‖ over the last 20 % of the run, m (settled error).
     pub settled_tracking_error_m: f64,
-    /// Ticks the filter modified.
+    /// Control ticks the filter modified.
     pub modified_ticks: u64,
-    /// Fallback ticks.
+    /// Fallback control ticks.
     pub fallback_ticks: u64,
-    /// Ticks.
+    /// Physics ticks.
     pub ticks: u64,
+    /// Control ticks.
+    pub control_ticks: u64,
     /// Largest excess of a filtered command over the thrust or tilt limit, m/s² (≤ 0: within).
     pub max_limit_excess_mps2: f64,
     /// Chatter: RMS of the change of the filtered command between ticks over the last half of
@@ -130,6 +176,45 @@ pub struct RunSummary {
     pub nonfinite_commands: u64,
     /// Ticks whose filter round trip took longer than the physics step (late in real time).
     pub late_ticks: u64,
+}
+
+/// What the autopilot's estimator reports: the true state `delay` ago, with bounded noise.
+#[derive(Debug)]
+struct SensorModel {
+    history: std::collections::VecDeque<(PlantState, f64)>,
+    delay_steps: usize,
+    rng: filter_daemon::envelope::Rng,
+    sensors: crate::scenario::Sensors,
+}
+
+impl SensorModel {
+    fn new(scenario: &Scenario) -> Self {
+        let delay_steps = (scenario.sensors.delay_s / scenario.dt_s).round() as usize;
+        Self {
+            history: std::collections::VecDeque::with_capacity(delay_steps + 2),
+            delay_steps,
+            rng: filter_daemon::envelope::Rng::new(scenario.sensors.seed ^ 0x5E05),
+            sensors: scenario.sensors.clone(),
+        }
+    }
+
+    /// Records the true state of this physics step.
+    fn record(&mut self, s: &PlantState, tension_n: f64) {
+        self.history.push_back((*s, tension_n));
+        while self.history.len() > self.delay_steps + 1 {
+            self.history.pop_front();
+        }
+    }
+
+    /// The measured state and tension.
+    fn measure(&mut self) -> (PlantState, f64) {
+        let (mut s, t) = *self.history.front().expect("recorded before measured");
+        let sn = &self.sensors;
+        s.p += self.rng.in_ball(sn.position_noise_m);
+        s.v += self.rng.in_ball(sn.velocity_noise_mps);
+        let t = t + self.rng.range(-1.0, 1.0) * sn.tension_noise_n;
+        (s, t)
+    }
 }
 
 /// Runs `scenario` through `link`. Returns the summary and the telemetry (every `decimate` ticks).
@@ -145,7 +230,9 @@ pub fn run(
         ..model.clone()
     };
     let gains = ControllerGains::default();
-    let limits = filter_config(scenario, dt);
+    let limits = filter_config(scenario);
+    let control_steps = scenario.control_steps();
+    let mut sensors = SensorModel::new(scenario);
     let limit_check = SafetyFilter::new(limits.clone())?;
     let cones = *limit_check.cones();
     let mut reference = ReferenceGen::new(&scenario.reference);
@@ -170,6 +257,12 @@ pub fn run(
         max_radius_m: 0.0,
         min_tether_barrier: f64::INFINITY,
         violation_ticks: 0,
+        min_altitude_m: f64::INFINITY,
+        ground_violation_ticks: 0,
+        unused_tether_m: 0.0,
+        bound_exceeded_ticks: 0,
+        max_brake_ticks: 0,
+        control_ticks: 0,
         final_tracking_error_m: 0.0,
         settled_tracking_error_m: 0.0,
         modified_ticks: 0,
@@ -184,89 +277,108 @@ pub fn run(
     let (mut chatter_sum, mut chatter_n) = (0.0, 0u64);
     let mut last_u: Option<Vector3<f64>> = None;
     let wall_start = Instant::now();
+    let (mut rest_sum, mut rest_n) = (0.0, 0u64);
+    let mut held: Option<(FilteredCommand, Vector3<f64>, u64)> = None;
+    let realtime = matches!(link, FilterLink::Daemon { realtime: true, .. });
     for k in 0..steps {
         let t = k as f64 * dt;
-        // Real-time mode: one tick per physics step of wall-clock time, sensors read on time.
-        if let FilterLink::Daemon { realtime: true, .. } = link {
-            let due = wall_start + Duration::from_secs_f64(t);
-            std::thread::sleep(due.saturating_duration_since(Instant::now()));
-        }
         let refs = reference.at(t);
-        let true_tension = plant.tension_n(&s);
-        let measured_tension = (true_tension + scenario.disturbance.tension_bias_n).max(0.0);
-        let u_nom = nominal_accel(&gains, &model, &s, measured_tension, &refs);
-        let w_nom = winch_force(&gains, &model, &s, measured_tension);
-        let state = VehicleState {
-            seq: k + 1,
-            stamp_ns: monotonic_ns(),
-            position_m: s.p.into(),
-            velocity_mps: s.v.into(),
-            attitude_rad: s.euler.into(),
-            body_rates_radps: s.euler_rate.into(),
-            tether_length_m: s.tether_length_m,
-            tether_tension_n: measured_tension,
-            ..VehicleState::default()
-        };
-        let nominal = NominalCommand {
-            seq: k + 1,
-            stamp_ns: state.stamp_ns,
-            accel_mps2: u_nom.into(),
-            yaw_rad: init.yaw_rad,
-            winch_torque_nm: w_nom * model.winch_radius_m,
-            ..NominalCommand::default()
-        };
-        let started = Instant::now();
-        let cmd = match link {
-            FilterLink::InProcess(f) => f.filter(&state, &nominal),
-            FilterLink::Daemon { client, .. } => {
-                let deadline = client.deadline();
-                match client.filter(&state, &nominal, deadline) {
-                    Ok(c) => c,
-                    // The autopilot fails safe on its own: brake with the guaranteed authority.
-                    Err(ClientError::DaemonUnavailable { .. }) => {
-                        limit_check.fallback(&state, &nominal, FallbackReason::Watchdog)
-                    }
-                    Err(e) => return Err(e.into()),
-                }
+        sensors.record(&s, plant.tension_n(&s));
+        if k % control_steps == 0 || held.is_none() {
+            // Real-time mode: one control tick per control period of wall-clock time.
+            if realtime {
+                let due = wall_start + Duration::from_secs_f64(t);
+                std::thread::sleep(due.saturating_duration_since(Instant::now()));
             }
-            FilterLink::Off => FilteredCommand {
-                status: CommandStatus::Passthrough as u8,
-                reason: FallbackReason::None as u8,
-                accel_mps2: nominal.accel_mps2,
-                yaw_rad: nominal.yaw_rad,
-                winch_torque_nm: nominal.winch_torque_nm,
-                ..FilteredCommand::default()
-            },
-        };
-        let latency_ns = match link {
-            FilterLink::InProcess(_) => cmd.solve_ns,
-            _ => started.elapsed().as_nanos() as u64,
-        };
-        hist.saturating_record(latency_ns.max(1));
-        summary.late_ticks += u64::from(latency_ns as f64 > dt * 1e9);
-        let finite = cmd
-            .accel_mps2
-            .iter()
-            .chain([&cmd.yaw_rad, &cmd.winch_torque_nm])
-            .all(|x| x.is_finite());
-        summary.nonfinite_commands += u64::from(!finite);
+            let (meas, tension) = sensors.measure();
+            let measured_tension = (tension + scenario.disturbance.tension_bias_n).max(0.0);
+            let u_nom = nominal_accel(&gains, &model, &meas, measured_tension, &refs);
+            let w_nom = winch_force(&gains, &model, &meas, measured_tension);
+            let control_k = k / control_steps;
+            let stamp_ns = if realtime {
+                monotonic_ns()
+            } else {
+                SIM_EPOCH_NS + (t * 1e9).round() as u64
+            };
+            let state = VehicleState {
+                seq: control_k + 1,
+                stamp_ns,
+                position_m: meas.p.into(),
+                velocity_mps: meas.v.into(),
+                attitude_rad: meas.euler.into(),
+                body_rates_radps: meas.euler_rate.into(),
+                tether_length_m: meas.tether_length_m,
+                tether_tension_n: measured_tension,
+                ..VehicleState::default()
+            };
+            let nominal = NominalCommand {
+                seq: control_k + 1,
+                stamp_ns,
+                accel_mps2: u_nom.into(),
+                yaw_rad: init.yaw_rad,
+                winch_torque_nm: w_nom * model.winch_radius_m,
+                ..NominalCommand::default()
+            };
+            let started = Instant::now();
+            let cmd = match link {
+                FilterLink::InProcess(f) => f.filter(&state, &nominal),
+                FilterLink::Daemon { client, .. } => {
+                    let deadline = client.deadline();
+                    match client.filter(&state, &nominal, deadline) {
+                        Ok(c) => c,
+                        // The autopilot fails safe on its own: brake with the guaranteed authority.
+                        Err(ClientError::DaemonUnavailable { .. }) => {
+                            limit_check.fallback(&state, &nominal, FallbackReason::Watchdog)
+                        }
+                        Err(e) => return Err(e.into()),
+                    }
+                }
+                FilterLink::Off => FilteredCommand {
+                    status: CommandStatus::Passthrough as u8,
+                    reason: FallbackReason::None as u8,
+                    accel_mps2: nominal.accel_mps2,
+                    yaw_rad: nominal.yaw_rad,
+                    winch_torque_nm: nominal.winch_torque_nm,
+                    ..FilteredCommand::default()
+                },
+            };
+            let latency_ns = match link {
+                FilterLink::InProcess(_) => cmd.solve_ns,
+                _ => started.elapsed().as_nanos() as u64,
+            };
+            hist.saturating_record(latency_ns.max(1));
+            summary.late_ticks += u64::from(latency_ns as f64 > dt * control_steps as f64 * 1e9);
+            summary.control_ticks += 1;
+            let finite = cmd
+                .accel_mps2
+                .iter()
+                .chain([&cmd.yaw_rad, &cmd.winch_torque_nm])
+                .all(|x| x.is_finite());
+            summary.nonfinite_commands += u64::from(!finite);
+            match cmd.status() {
+                Some(CommandStatus::Modified) => summary.modified_ticks += 1,
+                Some(CommandStatus::Passthrough) => {}
+                _ => summary.fallback_ticks += 1,
+            }
+            summary.bound_exceeded_ticks += u64::from(cmd.bound_exceeded());
+            summary.max_brake_ticks +=
+                u64::from(cmd.flags & client_sdk::command_flags::MAX_BRAKE != 0);
+            let u_safe = Vector3::from(cmd.accel_mps2);
+            if !matches!(link, FilterLink::Off) {
+                let excess = cones
+                    .thrust_residual(&u_safe)
+                    .max(cones.tilt_residual(&u_safe));
+                summary.max_limit_excess_mps2 = summary.max_limit_excess_mps2.max(excess);
+            }
+            if let Some(prev) = last_u.filter(|_| k >= steps / 2) {
+                chatter_sum += ((u_safe - prev) / (dt * control_steps as f64)).norm_squared();
+                chatter_n += 1;
+            }
+            last_u = Some(u_safe);
+            held = Some((cmd, u_nom, latency_ns));
+        }
+        let (cmd, u_nom, latency_ns) = held.expect("a command is held from the first tick");
         let u_safe = Vector3::from(cmd.accel_mps2);
-        match cmd.status() {
-            Some(CommandStatus::Modified) => summary.modified_ticks += 1,
-            Some(CommandStatus::Passthrough) => {}
-            _ => summary.fallback_ticks += 1,
-        }
-        if !matches!(link, FilterLink::Off) {
-            let excess = cones
-                .thrust_residual(&u_safe)
-                .max(cones.tilt_residual(&u_safe));
-            summary.max_limit_excess_mps2 = summary.max_limit_excess_mps2.max(excess);
-        }
-        if let Some(prev) = last_u.filter(|_| k >= steps / 2) {
-            chatter_sum += ((u_safe - prev) / dt).norm_squared();
-            chatter_n += 1;
-        }
-        last_u = Some(u_safe);
         let input = actuate(
             &gains,
             &model,
@@ -281,6 +393,12 @@ pub fn run(
         summary.max_radius_m = summary.max_radius_m.max(r);
         summary.min_tether_barrier = summary.min_tether_barrier.min(h);
         summary.violation_ticks += u64::from(r > l_max);
+        summary.min_altitude_m = summary.min_altitude_m.min(s.p.z);
+        summary.ground_violation_ticks += u64::from(s.p.z < 0.0);
+        if k >= steps * 9 / 10 {
+            rest_sum += r;
+            rest_n += 1;
+        }
         let err = (s.p - refs.0).norm();
         summary.final_tracking_error_m = err;
         if k >= steps * 4 / 5 {
@@ -307,6 +425,7 @@ pub fn run(
             anyhow::bail!("{}: the plant diverged at t = {t:.3} s", scenario.name);
         }
     }
+    summary.unused_tether_m = l_max - rest_sum / rest_n.max(1) as f64;
     summary.chatter_mps3 = if chatter_n > 0 {
         (chatter_sum / chatter_n as f64).sqrt()
     } else {

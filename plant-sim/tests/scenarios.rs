@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 fn in_process(sc: &Scenario) -> RunSummary {
-    let mut cfg = filter_config(sc, sc.dt_s);
+    let mut cfg = filter_config(sc);
     cfg.solver.time_limit_us = 1_000_000; // wall time is for benchmarks
     let mut link = FilterLink::InProcess(Box::new(SafetyFilter::new(cfg).unwrap()));
     run(sc, &mut link, 0).unwrap().0
@@ -85,11 +85,16 @@ fn without_the_filter_the_boundary_scenarios_leave_the_sphere() {
 /// command's rate of change over the second half of the run).
 #[test]
 fn the_filter_adds_no_chatter() {
+    // Holding a gusty vehicle at the boundary, the command must follow the disturbance it
+    // rejects: allowed is the filter-off chatter plus the declared rate of the disturbance.
+    let rate = filter_daemon::FilterConfig::default()
+        .robust
+        .max_disturbance_rate_mps3;
     for sc in scenarios() {
         let on = in_process(&sc);
         let (off, _) = run(&sc, &mut FilterLink::Off, 0).unwrap();
         assert!(
-            on.chatter_mps3 <= off.chatter_mps3 * 1.1 + 0.05,
+            on.chatter_mps3 <= off.chatter_mps3 * 1.1 + 0.05 + 0.2 * rate,
             "{}: chatter {} m/s³ with the filter, {} without",
             sc.name,
             on.chatter_mps3,

@@ -5,6 +5,18 @@ use client_sdk::VehicleId;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// What "now" is when the daemon judges a state's age.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DaemonClock {
+    /// CLOCK_MONOTONIC of the host: for real vehicles.
+    #[default]
+    Monotonic,
+    /// The stamp of the nominal command being answered: for simulators that run faster than
+    /// real time in lockstep and stamp their samples in simulated time (like ROS `use_sim_time`).
+    Stamps,
+}
+
 /// Service-loop settings (`[daemon]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
@@ -25,6 +37,8 @@ pub struct DaemonParams {
     pub summary_period_s: f64,
     /// Period of peer tracking and dead-node cleanup, ms.
     pub housekeeping_period_ms: f64,
+    /// The clock state ages are judged by.
+    pub clock: DaemonClock,
 }
 
 impl Default for DaemonParams {
@@ -38,6 +52,7 @@ impl Default for DaemonParams {
             tick_budget_us: 250,
             summary_period_s: 5.0,
             housekeeping_period_ms: 100.0,
+            clock: DaemonClock::Monotonic,
         }
     }
 }

@@ -14,6 +14,6 @@ pub mod realtime;
 pub mod runner;
 pub mod vehicle;
 
-pub use config::{DaemonConfig, DaemonParams};
+pub use config::{DaemonClock, DaemonConfig, DaemonParams};
 pub use runner::{Daemon, LoopMode, RunOptions, RunningDaemon, StopHandle, spawn};
 pub use vehicle::VehicleWorker;

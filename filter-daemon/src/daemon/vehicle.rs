@@ -32,6 +32,10 @@ pub struct Counters {
     pub fallback_by_reason: [u64; 16],
     /// Samples refused at the transport (version, order).
     pub rejected_samples: u64,
+    /// Commands whose disturbance estimate exceeded the declared bounds.
+    pub bound_exceeded: u64,
+    /// Commands that were the maximum-authority brake.
+    pub max_brake: u64,
 }
 
 /// Sequence tracking of one input stream; restarts when the publisher changes.
@@ -232,7 +236,11 @@ impl VehicleWorker {
             if refused.is_some() {
                 self.counters.rejected_samples += 1;
             }
-            let cmd = self.compute(&nominal, refused, received_ns);
+            let now_ns = match self.params.clock {
+                super::config::DaemonClock::Monotonic => received_ns,
+                super::config::DaemonClock::Stamps => nominal.stamp_ns,
+            };
+            let cmd = self.compute(&nominal, refused, now_ns);
             if let Some(published_ns) = self.publish(cmd) {
                 self.counters.ticks += 1;
                 self.latency.record(
@@ -268,14 +276,16 @@ impl VehicleWorker {
             velocity_mps: [f64::NAN; 3],
             ..self.last_state.unwrap_or_default()
         };
-        match (refused, fresh) {
+        let cmd = match (refused, fresh) {
             (Some(reason), Some(s)) => self.filter.fallback(&s, nominal, reason),
             (Some(reason), None) => self.filter.fallback(&hold, nominal, reason),
             (None, None) => self
                 .filter
                 .fallback(&hold, nominal, FallbackReason::StaleState),
-            (None, Some(s)) => self.filter.filter(&s, nominal),
-        }
+            (None, Some(s)) => return self.filter.filter(&s, nominal),
+        };
+        self.filter.note_applied(&cmd);
+        cmd
     }
 
     /// Stamps, publishes and notifies. Returns the publication time, or `None` if iceoryx2
@@ -283,6 +293,8 @@ impl VehicleWorker {
     fn publish(&mut self, mut cmd: FilteredCommand) -> Option<u64> {
         self.filtered_seq += 1;
         cmd.seq = self.filtered_seq;
+        self.counters.bound_exceeded += u64::from(cmd.bound_exceeded());
+        self.counters.max_brake += u64::from(cmd.flags & client_sdk::command_flags::MAX_BRAKE != 0);
         match CommandStatus::from_u8(cmd.status) {
             Some(CommandStatus::Passthrough) => self.counters.passthrough += 1,
             Some(CommandStatus::Modified) => self.counters.modified += 1,
@@ -332,6 +344,7 @@ impl VehicleWorker {
         let cmd = self
             .filter
             .fallback(&state, &nominal, FallbackReason::Watchdog);
+        self.filter.note_applied(&cmd);
         self.publish(cmd).is_some()
     }
 
@@ -361,6 +374,11 @@ impl VehicleWorker {
             solve: summarize(&self.latency.solve),
             tick: summarize(&self.latency.tick),
             end_to_end: summarize(&self.latency.end_to_end),
+            bound_exceeded: self.counters.bound_exceeded,
+            max_brake: self.counters.max_brake,
+            command_period_s: self.filter.measured_period_s(),
+            margin_m: self.filter.margin_m(),
+            disturbance_mps2: self.filter.observer().estimate().into(),
             ..Diagnostics::default()
         }
     }

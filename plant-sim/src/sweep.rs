@@ -1,0 +1,492 @@
+//! `plant-sim sweep`: the closed loop over a grid the user names in a TOML file, in process,
+//! in parallel, with every cell classified as inside or beyond the filter's declared bounds.
+//! Writes `sweep.json`, `sweep.md` and heat maps.
+
+use crate::scenario::{Disturbances, Initial, Reference, Scenario, Sensors};
+use crate::sim::{FilterLink, filter_config, run};
+use filter_daemon::SafetyFilter;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Where the reference points, relative to the sphere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Target {
+    /// A setpoint at 1.3·L_max along +x at the start altitude: the filter must stop it.
+    Outside,
+    /// A setpoint at 0.5·L_max: the filter should let it be tracked.
+    Inside,
+}
+
+/// The axes of a grid; every combination is one cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Axes {
+    /// Steady wind speed, m/s.
+    pub wind_speed_mps: Vec<f64>,
+    /// Direction the wind blows toward, degrees from +x (the outside target's direction).
+    pub wind_direction_deg: Vec<f64>,
+    /// Gust amplitude, m/s.
+    pub gust_mps: Vec<f64>,
+    /// Plant mass error: the plant weighs (1 + this)·model.
+    pub mass_error: Vec<f64>,
+    /// Bias of the tension reading, N.
+    pub tension_bias_n: Vec<f64>,
+    /// Control period, s.
+    pub control_period_s: Vec<f64>,
+    /// Sensor noise level: position ×0.05 m, velocity ×0.02 m/s, tension ×0.2 N.
+    pub noise: Vec<f64>,
+    /// Start altitude (and target altitude), m.
+    pub start_altitude_m: Vec<f64>,
+    /// Targets.
+    pub target: Vec<Target>,
+}
+
+/// A grid file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Grid {
+    /// Name in the report.
+    pub name: String,
+    /// Simulated time per cell, s.
+    pub duration_s: f64,
+    /// Tether reach, m.
+    #[serde(default = "default_l_max")]
+    pub l_max_m: f64,
+    /// Gust time scale, s.
+    #[serde(default = "default_gust_period")]
+    pub gust_period_s: f64,
+    /// Quadratic drag of the plant per axis, N·s²/m² (0: linear drag only).
+    #[serde(default)]
+    pub quadratic_drag_nspm2: f64,
+    /// The axes.
+    pub axes: Axes,
+}
+
+fn default_l_max() -> f64 {
+    13.0
+}
+fn default_gust_period() -> f64 {
+    4.0
+}
+
+/// The parameters of one cell.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CellParams {
+    /// Wind speed, m/s.
+    pub wind_speed_mps: f64,
+    /// Wind direction, deg.
+    pub wind_direction_deg: f64,
+    /// Gusts, m/s.
+    pub gust_mps: f64,
+    /// Mass error.
+    pub mass_error: f64,
+    /// Tension bias, N.
+    pub tension_bias_n: f64,
+    /// Control period, s.
+    pub control_period_s: f64,
+    /// Noise level.
+    pub noise: f64,
+    /// Start altitude, m.
+    pub start_altitude_m: f64,
+    /// Target.
+    pub target: Target,
+}
+
+/// The outcome of one cell.
+#[derive(Debug, Clone, Serialize)]
+pub struct Cell {
+    /// Parameters.
+    pub params: CellParams,
+    /// Whether every parameter lies within the filter's declared bounds.
+    pub inside_bounds: bool,
+    /// max ‖p‖ − L_max, m (≤ 0: held).
+    pub max_excess_m: f64,
+    /// Ticks with ‖p‖ > L_max.
+    pub violation_ticks: u64,
+    /// Lowest altitude, m.
+    pub min_altitude_m: f64,
+    /// Ticks with z < 0.
+    pub ground_violation_ticks: u64,
+    /// L_max less the resting ‖p‖ (outside targets only), m.
+    pub unused_tether_m: Option<f64>,
+    /// Fallback control ticks.
+    pub fallback_ticks: u64,
+    /// Control ticks flagged beyond the declared bounds.
+    pub bound_exceeded_ticks: u64,
+    /// Error, if the run failed.
+    pub error: Option<String>,
+}
+
+impl Grid {
+    /// Reads a grid file.
+    pub fn from_file(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let g: Self =
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let a = &g.axes;
+        if [
+            a.wind_speed_mps.len(),
+            a.wind_direction_deg.len(),
+            a.gust_mps.len(),
+            a.mass_error.len(),
+            a.tension_bias_n.len(),
+            a.control_period_s.len(),
+            a.noise.len(),
+            a.start_altitude_m.len(),
+            a.target.len(),
+        ]
+        .contains(&0)
+        {
+            anyhow::bail!("{}: every axis needs at least one value", path.display());
+        }
+        Ok(g)
+    }
+
+    /// Every cell; with no wind, directions collapse to one.
+    pub fn cells(&self) -> Vec<CellParams> {
+        let a = &self.axes;
+        let mut out = Vec::new();
+        for &wind in &a.wind_speed_mps {
+            let dirs: &[f64] = if wind == 0.0 {
+                &a.wind_direction_deg[..1]
+            } else {
+                &a.wind_direction_deg
+            };
+            for &dir in dirs {
+                for &gust in &a.gust_mps {
+                    for &mass in &a.mass_error {
+                        for &bias in &a.tension_bias_n {
+                            for &period in &a.control_period_s {
+                                for &noise in &a.noise {
+                                    for &alt in &a.start_altitude_m {
+                                        for &target in &a.target {
+                                            out.push(CellParams {
+                                                wind_speed_mps: wind,
+                                                wind_direction_deg: if wind == 0.0 {
+                                                    0.0
+                                                } else {
+                                                    dir
+                                                },
+                                                gust_mps: gust,
+                                                mass_error: mass,
+                                                tension_bias_n: bias,
+                                                control_period_s: period,
+                                                noise,
+                                                start_altitude_m: alt,
+                                                target,
+                                            });
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The scenario of one cell.
+    pub fn scenario(&self, c: &CellParams) -> Scenario {
+        let l = self.l_max_m;
+        let dir = c.wind_direction_deg.to_radians();
+        let target = match c.target {
+            Target::Outside => [1.3 * l, 0.0, c.start_altitude_m],
+            Target::Inside => [0.5 * l, 0.0, c.start_altitude_m],
+        };
+        let vehicle = crate::plant::PlantParams {
+            quadratic_drag_nspm2: [self.quadratic_drag_nspm2; 3],
+            ..Default::default()
+        };
+        Scenario {
+            name: "cell".into(),
+            description: String::new(),
+            duration_s: self.duration_s,
+            dt_s: 0.001,
+            control_period_s: Some(c.control_period_s),
+            l_max_m: Some(l),
+            expect_tracking: c.target == Target::Inside,
+            initial: Initial {
+                position_m: [0.0, 0.0, c.start_altitude_m],
+                ..Initial::default()
+            },
+            vehicle,
+            reference: Reference::Setpoint { target_m: target },
+            disturbance: Disturbances {
+                wind_mps: [
+                    c.wind_speed_mps * dir.cos(),
+                    c.wind_speed_mps * dir.sin(),
+                    0.0,
+                ],
+                gust_mps: c.gust_mps,
+                gust_period_s: self.gust_period_s,
+                mass_mismatch: c.mass_error,
+                tension_bias_n: c.tension_bias_n,
+                seed: 17,
+            },
+            sensors: Sensors {
+                position_noise_m: 0.05 * c.noise,
+                velocity_noise_mps: 0.02 * c.noise,
+                tension_noise_n: 0.2 * c.noise,
+                delay_s: 0.0,
+                seed: 23,
+            },
+            filter: Default::default(),
+        }
+    }
+}
+
+/// Whether the plant's unmodelled effects in `c` lie within the bounds the filter declares:
+/// the drag of the strongest air speed within the additive bound, mass and tension errors within
+/// theirs, the period within the 20 ms the margin is widened for, and the noise within the
+/// declared velocity noise.
+pub fn inside_bounds(scenario: &Scenario, c: &CellParams) -> bool {
+    let cfg = filter_config(scenario);
+    let r = &cfg.robust;
+    let v = &scenario.vehicle;
+    let air = c.wind_speed_mps + c.gust_mps;
+    let worst_drag = (0..3)
+        .map(|i| (v.drag_coeff_nspm[i] + v.quadratic_drag_nspm2[i] * air) * air)
+        .fold(0.0, f64::max)
+        / v.mass_kg;
+    worst_drag <= r.max_disturbance_mps2 + 1e-9
+        && c.mass_error.abs() <= r.mass_error + 1e-9
+        && c.tension_bias_n.abs() + scenario.sensors.tension_noise_n <= r.tension_error_n + 1e-9
+        && c.control_period_s <= 0.020 + 1e-12
+        && scenario.sensors.velocity_noise_mps <= r.velocity_noise_mps + 1e-12
+}
+
+/// Runs every cell on `jobs` threads, printing a progress bar on stderr.
+pub fn run_grid(grid: &Grid, jobs: usize, progress: bool) -> Vec<Cell> {
+    let cells = grid.cells();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results = Mutex::new(vec![None; cells.len()]);
+    let bar = progress.then(|| {
+        let b = indicatif::ProgressBar::new(cells.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "sweep {bar:40} {pos}/{len} cells, {elapsed} elapsed, eta {eta}",
+            )
+            .expect("valid template"),
+        );
+        b
+    });
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(c) = cells.get(i) else { break };
+                    let cell = run_cell(grid, c);
+                    results.lock().expect("no thread panics holding it")[i] = Some(cell);
+                    done.fetch_add(1, Ordering::Relaxed);
+                    if let Some(b) = &bar {
+                        b.inc(1);
+                    }
+                }
+            });
+        }
+    });
+    if let Some(b) = bar {
+        b.finish();
+    }
+    results
+        .into_inner()
+        .expect("no thread panics holding it")
+        .into_iter()
+        .map(|c| c.expect("every cell ran"))
+        .collect()
+}
+
+fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
+    let sc = grid.scenario(c);
+    let inside = inside_bounds(&sc, c);
+    let outcome = SafetyFilter::new(filter_config(&sc))
+        .map_err(anyhow::Error::from)
+        .and_then(|f| run(&sc, &mut FilterLink::InProcess(Box::new(f)), 0));
+    match outcome {
+        Ok((s, _)) => Cell {
+            params: *c,
+            inside_bounds: inside,
+            max_excess_m: s.max_radius_m - s.l_max_m,
+            violation_ticks: s.violation_ticks,
+            min_altitude_m: s.min_altitude_m,
+            ground_violation_ticks: s.ground_violation_ticks,
+            unused_tether_m: (c.target == Target::Outside).then_some(s.unused_tether_m),
+            fallback_ticks: s.fallback_ticks,
+            bound_exceeded_ticks: s.bound_exceeded_ticks,
+            error: None,
+        },
+        Err(e) => Cell {
+            params: *c,
+            inside_bounds: inside,
+            max_excess_m: f64::NAN,
+            violation_ticks: 0,
+            min_altitude_m: f64::NAN,
+            ground_violation_ticks: 0,
+            unused_tether_m: None,
+            fallback_ticks: 0,
+            bound_exceeded_ticks: 0,
+            error: Some(e.to_string()),
+        },
+    }
+}
+
+/// Totals over a set of cells.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Totals {
+    /// Cells.
+    pub cells: usize,
+    /// Cells with a tether violation.
+    pub cells_outside_sphere: usize,
+    /// Cells with a ground violation.
+    pub cells_below_ground: usize,
+    /// Largest max ‖p‖ − L_max, m.
+    pub worst_excess_m: f64,
+    /// Lowest altitude, m.
+    pub lowest_altitude_m: f64,
+    /// Largest unused tether at rest over outside targets, m.
+    pub worst_unused_tether_m: f64,
+    /// Cells with fallback ticks.
+    pub cells_with_fallback: usize,
+    /// Cells with bound-exceeded ticks.
+    pub cells_flagged: usize,
+    /// Cells whose run failed.
+    pub failed: usize,
+}
+
+/// Totals of `cells`.
+pub fn totals<'a>(cells: impl Iterator<Item = &'a Cell>) -> Totals {
+    let mut t = Totals {
+        worst_excess_m: f64::NEG_INFINITY,
+        lowest_altitude_m: f64::INFINITY,
+        ..Totals::default()
+    };
+    for c in cells {
+        t.cells += 1;
+        if c.error.is_some() {
+            t.failed += 1;
+            continue;
+        }
+        t.cells_outside_sphere += usize::from(c.violation_ticks > 0);
+        t.cells_below_ground += usize::from(c.ground_violation_ticks > 0);
+        t.worst_excess_m = t.worst_excess_m.max(c.max_excess_m);
+        t.lowest_altitude_m = t.lowest_altitude_m.min(c.min_altitude_m);
+        if let Some(u) = c.unused_tether_m {
+            t.worst_unused_tether_m = t.worst_unused_tether_m.max(u);
+        }
+        t.cells_with_fallback += usize::from(c.fallback_ticks > 0);
+        t.cells_flagged += usize::from(c.bound_exceeded_ticks > 0);
+    }
+    t
+}
+
+/// The cell closest to the sphere (largest excess), inside the bounds.
+pub fn worst_cell(cells: &[Cell]) -> Option<&Cell> {
+    cells
+        .iter()
+        .filter(|c| c.inside_bounds && c.error.is_none())
+        .max_by(|a, b| a.max_excess_m.total_cmp(&b.max_excess_m))
+}
+
+/// Writes sweep.json, sweep.md and the heat maps into `dir`; returns the Markdown.
+pub fn write_report(grid: &Grid, cells: &[Cell], dir: &Path) -> anyhow::Result<String> {
+    std::fs::create_dir_all(dir)?;
+    let inside = totals(cells.iter().filter(|c| c.inside_bounds));
+    let beyond = totals(cells.iter().filter(|c| !c.inside_bounds));
+    let json = serde_json::json!({
+        "grid": grid,
+        "inside_bounds": inside,
+        "beyond_bounds": beyond,
+        "worst_cell": worst_cell(cells),
+        "cells": cells,
+    });
+    std::fs::write(dir.join("sweep.json"), serde_json::to_string_pretty(&json)?)?;
+    let mut md = format!(
+        "# Sweep `{}`: {} cells, L_max {} m, {} s each\n\n",
+        grid.name,
+        cells.len(),
+        grid.l_max_m,
+        grid.duration_s
+    );
+    md.push_str("| cells | count | outside L_max | below ground | worst max ‖p‖ − L_max [m] | lowest z [m] | worst unused tether [m] | with fallback | flagged beyond bounds | failed |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for (label, t) in [
+        ("inside the declared bounds", &inside),
+        ("beyond them", &beyond),
+    ] {
+        md.push_str(&format!(
+            "| {label} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {} |\n",
+            t.cells,
+            t.cells_outside_sphere,
+            t.cells_below_ground,
+            t.worst_excess_m,
+            t.lowest_altitude_m,
+            t.worst_unused_tether_m,
+            t.cells_with_fallback,
+            t.cells_flagged,
+            t.failed
+        ));
+    }
+    if let Some(w) = worst_cell(cells) {
+        md.push_str(&format!(
+            "\nWorst cell inside the bounds: max ‖p‖ − L_max = {:.3} m, min z = {:.3} m, with {}\n",
+            w.max_excess_m,
+            w.min_altitude_m,
+            serde_json::to_string(&w.params)?
+        ));
+    }
+    let silent = cells
+        .iter()
+        .filter(|c| {
+            !c.inside_bounds
+                && (c.violation_ticks > 0 || c.ground_violation_ticks > 0)
+                && c.bound_exceeded_ticks == 0
+                && c.fallback_ticks == 0
+        })
+        .count();
+    md.push_str(&format!(
+        "\nCells beyond the bounds that left the sphere or hit the ground without a flag or a fallback: {silent}\n"
+    ));
+    md.push_str("\nHeat maps (worst over the other axes): `heat-*.svg`.\n");
+    std::fs::write(dir.join("sweep.md"), &md)?;
+    heat_maps(cells, dir)?;
+    Ok(md)
+}
+
+type AxisFn = fn(&CellParams) -> f64;
+type MetricFn = fn(&Cell) -> f64;
+
+fn heat_maps(cells: &[Cell], dir: &Path) -> anyhow::Result<()> {
+    let axes: [(&str, AxisFn); 5] = [
+        ("wind speed + gust [m/s]", |c| c.wind_speed_mps + c.gust_mps),
+        ("mass error", |c| c.mass_error),
+        ("tension bias [N]", |c| c.tension_bias_n),
+        ("control period [ms]", |c| c.control_period_s * 1000.0),
+        ("wind direction [deg]", |c| c.wind_direction_deg),
+    ];
+    let pairs = [(0, 1), (2, 3), (4, 0)];
+    let metrics: [(&str, &str, MetricFn); 3] = [
+        ("excess", "max ‖p‖ − L_max [m]", |c| c.max_excess_m),
+        ("altitude", "min z [m] (negated: higher is worse)", |c| {
+            -c.min_altitude_m
+        }),
+        ("unused", "unused tether at rest [m]", |c| {
+            c.unused_tether_m.unwrap_or(f64::NEG_INFINITY)
+        }),
+    ];
+    for (mkey, mlabel, metric) in metrics {
+        for (i, j) in pairs {
+            let (xl, xf) = axes[i];
+            let (yl, yf) = axes[j];
+            let path = dir.join(format!("heat-{mkey}-{i}{j}.svg"));
+            crate::output::heat_map(&path, cells, xl, xf, yl, yf, mlabel, metric)?;
+        }
+    }
+    Ok(())
+}
