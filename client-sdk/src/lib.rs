@@ -24,7 +24,7 @@ pub mod prelude {
     pub use crate::clock::monotonic_ns;
     pub use crate::contract::{
         CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
-        LatencySummary, NominalCommand, VehicleState, constraint_bit,
+        LatencySummary, NominalCommand, VehicleState, command_flags, constraint_bit, state_flags,
     };
     pub use crate::service_names::{ServiceNames, VehicleId};
 }

@@ -6,11 +6,17 @@
 //! use client_sdk::prelude::*;
 //!
 //! let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
-//! let state = VehicleState { position_m: [12.0, 0.0, 2.0], velocity_mps: [3.0, 0.0, 0.0], ..Default::default() };
+//! // 0.8 m inside the enforced sphere, drifting outward at 1 m/s, asked to speed up outward.
+//! let state = VehicleState { position_m: [12.0, 0.0, 2.0], velocity_mps: [1.0, 0.0, 0.0], ..Default::default() };
 //! let nominal = NominalCommand { accel_mps2: [4.0, 0.0, 0.0], ..Default::default() };
 //! let safe = filter.filter(&state, &nominal);
 //! assert_eq!(safe.status(), Some(CommandStatus::Modified));
 //! assert!(safe.accel_mps2[0] < 0.0, "the filter brakes toward the winch");
+//! // 3 m/s outward there is past the braking curve: the flagged maximum brake.
+//! let fast = VehicleState { velocity_mps: [3.0, 0.0, 0.0], ..state };
+//! let brake = filter.filter(&fast, &nominal);
+//! assert!(brake.is_fallback() && brake.flags & command_flags::MAX_BRAKE != 0);
+//! assert!(brake.accel_mps2[0] < -10.0, "about 11 m/s² of horizontal braking while climbing");
 //! ```
 //!
 //! The barrier formulation, the gain rule and the operating envelope are in `BARRIER.md`.

@@ -4,7 +4,7 @@
 
 use client_sdk::prelude::*;
 use filter_daemon::exact::solve_exact;
-use filter_daemon::qp::QpProblem;
+use filter_daemon::qp::{QpOutcome, QpProblem};
 use filter_daemon::{FilterConfig, FilterOutcome, SafetyFilter};
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -129,12 +129,24 @@ proptest! {
         let u = Vector3::from(out.accel_mps2);
         let problem = f.problem(&state, &nom);
         prop_assert!(problem.max_violation(&u, f.cones()) <= 1e-6, "violation {}", problem.max_violation(&u, f.cones()));
-        let reference = dykstra(&problem, &f);
-        prop_assert!(problem.max_violation(&reference, f.cones()) <= 1e-6);
+        // Two independent references: Dykstra's alternating projections, and a fresh
+        // interior-point solve. Where the feasible set is a thin sliver (the observer's
+        // worst-case transient can leave one near full thrust) Dykstra stalls short of the
+        // optimum, or outside the set; the reference is the cheaper of those that are feasible.
+        let cost = |x: &Vector3<f64>| 0.5 * (x - problem.nominal).norm_squared();
+        let mut candidates = vec![dykstra(&problem, &f)];
+        if let QpOutcome::Solved { u, .. } = f.solve_clarabel(&problem) {
+            candidates.push(u);
+        }
+        let reference = candidates
+            .into_iter()
+            .filter(|x| problem.max_violation(x, f.cones()) <= 1e-6)
+            .min_by(|a, b| cost(a).total_cmp(&cost(b)));
+        prop_assert!(reference.is_some(), "neither Dykstra nor Clarabel found a feasible point");
+        let reference = reference.unwrap();
         // Optimality: no (nearly) feasible point has a lower cost. Dykstra converges slowly where
         // cones meet, so compare costs, which are insensitive to its residual to first order,
         // and distances with a looser bound.
-        let cost = |x: &Vector3<f64>| 0.5 * (x - problem.nominal).norm_squared();
         prop_assert!(cost(&u) <= cost(&reference) + 1e-6 * (1.0 + cost(&reference)),
             "filter cost {} vs Dykstra {}", cost(&u), cost(&reference));
         prop_assert!((u - reference).norm() <= 1e-3, "filter {u} vs Dykstra {reference}");
