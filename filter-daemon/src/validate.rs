@@ -2,7 +2,7 @@
 //! barrier rows, and each kind of defect has its own reason code.
 
 use crate::config::InputEnvelope;
-use client_sdk::{CONTRACT_VERSION, FallbackReason, NominalCommand, VehicleState};
+use client_sdk::{CONTRACT_VERSION, FallbackReason, NominalCommand, VehicleState, state_flags};
 
 fn all_finite(values: &[f64]) -> bool {
     values.iter().all(|v| v.is_finite())
@@ -14,10 +14,13 @@ fn norm3(v: &[f64; 3]) -> f64 {
 
 /// Checks a state sample. `Ok(())` or the reason it cannot be used.
 pub fn check_state(s: &VehicleState, env: &InputEnvelope) -> Result<(), FallbackReason> {
-    if s.contract_version != CONTRACT_VERSION {
+    // A flag bit this contract does not define means the sender speaks another version.
+    if s.contract_version != CONTRACT_VERSION || s.flags & !state_flags::KNOWN != 0 {
         return Err(FallbackReason::ContractMismatch);
     }
+    let accel = s.measured_accel();
     let finite = all_finite(&s.position_m)
+        && accel.is_none_or(|a| all_finite(&a))
         && all_finite(&s.velocity_mps)
         && all_finite(&s.attitude_rad)
         && all_finite(&s.body_rates_radps)
@@ -38,7 +41,8 @@ pub fn check_state(s: &VehicleState, env: &InputEnvelope) -> Result<(), Fallback
             .iter()
             .all(|r| r.abs() <= env.max_rate_radps)
         && s.tether_length_m <= env.max_tether_length_m
-        && (0.0..=env.max_tension_n).contains(&s.tether_tension_n);
+        && (0.0..=env.max_tension_n).contains(&s.tether_tension_n)
+        && accel.is_none_or(|a| a.iter().all(|x| x.abs() <= env.max_nominal_accel_mps2));
     if !inside {
         return Err(FallbackReason::StateOutOfEnvelope);
     }

@@ -13,6 +13,8 @@ fn good_state() -> VehicleState {
         body_rates_radps: [0.01, 0.02, 0.03],
         tether_length_m: 8.5,
         tether_tension_n: 0.5,
+        flags: state_flags::ACCEL_VALID,
+        accel_mps2: [0.1, -0.2, 0.05],
         ..VehicleState::default()
     }
 }
@@ -32,7 +34,11 @@ fn state_fields(s: &mut VehicleState) -> Vec<(&'static str, &mut f64)> {
     let [vx, vy, vz] = &mut s.velocity_mps;
     let [r, p, y] = &mut s.attitude_rad;
     let [wr, wp, wy] = &mut s.body_rates_radps;
+    let [ax, ay, az] = &mut s.accel_mps2;
     vec![
+        ("ax", ax),
+        ("ay", ay),
+        ("az", az),
         ("px", px),
         ("py", py),
         ("pz", pz),
@@ -109,6 +115,31 @@ fn every_state_field_is_checked() {
             assert_safe_fallback(&f, &out, expected, &format!("state.{name} = {value}"));
         }
     }
+}
+
+#[test]
+fn a_measured_acceleration_counts_only_when_flagged_valid() {
+    let mut f = SafetyFilter::new(FilterConfig::default()).unwrap();
+    // Absence is the clear flag, never NaN: a NaN there without the flag is ignored.
+    let s = VehicleState {
+        flags: 0,
+        accel_mps2: [f64::NAN; 3],
+        ..good_state()
+    };
+    let out = f.filter(&s, &good_nominal());
+    assert!(!out.is_fallback(), "{out:?}");
+    // A flag bit this contract does not define: the sender speaks another contract.
+    let s = VehicleState {
+        flags: 1 << 7,
+        ..good_state()
+    };
+    let out = f.filter(&s, &good_nominal());
+    assert_safe_fallback(
+        &f,
+        &out,
+        FallbackReason::ContractMismatch,
+        "unknown state flag",
+    );
 }
 
 #[test]
