@@ -178,11 +178,14 @@ pub enum FallbackReason {
     ContractMismatch = 10,
     /// The sequence number did not increase: a replayed or reordered sample.
     OutOfOrder = 11,
+    /// The state is past a barrier's braking curve: no command can be proven safe, and the
+    /// answer is the maximum-authority brake along that barrier's gradient.
+    OutsideEnvelope = 12,
 }
 
 impl FallbackReason {
     /// All reasons, in wire order.
-    pub const ALL: [FallbackReason; 12] = [
+    pub const ALL: [FallbackReason; 13] = [
         Self::None,
         Self::NonFiniteState,
         Self::StateOutOfEnvelope,
@@ -195,6 +198,7 @@ impl FallbackReason {
         Self::Watchdog,
         Self::ContractMismatch,
         Self::OutOfOrder,
+        Self::OutsideEnvelope,
     ];
 
     /// Decodes a raw wire value.
@@ -217,6 +221,7 @@ impl FallbackReason {
             Self::Watchdog => "watchdog",
             Self::ContractMismatch => "contract-mismatch",
             Self::OutOfOrder => "out-of-order",
+            Self::OutsideEnvelope => "outside-envelope",
         }
     }
 }

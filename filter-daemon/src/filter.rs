@@ -360,6 +360,17 @@ impl SafetyFilter {
         if step == ObserverStep::OutOfOrder {
             flags |= command_flags::OBSERVER_TRANSIENT;
         }
+        let exit = self.envelope_exit(state);
+        if exit.norm() > 0.0 {
+            return self.brake_along(
+                state,
+                nominal,
+                exit,
+                FallbackReason::OutsideEnvelope,
+                flags,
+                0,
+            );
+        }
         let u_nom = problem.nominal;
         let (status, u, iterations) = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
             (CommandStatus::Passthrough, u_nom, 0)
@@ -433,6 +444,26 @@ impl SafetyFilter {
         flags
     }
 
+    /// How far the state is past each barrier's braking curve, as a push against the barrier
+    /// gradients (zero inside the envelope). The curve margin must be short by more than the
+    /// declared velocity noise (plus 0.05 m/s), so that noise at rest never trips it.
+    fn envelope_exit(&self, state: &VehicleState) -> Vector3<f64> {
+        let p = Vector3::from(state.position_m);
+        let v = Vector3::from(state.velocity_mps);
+        let slack = self.config.robust.velocity_noise_mps + 0.05;
+        let r = p.norm().max(crate::barrier::ROW_SCALE_FLOOR_M);
+        let tether_short = -self.tether.curve_margin(&p, &v) / (2.0 * r) - slack;
+        let ground_short = -self.ground.curve_margin(&p, &v) - slack;
+        let mut push = Vector3::zeros();
+        if tether_short > 0.0 {
+            push -= p / r * tether_short;
+        }
+        if ground_short > 0.0 {
+            push += Vector3::z() * ground_short;
+        }
+        push
+    }
+
     /// The answer when no command satisfies every row: the command of the input set that goes
     /// furthest against the barrier gradient of the rows that cannot be met (the best the vehicle
     /// can do to get back), flagged. Rows are weighted by how far beyond reach they are.
@@ -458,6 +489,19 @@ impl SafetyFilter {
             let w = reach.max(0.0) + 1e-3 * need.max(0.0);
             push -= n * w;
         }
+        self.brake_along(state, nominal, push, reason, flags, iterations)
+    }
+
+    /// The flagged maximum-authority command along `push`; the plain fallback if `push` is zero.
+    fn brake_along(
+        &mut self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+        push: Vector3<f64>,
+        reason: FallbackReason,
+        flags: u16,
+        iterations: u32,
+    ) -> FilteredCommand {
         if push.norm() <= 1e-12 {
             let mut fb = self.fallback(state, nominal, reason);
             fb.flags = flags;

@@ -22,7 +22,7 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> anyhow::Result<()> {
         f,
         "t_s,px_m,py_m,pz_m,rx_m,ry_m,rz_m,vx_mps,vy_mps,vz_mps,roll_rad,pitch_rad,yaw_rad,\
 tether_length_m,tether_tension_n,ux_nom_mps2,uy_nom_mps2,uz_nom_mps2,ux_mps2,uy_mps2,uz_mps2,\
-tether_barrier_m2,status,reason,latency_us"
+tether_barrier_m2,status,reason,latency_us,dx_mps2,dy_mps2,dz_mps2,observer_error_mps2,flags"
     )?;
     for s in samples {
         let status = client_sdk::CommandStatus::from_u8(s.status).map_or("unknown", |c| c.as_str());
@@ -30,7 +30,7 @@ tether_barrier_m2,status,reason,latency_us"
             client_sdk::FallbackReason::from_u8(s.reason).map_or("unknown", |r| r.as_str());
         writeln!(
             f,
-            "{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{status},{reason},{:.3}",
+            "{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{status},{reason},{:.3},{},{},{},{},{}",
             s.t_s,
             s.p[0],
             s.p[1],
@@ -53,7 +53,12 @@ tether_barrier_m2,status,reason,latency_us"
             s.u_safe[1],
             s.u_safe[2],
             s.tether_barrier_m2,
-            s.latency_us
+            s.latency_us,
+            s.disturbance_mps2[0],
+            s.disturbance_mps2[1],
+            s.disturbance_mps2[2],
+            s.observer_error_mps2,
+            s.flags
         )?;
     }
     Ok(())

@@ -180,6 +180,10 @@ pub struct Scenario {
     /// Whether tracking is expected to converge (inside the sphere), for the summary check.
     #[serde(default)]
     pub expect_tracking: bool,
+    /// The scenario leaves the filter's operating envelope on purpose (e.g. far too fast):
+    /// flagged maximum-brake fallbacks are expected, every one of them flagged.
+    #[serde(default)]
+    pub expect_fallback: bool,
     /// Initial state.
     #[serde(default)]
     pub initial: Initial,

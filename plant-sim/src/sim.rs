@@ -114,6 +114,14 @@ pub struct Sample {
     pub reason: u8,
     /// Filter latency (solve, or round trip through the daemon), µs.
     pub latency_us: f64,
+    /// The filter's disturbance estimate, m/s².
+    pub disturbance_mps2: [f64; 3],
+    /// The observer's error bound the rows were tightened by, m/s².
+    pub observer_error_mps2: f64,
+    /// `FilteredCommand::flags`.
+    pub flags: u16,
+    /// The filter's braking-curve barrier h_b of the state it saw, m²/s (< 0: out of envelope).
+    pub tether_curve_m2ps: f64,
 }
 
 /// Latency percentiles, µs.
@@ -419,6 +427,10 @@ pub fn run(
                 status: cmd.status,
                 reason: cmd.reason,
                 latency_us: latency_ns as f64 / 1000.0,
+                disturbance_mps2: cmd.disturbance_mps2,
+                observer_error_mps2: cmd.observer_error_mps2,
+                flags: cmd.flags,
+                tether_curve_m2ps: cmd.tether_curve_m2ps,
             });
         }
         if !s.p.iter().all(|x| x.is_finite()) {

@@ -211,6 +211,7 @@ impl Grid {
             control_period_s: Some(c.control_period_s),
             l_max_m: Some(l),
             expect_tracking: c.target == Target::Inside,
+            expect_fallback: false,
             initial: Initial {
                 position_m: [0.0, 0.0, c.start_altitude_m],
                 ..Initial::default()

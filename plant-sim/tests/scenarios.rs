@@ -3,6 +3,7 @@
 
 use client_sdk::prelude::*;
 use filter_daemon::SafetyFilter;
+use nalgebra::Vector3;
 use plant_sim::daemon_process::{DaemonChild, daemon_binary};
 use plant_sim::scenario::Scenario;
 use plant_sim::sim::{FilterLink, RunSummary, filter_config, run};
@@ -44,7 +45,10 @@ fn every_scenario_stays_inside_the_tether_sphere_in_process() {
             "{}: filtered commands within the limits",
             sc.name
         );
-        assert_eq!(s.fallback_ticks, 0, "{}: {s:?}", sc.name);
+        assert_eq!(s.ground_violation_ticks, 0, "{}: {s:?}", sc.name);
+        if !sc.expect_fallback {
+            assert_eq!(s.fallback_ticks, 0, "{}: {s:?}", sc.name);
+        }
         if sc.expect_tracking {
             assert!(
                 s.settled_tracking_error_m < 0.05,
@@ -83,6 +87,44 @@ fn without_the_filter_the_boundary_scenarios_leave_the_sphere() {
 /// The filter must settle the vehicle at the boundary without chattering: the filtered command
 /// changes no faster than the nominal command does with the filter off (chatter = RMS of the
 /// command's rate of change over the second half of the run).
+/// Entering at 10 m/s, 4 m inside: far outside the envelope. Every tick whose state is past the
+/// braking curve is a flagged maximum brake, and the peak stays within what the cones allow: the
+/// horizontal braking limit while climbing (T/W·g·sin tilt) over the distance `v²/(2a)`, plus
+/// the inner loop's lag at entry speed.
+#[test]
+fn a_fast_entry_gets_the_flagged_maximum_brake() {
+    let sc = scenarios()
+        .into_iter()
+        .find(|s| s.name == "fast-entry")
+        .unwrap();
+    let cfg = filter_config(&sc);
+    let mut link = FilterLink::InProcess(Box::new(SafetyFilter::new(cfg.clone()).unwrap()));
+    let (s, samples) = run(&sc, &mut link, 1).unwrap();
+    let v0 = sc.initial.velocity_mps[0];
+    let r0 = sc.initial.position_m[0];
+    let brake = cfg.limits.thrust_to_weight
+        * cfg.vehicle.gravity_mps2
+        * cfg.limits.max_tilt_deg.to_radians().sin();
+    let physical = r0 + v0 * v0 / (2.0 * brake) + v0 * cfg.barrier.inner_loop_lag_s;
+    assert!(s.max_radius_m <= physical, "{s:?} against {physical}");
+    assert!(
+        s.max_brake_ticks > 0 && s.max_brake_ticks == s.fallback_ticks,
+        "{s:?}"
+    );
+    let unflagged = samples
+        .iter()
+        // Past the curve by more than the declared velocity noise (+0.05 m/s) radially.
+        .filter(|x| {
+            let r = Vector3::from(x.p).norm();
+            x.tether_curve_m2ps / (2.0 * r) < -(cfg.robust.velocity_noise_mps + 0.05) - 1e-3
+        })
+        .filter(|x| {
+            x.flags & command_flags::MAX_BRAKE == 0 || x.status != CommandStatus::Fallback as u8
+        })
+        .count();
+    assert_eq!(unflagged, 0, "every tick past the braking curve is flagged");
+}
+
 #[test]
 fn the_filter_adds_no_chatter() {
     // Holding a gusty vehicle at the boundary, the command must follow the disturbance it
