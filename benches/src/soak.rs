@@ -59,6 +59,11 @@ pub struct SoakReport {
     pub max_radius_minus_l_max_m: f64,
     /// Ticks with ‖p‖ > L_max.
     pub violation_ticks: u64,
+    /// Ticks with z < 0.
+    pub ground_violation_ticks: u64,
+    /// Daemons: one per distinct filter configuration of the scenarios (summed in RSS, CPU,
+    /// descriptors and budget misses).
+    pub daemons: usize,
     /// Non-finite filtered commands.
     pub nonfinite_commands: u64,
     /// Fallback commands.
@@ -110,34 +115,57 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
     if scenarios.is_empty() {
         bail!("no scenarios in {}", args.scenarios.display());
     }
-    // One daemon for the whole soak, configured like the first scenario (all ship L_max = 13 m).
-    let vehicle = format!("soak{}", std::process::id());
-    let mut cfg = filter_daemon::daemon::DaemonConfig::default();
-    cfg.daemon.vehicles = vec![vehicle.clone()];
-    cfg.filter = filter_config(&scenarios[0]);
-    let config_path = args.out.join("soak-daemon.toml");
-    std::fs::write(&config_path, toml::to_string(&cfg)?)?;
-    let mut cmd = Command::new(daemon_path(&args.daemon)?);
-    cmd.args(["run", "--config"])
-        .arg(&config_path)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
-    if args.rt {
-        cmd.arg("--rt");
+    // One daemon per distinct filter configuration the scenarios imply (their L_max, model,
+    // period and [filter] keys), so that every scenario flies against the filter it asks for.
+    let mut configs: Vec<filter_daemon::FilterConfig> = Vec::new();
+    let mut daemon_of = Vec::with_capacity(scenarios.len());
+    for sc in &scenarios {
+        let cfg = filter_config(sc);
+        let i = configs.iter().position(|c| *c == cfg).unwrap_or_else(|| {
+            configs.push(cfg);
+            configs.len() - 1
+        });
+        daemon_of.push(i);
     }
-    let daemon = ChildGuard(cmd.spawn().context("starting filter-daemon")?);
-    let pid = daemon.0.id();
-    let client = Client::builder()
-        .vehicle(&vehicle)
-        .deadline(Duration::from_millis(20))
-        .create()?;
-    let start = Instant::now();
-    while !client.daemon_connected() {
-        if start.elapsed() > Duration::from_secs(15) {
-            bail!("filter-daemon did not come up");
+    let binary = daemon_path(&args.daemon)?;
+    let mut daemons = Vec::new();
+    let mut links = Vec::new();
+    let mut vehicles = Vec::new();
+    for (i, filter) in configs.iter().enumerate() {
+        let vehicle = format!("soak{}-{i}", std::process::id());
+        let mut cfg = filter_daemon::daemon::DaemonConfig::default();
+        cfg.daemon.vehicles = vec![vehicle.clone()];
+        cfg.filter = filter.clone();
+        let config_path = args.out.join(format!("soak-daemon-{i}.toml"));
+        std::fs::write(&config_path, toml::to_string(&cfg)?)?;
+        let mut cmd = Command::new(&binary);
+        cmd.args(["run", "--config"])
+            .arg(&config_path)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        if args.rt {
+            cmd.arg("--rt");
         }
-        std::thread::sleep(Duration::from_millis(10));
+        daemons.push(ChildGuard(cmd.spawn().context("starting filter-daemon")?));
+        let client = Client::builder()
+            .vehicle(&vehicle)
+            .deadline(Duration::from_millis(20))
+            .create()?;
+        let start = Instant::now();
+        while !client.daemon_connected() {
+            if start.elapsed() > Duration::from_secs(15) {
+                bail!("filter-daemon did not come up");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        links.push(FilterLink::Daemon {
+            client: Box::new(client),
+            realtime: true,
+        });
+        vehicles.push(vehicle);
     }
+    let pids: Vec<u32> = daemons.iter().map(|d| d.0.id()).collect();
+    let sum = |f: &dyn Fn(u32) -> u64| pids.iter().map(|p| f(*p)).sum::<u64>();
     let _load = (!args.no_load).then(|| Load::start(2));
     // With --rt the simulated autopilot is real-time too, one step below the daemon; it sleeps
     // between ticks. Set after the load threads exist so that they keep normal priority.
@@ -160,15 +188,13 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
         ..SoakReport::default()
     };
     let started = Instant::now();
-    let cpu0 = cpu_seconds(pid).unwrap_or(0.0);
-    let mut link = FilterLink::Daemon {
-        client: Box::new(client),
-        realtime: true,
-    };
+    let cpu_now = || -> f64 { pids.iter().map(|p| cpu_seconds(*p).unwrap_or(0.0)).sum() };
+    let cpu0 = cpu_now();
     let mut warm = false;
     let mut k = 0;
     while started.elapsed().as_secs_f64() < args.duration_s {
-        let mut sc = scenarios[k % scenarios.len()].clone();
+        let which = k % scenarios.len();
+        let mut sc = scenarios[which].clone();
         let left = args.duration_s - started.elapsed().as_secs_f64();
         // The first run is a 5 s warm-up, after which RSS and descriptors are taken.
         let cap = if warm { left } else { 5.0f64.min(left) };
@@ -176,11 +202,20 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
             k += 1;
         }
         sc.duration_s = sc.duration_s.min(cap.max(0.01));
-        let (s, _) = run(&sc, &mut link, 0)?;
+        let (s, _) = run(&sc, &mut links[daemon_of[which]], 0)?;
         if !warm {
-            // The workspace, the histograms and the ports exist by now.
-            report.rss_start_kib = rss_kib(pid);
-            report.fds_start = fds(pid);
+            // One short run on every daemon: the workspaces, histograms and ports exist by now.
+            for (i, link) in links.iter_mut().enumerate().skip(1) {
+                let first = daemon_of
+                    .iter()
+                    .position(|d| *d == i)
+                    .expect("a scenario per daemon");
+                let mut w = scenarios[first].clone();
+                w.duration_s = w.duration_s.min(1.0);
+                run(&w, link, 0)?;
+            }
+            report.rss_start_kib = sum(&rss_kib);
+            report.fds_start = sum(&fds);
             warm = true;
         }
         report.scenario_runs += 1;
@@ -192,6 +227,7 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
             .max_radius_minus_l_max_m
             .max(s.max_radius_m - s.l_max_m);
         report.violation_ticks += s.violation_ticks;
+        report.ground_violation_ticks += s.ground_violation_ticks;
         report.nonfinite_commands += s.nonfinite_commands;
         report.fallbacks += s.fallback_ticks;
         eprintln!(
@@ -204,16 +240,22 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
         );
     }
     report.duration_s = started.elapsed().as_secs_f64();
-    report.daemon_cpu_percent =
-        100.0 * (cpu_seconds(pid).unwrap_or(cpu0) - cpu0) / report.duration_s;
-    report.rss_end_kib = rss_kib(pid);
-    report.fds_end = fds(pid);
-    report.misses_budget = read_budget_misses(&vehicle);
-    drop(link);
+    report.daemon_cpu_percent = 100.0 * (cpu_now() - cpu0) / report.duration_s;
+    report.rss_end_kib = sum(&rss_kib);
+    report.fds_end = sum(&fds);
+    report.daemons = pids.len();
+    report.misses_budget = vehicles.iter().map(|v| read_budget_misses(v)).sum();
+    drop(links);
     if report.violation_ticks > 0 {
         report
             .failures
             .push(format!("{} ticks with ‖p‖ > L_max", report.violation_ticks));
+    }
+    if report.ground_violation_ticks > 0 {
+        report.failures.push(format!(
+            "{} ticks with z < 0",
+            report.ground_violation_ticks
+        ));
     }
     if report.nonfinite_commands > 0 {
         report

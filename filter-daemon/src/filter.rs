@@ -239,6 +239,7 @@ impl SafetyFilter {
         {
             info.bound_exceeded |= self.robustify(row, info.observer_error_mps2);
         }
+        info.bound_exceeded |= self.estimate_beyond_bounds(info.observer_error_mps2);
         let g = self.config.vehicle.gravity_mps2;
         rows[ROW_MIN_THRUST] = LinearRow {
             normal: -Vector3::z(),
@@ -280,6 +281,21 @@ impl SafetyFilter {
         }
         row.bound = bound;
         !explained
+    }
+
+    /// True if no mass error of the declared range leaves an additive part of the estimate
+    /// within the declared additive bound plus the observer's error bound:
+    /// `min_κ ‖d̂ − (κ − 1)·a_applied‖ > additive + e`.
+    fn estimate_beyond_bounds(&self, error_bound: f64) -> bool {
+        let a_a = self.observer.applied() + Vector3::z() * self.config.vehicle.gravity_mps2;
+        let d = self.observer.estimate();
+        let (k_lo, k_hi) = self.thrust_factor;
+        let c = if a_a.norm_squared() > 1e-12 {
+            (d.dot(&a_a) / a_a.norm_squared()).clamp(k_lo - 1.0, k_hi - 1.0)
+        } else {
+            0.0
+        };
+        (d - a_a * c).norm() > self.additive_bound_mps2 + error_bound
     }
 
     /// Advances the period estimate with a nominal command's stamp and widens the margin and

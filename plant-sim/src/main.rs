@@ -188,11 +188,13 @@ fn main() -> anyhow::Result<()> {
                 &[(sc.name.clone(), o.latencies)],
             )?;
             println!("{md}");
-            if o.summary.violation_ticks > 0 && mode != Mode::Off {
+            let s = &o.summary;
+            if (s.violation_ticks > 0 || s.ground_violation_ticks > 0) && mode != Mode::Off {
                 bail!(
-                    "{}: ‖p‖ exceeded L_max on {} ticks",
+                    "{}: ‖p‖ exceeded L_max on {} ticks, z < 0 on {} ticks",
                     sc.name,
-                    o.summary.violation_ticks
+                    s.violation_ticks,
+                    s.ground_violation_ticks
                 );
             }
         }
@@ -246,11 +248,11 @@ fn main() -> anyhow::Result<()> {
             println!("telemetry, plots and summary.json in {}", out.display());
             let violated: Vec<_> = runs
                 .iter()
-                .filter(|r| r.violation_ticks > 0)
+                .filter(|r| r.violation_ticks > 0 || r.ground_violation_ticks > 0)
                 .map(|r| r.name.as_str())
                 .collect();
             if !violated.is_empty() {
-                bail!("‖p‖ exceeded L_max in {violated:?}");
+                bail!("‖p‖ exceeded L_max or z went below 0 in {violated:?}");
             }
         }
     }

@@ -453,14 +453,15 @@ pub fn latency_plot(path: &Path, runs: &[(String, Vec<f64>)]) -> anyhow::Result<
 /// The summary as a Markdown table.
 pub fn markdown_table(runs: &[RunSummary]) -> String {
     let mut out = String::from(
-        "| scenario | mode | L_max [m] | max ‖p‖ [m] | min h [m²] | violations | settled error [m] | modified | fallback | ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | mode | L_max [m] | max ‖p‖ [m] | ticks over L_max | min z [m] | ticks below ground | unused tether [m] | settled error [m] | modified | fallback (max brake) | flagged beyond bounds | control ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         out.push_str(&format!(
-            "| {} | {} | {:.1} | {:.3} | {:.2} | {} | {:.3} | {} | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
-            r.name, r.mode, r.l_max_m, r.max_radius_m, r.min_tether_barrier, r.violation_ticks,
-            r.settled_tracking_error_m, r.modified_ticks, r.fallback_ticks, r.ticks, r.chatter_mps3,
-            r.latency_us.p50, r.latency_us.p99, r.latency_us.max
+            "| {} | {} | {:.1} | {:.3} | {} | {:.3} | {} | {:.3} | {:.3} | {} | {} ({}) | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
+            r.name, r.mode, r.l_max_m, r.max_radius_m, r.violation_ticks, r.min_altitude_m,
+            r.ground_violation_ticks, r.unused_tether_m, r.settled_tracking_error_m,
+            r.modified_ticks, r.fallback_ticks, r.max_brake_ticks, r.bound_exceeded_ticks,
+            r.control_ticks, r.chatter_mps3, r.latency_us.p50, r.latency_us.p99, r.latency_us.max
         ));
     }
     out
@@ -474,7 +475,7 @@ pub fn write_summary_json(path: &Path, runs: &[RunSummary]) -> anyhow::Result<()
 }
 
 /// A heat map of `metric` (worst over the other axes) against two axes of a sweep, each cell
-/// labelled with its value; cells beyond the declared bounds are outlined.
+/// labelled with its value; cells that hold any run beyond the declared bounds are outlined.
 #[allow(clippy::too_many_arguments)]
 pub fn heat_map(
     path: &Path,
@@ -509,12 +510,22 @@ pub fn heat_map(
     let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let root = SVGBackend::new(path, (720, 480)).into_drawing_area();
     root.fill(&WHITE)?;
+    let (nx, ny) = (xs.len() as u32, ys.len() as u32);
     let mut chart = ChartBuilder::on(&root)
         .caption(metric_label, ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..xs.len() as f64, 0f64..ys.len() as f64)?;
+        .build_cartesian_2d(
+            (0..nx.saturating_sub(1)).into_segmented(),
+            (0..ny.saturating_sub(1)).into_segmented(),
+        )?;
+    let centre = |v: &SegmentValue<u32>, of: &[f64]| match v {
+        SegmentValue::CenterOf(i) => of
+            .get(*i as usize)
+            .map_or(String::new(), |x| format!("{x}")),
+        _ => String::new(),
+    };
     chart
         .configure_mesh()
         .disable_mesh()
@@ -522,15 +533,10 @@ pub fn heat_map(
         .y_desc(y_label)
         .x_labels(xs.len())
         .y_labels(ys.len())
-        .x_label_formatter(&|v| {
-            xs.get(v.floor() as usize)
-                .map_or(String::new(), |x| format!("{x:.3}"))
-        })
-        .y_label_formatter(&|v| {
-            ys.get(v.floor() as usize)
-                .map_or(String::new(), |y| format!("{y:.3}"))
-        })
+        .x_label_formatter(&|v| centre(v, &xs))
+        .y_label_formatter(&|v| centre(v, &ys))
         .draw()?;
+    let seg = |i: usize| SegmentValue::Exact(i as u32);
     for (j, row) in grid.iter().enumerate() {
         for (i, (v, inside)) in row.iter().enumerate() {
             let t = if v.is_finite() && hi > lo {
@@ -543,15 +549,14 @@ pub fn heat_map(
                 (90.0 + 100.0 * (1.0 - t)) as u8,
                 (200.0 * (1.0 - t)) as u8,
             );
-            let (x0, y0) = (i as f64, j as f64);
             chart.draw_series(std::iter::once(Rectangle::new(
-                [(x0, y0), (x0 + 1.0, y0 + 1.0)],
+                [(seg(i), seg(j)), (seg(i + 1), seg(j + 1))],
                 color.filled(),
             )))?;
             if !inside {
                 chart.draw_series(std::iter::once(Rectangle::new(
-                    [(x0 + 0.03, y0 + 0.03), (x0 + 0.97, y0 + 0.97)],
-                    BLACK.stroke_width(2),
+                    [(seg(i), seg(j)), (seg(i + 1), seg(j + 1))],
+                    BLACK.stroke_width(3),
                 )))?;
             }
             let label = if v.is_finite() {
@@ -561,7 +566,10 @@ pub fn heat_map(
             };
             chart.draw_series(std::iter::once(Text::new(
                 label,
-                (x0 + 0.3, y0 + 0.55),
+                (
+                    SegmentValue::CenterOf(i as u32),
+                    SegmentValue::CenterOf(j as u32),
+                ),
                 ("sans-serif", 12),
             )))?;
         }

@@ -58,6 +58,11 @@ fn fly_through_a_daemon_crash(file: &str) {
 
     // Safety: inside the sphere on every tick, commands finite and within the limits.
     assert_eq!(summary.violation_ticks, 0, "{}: {summary:?}", sc.name);
+    assert_eq!(
+        summary.ground_violation_ticks, 0,
+        "{}: {summary:?}",
+        sc.name
+    );
     assert!(summary.max_radius_m <= summary.l_max_m, "{summary:?}");
     assert_eq!(summary.nonfinite_commands, 0);
     assert!(summary.max_limit_excess_mps2 <= 1e-6, "{summary:?}");

@@ -173,7 +173,12 @@ fn line_scenario_through_the_real_daemon_matches_in_process() {
     daemon.stop().unwrap();
     let local = in_process(&sc);
     assert_eq!(through_daemon.violation_ticks, 0);
+    assert_eq!(through_daemon.ground_violation_ticks, 0);
     assert_eq!(through_daemon.fallback_ticks, 0, "{through_daemon:?}");
+    assert_eq!(
+        through_daemon.min_altitude_m, local.min_altitude_m,
+        "lockstep is deterministic"
+    );
     assert_eq!(
         through_daemon.max_radius_m, local.max_radius_m,
         "lockstep is deterministic"

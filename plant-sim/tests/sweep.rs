@@ -1,0 +1,124 @@
+//! A reduced sweep in `cargo test`: a few dozen cells of short flights through the full plant,
+//! asserting what the default sweep shows in full (`plant-sim sweep`, README): no tick outside
+//! L_max or below the ground inside the declared bounds, the tether used at rest, and cells
+//! beyond the bounds flagged. Nothing here is timed.
+
+use plant_sim::sweep::{Cell, Grid, Target, run_grid};
+
+fn grid(text: &str) -> Grid {
+    toml::from_str(text).unwrap()
+}
+
+fn jobs() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+fn assert_held(cells: &[Cell]) {
+    for c in cells {
+        assert!(c.error.is_none(), "{c:?}");
+        assert!(
+            c.inside_bounds,
+            "the grid is inside the default bounds: {c:?}"
+        );
+        assert_eq!(c.violation_ticks, 0, "outside L_max: {c:?}");
+        assert_eq!(c.ground_violation_ticks, 0, "below the ground: {c:?}");
+        assert!(c.min_altitude_m > 0.0, "{c:?}");
+        if let Some(unused) = c.unused_tether_m {
+            assert!(unused <= 1.2, "{unused} m of tether unused at rest: {c:?}");
+        }
+    }
+}
+
+#[test]
+fn without_wind_every_error_within_the_bounds_holds_and_uses_the_tether() {
+    let g = grid(
+        r#"
+name = "reduced-calm"
+duration-s = 25.0
+[axes]
+wind-speed-mps = [0.0]
+wind-direction-deg = [0.0]
+gust-mps = [0.0]
+mass-error = [-0.2, 0.0, 0.2]
+tension-bias-n = [-2.0, 0.0, 2.0]
+control-period-s = [0.001, 0.02]
+noise = [0.0]
+start-altitude-m = [1.5, 9.0]
+target = ["outside"]
+"#,
+    );
+    let cells = run_grid(&g, jobs(), false);
+    assert_eq!(cells.len(), 36);
+    assert_held(&cells);
+    // No disturbance at all: the vehicle rests within 0.6 m of L_max.
+    for c in cells.iter().filter(|c| {
+        c.params.mass_error == 0.0
+            && c.params.tension_bias_n == 0.0
+            && c.params.target == Target::Outside
+    }) {
+        let unused = c.unused_tether_m.unwrap();
+        assert!(
+            unused <= 0.6,
+            "{unused} m unused without disturbance: {c:?}"
+        );
+    }
+}
+
+#[test]
+fn in_wind_and_gusts_with_every_error_at_its_bound_the_sphere_and_ground_hold() {
+    let g = grid(
+        r#"
+name = "reduced-wind"
+duration-s = 25.0
+[axes]
+wind-speed-mps = [10.0]
+wind-direction-deg = [0.0, 180.0]
+gust-mps = [5.0]
+mass-error = [-0.2, 0.2]
+tension-bias-n = [-2.0, 2.0]
+control-period-s = [0.001, 0.02]
+noise = [0.0]
+start-altitude-m = [1.5]
+target = ["outside", "inside"]
+"#,
+    );
+    let cells = run_grid(&g, jobs(), false);
+    assert_eq!(cells.len(), 32);
+    assert_held(&cells);
+}
+
+#[test]
+fn beyond_the_bounds_the_filter_says_so() {
+    // 50 m/s of wind: 4.4 m/s² of drag against a declared 2 m/s² (plus 0.7 for the tension).
+    let g = grid(
+        r#"
+name = "reduced-storm"
+duration-s = 15.0
+[axes]
+wind-speed-mps = [50.0]
+wind-direction-deg = [0.0]
+gust-mps = [0.0]
+mass-error = [0.0]
+tension-bias-n = [0.0]
+control-period-s = [0.001]
+noise = [0.0]
+start-altitude-m = [9.0]
+target = ["outside", "inside"]
+"#,
+    );
+    let cells = run_grid(&g, jobs(), false);
+    for c in &cells {
+        assert!(c.error.is_none(), "{c:?}");
+        assert!(!c.inside_bounds, "{c:?}");
+        assert!(
+            c.bound_exceeded_ticks > 0,
+            "a storm past the bounds is flagged: {c:?}"
+        );
+        if c.violation_ticks > 0 || c.ground_violation_ticks > 0 {
+            assert!(
+                c.bound_exceeded_ticks + c.fallback_ticks > 0,
+                "never silent: {c:?}"
+            );
+        }
+    }
+}
