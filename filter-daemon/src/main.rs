@@ -319,6 +319,15 @@ fn print_diagnostics(id: &VehicleId, d: &Diagnostics) {
             println!("    fallback {:<24} {n}", r.as_str());
         }
     }
+    let [dx, dy, dz] = d.disturbance_mps2;
+    println!(
+        "  beyond declared bounds {}  maximum brake {}  command period {:.2} ms  margin {:.3} m",
+        d.bound_exceeded,
+        d.max_brake,
+        d.command_period_s * 1e3,
+        d.margin_m
+    );
+    println!("  disturbance estimate  ({dx:+.3}, {dy:+.3}, {dz:+.3}) m/s²");
     println!("  latency (µs)   count      p50      p99    p99.9      max");
     for (name, s) in [
         ("solve", d.solve),

@@ -246,6 +246,18 @@ fn infeasible_state_gives_a_flagged_braking_command() {
         ..good_state()
     };
     let out = f.filter(&s, &good_nominal());
-    assert_safe_fallback(&f, &out, FallbackReason::Infeasible, "outside and outbound");
-    assert!(out.accel_mps2[0] < 0.0);
+    assert_safe_fallback(
+        &f,
+        &out,
+        FallbackReason::OutsideEnvelope,
+        "outside and outbound",
+    );
+    assert!(out.flags & command_flags::MAX_BRAKE != 0, "{out:?}");
+    // The most the cones allow against the tether gradient (9.4 m/s² at this elevation), far
+    // more than the guaranteed ball the plain fallback brakes within.
+    let t_hat = Vector3::new(20.0, 0.0, 5.0).normalize();
+    let u = Vector3::from(out.accel_mps2);
+    let best = f.input_set().support(&-t_hat);
+    assert!((-t_hat.dot(&u) - best).abs() < 1e-6, "{u} against {best}");
+    assert!(best > 1.5 * f.gains().hover_ball_mps2, "{best}");
 }

@@ -508,7 +508,7 @@ fn replay_keeps_every_row() {
     for i in 0..50 {
         text.push_str(&format!(
             "{i},{},0,5,0.2,0,0,0,0,0,10,0,3,0,0\n",
-            8.0 + 0.08 * i as f64
+            8.0 + 0.07 * i as f64
         ));
     }
     text.push_str("50,nan,0,5,1,0,0,0,0,0,10,0,3,0,0\n51,x,y\n52,1,0,5,0,0,0,0,0,0,5,0,inf,0,0\n");
@@ -545,6 +545,18 @@ fn stats_reads_the_diagnostics_of_a_running_daemon() {
         c.filter(&hover_state(), &NominalCommand::default(), DEADLINE)
             .unwrap();
     }
+    // An autopilot at 50 Hz: the daemon measures the period (sleeps only lengthen it).
+    let mut last = c
+        .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    for _ in 0..10 {
+        std::thread::sleep(Duration::from_millis(20));
+        last = c
+            .filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+    }
+    assert!(last.command_period_s >= 0.020, "{last:?}");
+    assert!(last.flags & command_flags::PERIOD_WIDENED != 0, "{last:?}");
     std::thread::sleep(Duration::from_millis(700));
     let out = Command::new(DAEMON)
         .args(["stats", "--vehicle", &v])
@@ -556,7 +568,15 @@ fn stats_reads_the_diagnostics_of_a_running_daemon() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(text.contains("ticks 50") && text.contains("tick"), "{text}");
+    assert!(text.contains("ticks 61") && text.contains("tick"), "{text}");
+    assert!(text.contains("beyond declared bounds 0"), "{text}");
+    let period_ms: f64 = text
+        .split("command period ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no command period in {text}"));
+    assert!(period_ms >= 20.0, "{text}");
 }
 
 #[test]
