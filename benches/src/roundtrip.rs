@@ -172,12 +172,11 @@ pub fn measure_daemon(
                 .create()?,
         );
     }
-    let start = Instant::now();
-    while !clients.iter().all(|c| c.daemon_connected()) {
-        if start.elapsed() > Duration::from_secs(15) {
+    let deadline = Instant::now() + Duration::from_secs(15);
+    for c in &clients {
+        if !c.wait_connected(deadline.saturating_duration_since(Instant::now())) {
             bail!("filter-daemon did not come up");
         }
-        std::thread::sleep(Duration::from_millis(10));
     }
     let _load = setup.load.then(|| Load::start(2));
     let period = (setup.rate_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / setup.rate_hz));
@@ -501,12 +500,8 @@ pub fn measure_flood(
         .vehicle(&a)
         .deadline(Duration::from_millis(50))
         .create()?;
-    let start = Instant::now();
-    while !client.daemon_connected() {
-        if start.elapsed() > Duration::from_secs(15) {
-            bail!("filter-daemon did not come up");
-        }
-        std::thread::sleep(Duration::from_millis(10));
+    if !client.wait_connected(Duration::from_secs(15)) {
+        bail!("filter-daemon did not come up");
     }
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = std::sync::Arc::clone(&stop);

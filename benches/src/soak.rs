@@ -151,12 +151,8 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
             .vehicle(&vehicle)
             .deadline(Duration::from_millis(20))
             .create()?;
-        let start = Instant::now();
-        while !client.daemon_connected() {
-            if start.elapsed() > Duration::from_secs(15) {
-                bail!("filter-daemon did not come up");
-            }
-            std::thread::sleep(Duration::from_millis(10));
+        if !client.wait_connected(Duration::from_secs(15)) {
+            bail!("filter-daemon did not come up");
         }
         links.push(FilterLink::Daemon {
             client: Box::new(client),

@@ -221,6 +221,19 @@ impl Client {
             > 0
     }
 
+    /// Waits until a daemon serves this vehicle (polling every 10 ms); false after `timeout`.
+    /// For start-up and tests; not for the control loop.
+    pub fn wait_connected(&self, timeout: std::time::Duration) -> bool {
+        let start = std::time::Instant::now();
+        while !self.daemon_connected() {
+            if start.elapsed() >= timeout {
+                return false;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        true
+    }
+
     /// Publishes a state sample, zero-copy. The client assigns `seq` (strictly increasing), the
     /// contract version, and `stamp_ns` when it is 0. Returns the sequence number used.
     pub fn publish_state(&mut self, state: &VehicleState) -> Result<u64, ClientError> {

@@ -388,8 +388,8 @@ impl SafetyFilter {
             );
         }
         let u_nom = problem.nominal;
-        let (status, u, iterations) = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
-            (CommandStatus::Passthrough, u_nom, 0)
+        let solved = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
+            Ok((CommandStatus::Passthrough, u_nom, 0))
         } else if let Some(u) = self
             .config
             .solver
@@ -397,30 +397,30 @@ impl SafetyFilter {
             .then(|| solve_exact(&problem, &self.weights, &self.cones))
             .flatten()
         {
-            (CommandStatus::Modified, u, 0)
+            Ok((CommandStatus::Modified, u, 0))
         } else {
             match self.qp.solve(&problem, &self.weights, &self.cones) {
-                QpOutcome::Solved { u, iterations } => (CommandStatus::Modified, u, iterations),
+                QpOutcome::Solved { u, iterations } => Ok((CommandStatus::Modified, u, iterations)),
                 QpOutcome::Infeasible { iterations } => {
-                    return self.max_brake(
-                        state,
-                        nominal,
-                        &problem,
-                        FallbackReason::Infeasible,
-                        flags,
-                        iterations,
-                    );
+                    Err((FallbackReason::Infeasible, iterations))
                 }
                 QpOutcome::Failed { iterations } => {
-                    return self.max_brake(
-                        state,
-                        nominal,
-                        &problem,
-                        FallbackReason::SolverFailure,
-                        flags,
-                        iterations,
-                    );
+                    Err((FallbackReason::SolverFailure, iterations))
                 }
+            }
+        };
+        // A non-finite answer is a solver failure like any other.
+        let solved = solved.and_then(|(status, u, iterations)| {
+            if u.iter().all(|x| x.is_finite()) {
+                Ok((status, u, iterations))
+            } else {
+                Err((FallbackReason::SolverFailure, iterations))
+            }
+        });
+        let (status, u, iterations) = match solved {
+            Ok(answer) => answer,
+            Err((reason, iterations)) => {
+                return self.max_brake(state, nominal, &problem, reason, flags, iterations);
             }
         };
         let mut out = self.annotate(state, nominal);
@@ -433,13 +433,15 @@ impl SafetyFilter {
         out.active_constraints = problem.active_set(&u, &self.cones);
         out.iterations = iterations;
         if !is_finite_command(&out) {
-            return self.max_brake(
+            // Inputs are validated and annotations zeroed when not finite; kept as a last guard.
+            let zero = Vector3::zeros();
+            return self.brake_along(
                 state,
                 nominal,
-                &problem,
+                zero,
                 FallbackReason::SolverFailure,
                 flags,
-                iterations,
+                0,
             );
         }
         self.observer.set_applied(&u);

@@ -56,6 +56,7 @@ pub struct DisturbanceObserver {
     last_dt_s: f64,
     used_measured_accel: bool,
     resets: u64,
+    updates: u64,
 }
 
 impl DisturbanceObserver {
@@ -81,6 +82,7 @@ impl DisturbanceObserver {
             last_dt_s: 0.0,
             used_measured_accel: false,
             resets: 0,
+            updates: 0,
         }
     }
 
@@ -97,6 +99,11 @@ impl DisturbanceObserver {
     /// Resets since construction.
     pub fn resets(&self) -> u64 {
         self.resets
+    }
+
+    /// States that advanced the estimate since construction.
+    pub fn updates(&self) -> u64 {
+        self.updates
     }
 
     /// Bound on ‖d − d̂‖ now, m/s²: the decaying initial error plus the steady part.
@@ -188,6 +195,7 @@ impl DisturbanceObserver {
         self.since_reset_s += dt;
         self.last_dt_s = dt;
         self.last = Some(here);
+        self.updates += 1;
         ObserverStep::Updated
     }
 

@@ -15,6 +15,35 @@ fn inputs(filter: &SafetyFilter) -> Vec<(VehicleState, NominalCommand)> {
     let mut v: Vec<_> = (0..2000)
         .map(|_| (envelope_state(filter, &mut rng), nominal_command(&mut rng)))
         .collect();
+    // A stamped flight at 1 kHz, so that the observer updates and the period is measured (half
+    // of it with a measured acceleration), then a 30 ms gap that resets the observer.
+    let t0_ns = 1_000_000_000u64;
+    for k in 0..3000u64 {
+        let t = k as f64 * 1e-3;
+        let stamp_ns = t0_ns + k * 1_000_000 + if k >= 2000 { 30_000_000 } else { 0 };
+        let (s, c) = (0.3 * t).sin_cos();
+        let state = VehicleState {
+            seq: k + 1,
+            stamp_ns,
+            position_m: [9.0 * c, 9.0 * s, 4.0],
+            velocity_mps: [-2.7 * s, 2.7 * c, 0.0],
+            flags: if k % 2 == 0 {
+                state_flags::ACCEL_VALID
+            } else {
+                0
+            },
+            accel_mps2: [-0.81 * c, -0.81 * s, 0.0],
+            tether_length_m: 10.0,
+            ..Default::default()
+        };
+        let nominal = NominalCommand {
+            seq: k + 1,
+            stamp_ns,
+            accel_mps2: [3.0 * c, 3.0 * s, 0.5],
+            ..Default::default()
+        };
+        v.push((state, nominal));
+    }
     // Infeasible: far outside the sphere, racing outward.
     v.push((
         VehicleState {
@@ -73,6 +102,9 @@ fn count_steady_state_allocations(config: FilterConfig) -> (u64, u32) {
     for (s, n) in &inputs {
         checksum += filter.filter(s, n).accel_mps2[0];
     }
+    let o = filter.observer();
+    assert!(o.updates() >= 2900 && o.resets() > 0 && filter.measured_period_s() > 0.0);
+    let updates_before = o.updates();
     let mut clarabel_ticks = 0;
     let ((), allocs) = count_allocations(|| {
         for _ in 0..3 {
@@ -84,6 +116,10 @@ fn count_steady_state_allocations(config: FilterConfig) -> (u64, u32) {
         }
     });
     assert!(checksum.is_finite());
+    assert!(
+        filter.observer().updates() > updates_before,
+        "the observer ran while counted"
+    );
     (allocs, clarabel_ticks)
 }
 
