@@ -12,17 +12,45 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 /// Allocations per `SafetyFilter::filter` call in steady state.
-pub fn filter_allocs_per_tick(inputs: &[(VehicleState, NominalCommand)]) -> f64 {
+pub fn filter_allocs_per_tick(inputs: &[(VehicleState, NominalCommand)], restamp: bool) -> f64 {
     let mut filter = SafetyFilter::new(FilterConfig::default()).expect("default config");
-    for (s, n) in inputs {
-        filter.filter(s, n);
+    for (k, input) in inputs.iter().enumerate() {
+        let (s, n) = stamped(k, input, restamp);
+        filter.filter(&s, &n);
     }
     let (_, allocs) = counted(|| {
-        for (s, n) in inputs {
-            std::hint::black_box(filter.filter(s, n));
+        for (k, input) in inputs.iter().enumerate() {
+            let (s, n) = stamped(inputs.len() + k, input, restamp);
+            std::hint::black_box(filter.filter(&s, &n));
         }
     });
     allocs as f64 / inputs.len() as f64
+}
+
+/// Input `k` of a benchmark stream: with `restamp`, stamped 1 ms apart in call order (as an
+/// autopilot calls the filter), so that the observer updates on every tick.
+pub fn stamped(
+    k: usize,
+    (s, n): &(VehicleState, NominalCommand),
+    restamp: bool,
+) -> (VehicleState, NominalCommand) {
+    if !restamp {
+        return (*s, *n);
+    }
+    let stamp_ns = 1_000_000_000 + k as u64 * 1_000_000;
+    let seq = k as u64 + 1;
+    (
+        VehicleState {
+            stamp_ns,
+            seq,
+            ..*s
+        },
+        NominalCommand {
+            stamp_ns,
+            seq,
+            ..*n
+        },
+    )
 }
 
 /// Allocations per tick of the daemon's whole serving loop in event mode (WaitSet wake-up,

@@ -136,6 +136,7 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)?;
     let daemon = roundtrip::daemon_path(&args.daemon)?;
     let inputs = roundtrip::envelope_inputs(4096);
+    let flight = roundtrip::flight_inputs()?;
     let (free, fixed) = if args.quick {
         (5_000, 1_000)
     } else {
@@ -153,8 +154,12 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
         rows.push(row);
     };
     for load in [false, true] {
-        let (mut r, h) = roundtrip::measure_in_process(&inputs, free, load);
-        r.name = format!("in-process{}", if load { "+load" } else { "" });
+        let suffix = if load { "+load" } else { "" };
+        let (mut r, h) = roundtrip::measure_in_process(&flight, free, load, true);
+        r.name = format!("in-process{suffix}");
+        push(&mut rows, (r, h));
+        let (mut r, h) = roundtrip::measure_in_process(&inputs, free, load, false);
+        r.name = format!("in-process-envelope{suffix}");
         push(&mut rows, (r, h));
     }
     let setups = [

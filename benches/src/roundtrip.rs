@@ -83,6 +83,42 @@ pub fn envelope_inputs(n: usize) -> Vec<(VehicleState, NominalCommand)> {
         .collect()
 }
 
+/// A flight: the states and nominal commands of the `gusty-boundary` scenario flown in process
+/// (full plant, 2 m/s gusts, a 10 % mass error, a biased tension sensor, 30 s at the boundary),
+/// in order and stamped, so that the filter's observer works as it does in the air.
+pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../plant-sim/scenarios/gusty-boundary.toml");
+    let scenario = plant_sim::scenario::Scenario::from_file(&path)?;
+    let filter = SafetyFilter::new(plant_sim::sim::filter_config(&scenario))?;
+    let mut link = plant_sim::sim::FilterLink::InProcess(Box::new(filter));
+    let (_, samples) = plant_sim::sim::run(&scenario, &mut link, 1)?;
+    Ok(samples
+        .iter()
+        .enumerate()
+        .map(|(k, x)| {
+            let stamp_ns = (x.t_s * 1e9) as u64;
+            let state = VehicleState {
+                seq: k as u64 + 1,
+                stamp_ns,
+                position_m: x.p,
+                velocity_mps: x.v,
+                attitude_rad: x.euler,
+                tether_length_m: x.tether_length_m,
+                tether_tension_n: x.tension_n,
+                ..VehicleState::default()
+            };
+            let nominal = NominalCommand {
+                seq: k as u64 + 1,
+                stamp_ns,
+                accel_mps2: x.u_nom,
+                ..NominalCommand::default()
+            };
+            (state, nominal)
+        })
+        .collect())
+}
+
 /// The filter-daemon binary next to this one, or `explicit`.
 pub fn daemon_path(explicit: &Option<PathBuf>) -> anyhow::Result<PathBuf> {
     if let Some(p) = explicit {
@@ -242,21 +278,25 @@ pub fn measure_daemon(
     ))
 }
 
-/// The in-process lower bound: the library call on the same inputs.
+/// The in-process lower bound: the library call on the same inputs. With `restamp`, the inputs
+/// are stamped 1 ms apart in call order (a flight, with the observer running); without, each
+/// keeps its stamp (independent samples: the envelope set, stamp 0, exercises every QP path
+/// with the observer at its worst-case error).
 pub fn measure_in_process(
     inputs: &[(VehicleState, NominalCommand)],
     ticks: usize,
     load: bool,
+    restamp: bool,
 ) -> (Row, Histogram<u64>) {
     // Counted before any load thread allocates.
-    let allocs = crate::alloc_count::filter_allocs_per_tick(inputs);
+    let allocs = crate::alloc_count::filter_allocs_per_tick(inputs, restamp);
     let mut filter = SafetyFilter::new(FilterConfig::default()).expect("default config");
     let _load = load.then(|| Load::start(2));
     let mut hist = histogram();
     for i in 0..ticks + 2000 {
-        let (s, n) = &inputs[i % inputs.len()];
+        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], restamp);
         let t = Instant::now();
-        std::hint::black_box(filter.filter(s, n));
+        std::hint::black_box(filter.filter(&s, &n));
         let ns = t.elapsed().as_nanos() as u64;
         if i >= 2000 {
             hist.saturating_record(ns.max(1));
@@ -435,6 +475,7 @@ pub fn measure_python(
 /// `roundtrip`: one configuration, printed.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let inputs = envelope_inputs(4096);
+    let flight = flight_inputs()?;
     let setup = Setup {
         mode: args.mode,
         rate_hz: args.rate_hz,
@@ -444,8 +485,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ticks: args.ticks,
     };
     let (row, _) = measure_daemon(&setup, &inputs, &daemon_path(&args.daemon)?, "round trip")?;
-    let (ip, _) = measure_in_process(&inputs, args.ticks.min(100_000), args.load);
-    println!("{}", crate::report::markdown(&[ip, row]));
+    let (mut env, _) = measure_in_process(&inputs, args.ticks.min(100_000), args.load, false);
+    env.name = "in-process, envelope samples".into();
+    let (mut ip, _) = measure_in_process(&flight, args.ticks.min(100_000), args.load, true);
+    ip.name = "in-process, flight".into();
+    println!("{}", crate::report::markdown(&[ip, env, row]));
     Ok(())
 }
 
