@@ -237,9 +237,9 @@ impl SafetyFilter {
             .filter(|(i, _)| *i != ROW_MIN_THRUST)
             .map(|(_, r)| r)
         {
-            info.bound_exceeded |= self.robustify(row, info.observer_error_mps2);
+            self.robustify(row, info.observer_error_mps2);
         }
-        info.bound_exceeded |= self.estimate_beyond_bounds(info.observer_error_mps2);
+        info.bound_exceeded = self.estimate_beyond_bounds(info.observer_error_mps2);
         let g = self.config.vehicle.gravity_mps2;
         rows[ROW_MIN_THRUST] = LinearRow {
             normal: -Vector3::z(),
@@ -259,33 +259,30 @@ impl SafetyFilter {
     /// "The robust row"). The plant realises `κ·(u + g·e3) − g·e3 + f + d_add` with κ in the
     /// declared mass range; for each end of κ the additive part along n is what the estimate
     /// implies for that κ, widened by the observer's error bound and capped by the declared
-    /// additive bound: `nᵀu ≤ min_κ (b − W_κ − (κ − 1)·g·n_z)/κ`. Returns true if no κ of the
-    /// declared range explains the estimate within the declared additive bound.
-    fn robustify(&self, row: &mut LinearRow, error_bound: f64) -> bool {
+    /// additive bound: `nᵀu ≤ min_κ (b − W_κ − (κ − 1)·g·n_z)/κ`.
+    fn robustify(&self, row: &mut LinearRow, error_bound: f64) {
         let n = row.normal;
         let scale = n.norm();
         if scale <= 0.0 {
-            return false;
+            return;
         }
         let g = self.config.vehicle.gravity_mps2;
         let a_a = self.observer.applied() + Vector3::z() * g;
         let along_est = n.dot(&self.observer.estimate());
         let (cap, e) = (self.additive_bound_mps2 * scale, error_bound * scale);
         let mut bound = f64::INFINITY;
-        let mut explained = false;
         for k in [self.thrust_factor.0, self.thrust_factor.1] {
             let additive_est = along_est - (k - 1.0) * n.dot(&a_a);
-            explained |= additive_est <= cap + e;
             let worst = (additive_est + e).min(cap).max(additive_est);
             bound = bound.min((row.bound - worst - (k - 1.0) * g * n.z) / k);
         }
         row.bound = bound;
-        !explained
     }
 
     /// True if no mass error of the declared range leaves an additive part of the estimate
     /// within the declared additive bound plus the observer's error bound:
-    /// `min_κ ‖d̂ − (κ − 1)·a_applied‖ > additive + e`.
+    /// `min_κ ‖d̂ − (κ − 1)·a_applied‖ > additive + e`. (It implies the same along every row
+    /// normal: the additive part along n is linear in κ, so an endpoint of κ explains it too.)
     fn estimate_beyond_bounds(&self, error_bound: f64) -> bool {
         let a_a = self.observer.applied() + Vector3::z() * self.config.vehicle.gravity_mps2;
         let d = self.observer.estimate();

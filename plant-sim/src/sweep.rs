@@ -44,6 +44,23 @@ pub struct Axes {
     pub target: Vec<Target>,
 }
 
+impl Axes {
+    /// The number of values on each axis, in declaration order.
+    pub fn lengths(&self) -> [usize; 9] {
+        [
+            self.wind_speed_mps.len(),
+            self.wind_direction_deg.len(),
+            self.gust_mps.len(),
+            self.mass_error.len(),
+            self.tension_bias_n.len(),
+            self.control_period_s.len(),
+            self.noise.len(),
+            self.start_altitude_m.len(),
+            self.target.len(),
+        ]
+    }
+}
+
 /// A grid file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
@@ -127,66 +144,46 @@ impl Grid {
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let g: Self =
             toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let a = &g.axes;
-        if [
-            a.wind_speed_mps.len(),
-            a.wind_direction_deg.len(),
-            a.gust_mps.len(),
-            a.mass_error.len(),
-            a.tension_bias_n.len(),
-            a.control_period_s.len(),
-            a.noise.len(),
-            a.start_altitude_m.len(),
-            a.target.len(),
-        ]
-        .contains(&0)
-        {
+        if g.axes.lengths().contains(&0) {
             anyhow::bail!("{}: every axis needs at least one value", path.display());
         }
         Ok(g)
     }
 
-    /// Every cell; with no wind, directions collapse to one.
+    /// Every cell, in the order of the axes (the last varies fastest); with no wind, the
+    /// directions collapse to one.
     pub fn cells(&self) -> Vec<CellParams> {
         let a = &self.axes;
-        let mut out = Vec::new();
-        for &wind in &a.wind_speed_mps {
-            let dirs: &[f64] = if wind == 0.0 {
-                &a.wind_direction_deg[..1]
-            } else {
-                &a.wind_direction_deg
-            };
-            for &dir in dirs {
-                for &gust in &a.gust_mps {
-                    for &mass in &a.mass_error {
-                        for &bias in &a.tension_bias_n {
-                            for &period in &a.control_period_s {
-                                for &noise in &a.noise {
-                                    for &alt in &a.start_altitude_m {
-                                        for &target in &a.target {
-                                            out.push(CellParams {
-                                                wind_speed_mps: wind,
-                                                wind_direction_deg: if wind == 0.0 {
-                                                    0.0
-                                                } else {
-                                                    dir
-                                                },
-                                                gust_mps: gust,
-                                                mass_error: mass,
-                                                tension_bias_n: bias,
-                                                control_period_s: period,
-                                                noise,
-                                                start_altitude_m: alt,
-                                                target,
-                                            });
-                                        }
-                                    }
-                                }
-                            }
-                        }
-                    }
-                }
+        let lens = a.lengths();
+        let total: usize = lens.iter().product();
+        let mut out = Vec::with_capacity(total);
+        for index in 0..total {
+            // Mixed-radix digits of `index`, one per axis.
+            let mut rest = index;
+            let mut digit = [0usize; 9];
+            for (d, len) in digit.iter_mut().zip(lens).rev() {
+                *d = rest % len;
+                rest /= len;
             }
+            let wind = a.wind_speed_mps[digit[0]];
+            if wind == 0.0 && digit[1] > 0 {
+                continue;
+            }
+            out.push(CellParams {
+                wind_speed_mps: wind,
+                wind_direction_deg: if wind == 0.0 {
+                    0.0
+                } else {
+                    a.wind_direction_deg[digit[1]]
+                },
+                gust_mps: a.gust_mps[digit[2]],
+                mass_error: a.mass_error[digit[3]],
+                tension_bias_n: a.tension_bias_n[digit[4]],
+                control_period_s: a.control_period_s[digit[5]],
+                noise: a.noise[digit[6]],
+                start_altitude_m: a.start_altitude_m[digit[7]],
+                target: a.target[digit[8]],
+            });
         }
         out
     }
@@ -490,4 +487,27 @@ fn heat_maps(cells: &[Cell], dir: &Path) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_grid_enumerates_every_combination_once() {
+        let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("sweeps/default.toml");
+        let g = Grid::from_file(&path).unwrap();
+        let cells = g.cells();
+        // (1 calm + 3 winds × 8 directions) × 2 gusts × 3 masses × 3 biases × 4 periods × 2 × 2.
+        assert_eq!(cells.len(), 25 * 2 * 3 * 3 * 4 * 2 * 2);
+        let mut seen = std::collections::HashSet::new();
+        for c in &cells {
+            assert!(seen.insert(format!("{c:?}")), "duplicate cell {c:?}");
+        }
+        assert!(
+            cells
+                .iter()
+                .all(|c| c.wind_speed_mps > 0.0 || c.wind_direction_deg == 0.0)
+        );
+    }
 }
