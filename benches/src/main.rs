@@ -183,22 +183,22 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
             rt,
             ticks,
         };
-        let r = roundtrip::measure_daemon(&setup, &inputs, &daemon, name)?;
+        let r = roundtrip::measure_daemon(&setup, &flight, &daemon, name)?;
         push(&mut rows, r);
     }
     // Flood: vehicle A's round trip while vehicle B of the same daemon gets ≥ 20 kHz of commands (25 kHz asked),
     // against A alone (the "event" row above, same daemon settings, no load).
     let (flood_row, flood_hist, flood_rate) =
-        roundtrip::measure_flood(&inputs, free / 2, 25_000.0, &daemon, rt, false)?;
+        roundtrip::measure_flood(&flight, free / 2, 25_000.0, &daemon, rt, false)?;
     eprintln!("leash-bench: flood rate achieved {flood_rate:.0} Hz");
     push(&mut rows, (flood_row, flood_hist));
     // The same with A's client and the flooder on separate CPUs: the daemon's isolation alone.
     let (pinned_row, pinned_hist, pinned_rate) =
-        roundtrip::measure_flood(&inputs, free / 2, 25_000.0, &daemon, rt, true)?;
+        roundtrip::measure_flood(&flight, free / 2, 25_000.0, &daemon, rt, true)?;
     eprintln!("leash-bench: flood rate achieved {pinned_rate:.0} Hz (pinned)");
     push(&mut rows, (pinned_row, pinned_hist));
     for load in [false, true] {
-        let (mut r, h) = roundtrip::measure_udp(&inputs, free, load)?;
+        let (mut r, h) = roundtrip::measure_udp(&flight, free, load)?;
         r.name = format!("udp-loopback{}", if load { "+load" } else { "" });
         push(&mut rows, (r, h));
     }

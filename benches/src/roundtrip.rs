@@ -85,7 +85,8 @@ pub fn envelope_inputs(n: usize) -> Vec<(VehicleState, NominalCommand)> {
 
 /// A flight: the states and nominal commands of the `gusty-boundary` scenario flown in process
 /// (full plant, 2 m/s gusts, a 10 % mass error, a biased tension sensor, 30 s at the boundary),
-/// in order and stamped, so that the filter's observer works as it does in the air.
+/// in order. The stamps are left 0: a client stamps them as it sends (monotonic time), and the
+/// in-process loop restamps them 1 ms apart, so that the observer works as it does in the air.
 pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../plant-sim/scenarios/gusty-boundary.toml");
@@ -95,12 +96,8 @@ pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
     let (_, samples) = plant_sim::sim::run(&scenario, &mut link, 1)?;
     Ok(samples
         .iter()
-        .enumerate()
-        .map(|(k, x)| {
-            let stamp_ns = (x.t_s * 1e9) as u64;
+        .map(|x| {
             let state = VehicleState {
-                seq: k as u64 + 1,
-                stamp_ns,
                 position_m: x.p,
                 velocity_mps: x.v,
                 attitude_rad: x.euler,
@@ -109,8 +106,6 @@ pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
                 ..VehicleState::default()
             };
             let nominal = NominalCommand {
-                seq: k as u64 + 1,
-                stamp_ns,
                 accel_mps2: x.u_nom,
                 ..NominalCommand::default()
             };
@@ -186,7 +181,12 @@ pub fn measure_daemon(
         .map(|i| format!("bench{}v{i}", std::process::id()))
         .collect();
     let mut cmd = Command::new(daemon);
-    cmd.arg("run").stdout(Stdio::null()).stderr(Stdio::null());
+    // The inputs are a flight stamped 1 ms apart in its own time (see `stamped`): the daemon
+    // judges state age by those stamps, as for a lockstep simulator, so that the observer sees
+    // physics and not the benchmark's free-running pace.
+    cmd.args(["run", "--clock", "stamps"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
     for v in &vehicles {
         cmd.args(["--vehicle", v]);
     }
@@ -236,12 +236,12 @@ pub fn measure_daemon(
             cpu0 = cpu_seconds(pid);
             wall0 = Instant::now();
         }
-        let (s, n) = &inputs[i % inputs.len()];
+        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], true);
         pace(&mut next, period);
         let n_clients = clients.len();
         let client = &mut clients[i % n_clients];
         let t = Instant::now();
-        let answer = client.filter(s, n, Duration::from_millis(50));
+        let answer = client.filter(&s, &n, Duration::from_millis(50));
         let ns = t.elapsed().as_nanos() as u64;
         if answer.is_err() {
             unanswered += 1;
@@ -344,9 +344,9 @@ pub fn measure_udp(
     let cpu0 = cpu_seconds(pid);
     let wall0 = Instant::now();
     for i in 0..ticks + 2000 {
-        let (s, n) = &inputs[i % inputs.len()];
+        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], true);
         let t = Instant::now();
-        let ok = client.filter(s, n).is_ok();
+        let ok = client.filter(&s, &n).is_ok();
         let ns = t.elapsed().as_nanos() as u64;
         if i >= 2000 && ok {
             hist.saturating_record(ns.max(1));
@@ -484,7 +484,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         rt: args.rt,
         ticks: args.ticks,
     };
-    let (row, _) = measure_daemon(&setup, &inputs, &daemon_path(&args.daemon)?, "round trip")?;
+    let (row, _) = measure_daemon(&setup, &flight, &daemon_path(&args.daemon)?, "round trip")?;
     let (mut env, _) = measure_in_process(&inputs, args.ticks.min(100_000), args.load, false);
     env.name = "in-process, envelope samples".into();
     let (mut ip, _) = measure_in_process(&flight, args.ticks.min(100_000), args.load, true);
@@ -533,7 +533,7 @@ pub fn measure_flood(
     let a = format!("bench{}fa{tag}", std::process::id());
     let b = format!("bench{}fb{tag}", std::process::id());
     let mut cmd = Command::new(daemon);
-    cmd.args(["run", "--vehicle", &a, "--vehicle", &b])
+    cmd.args(["run", "--clock", "stamps", "--vehicle", &a, "--vehicle", &b])
         .stdout(Stdio::null())
         .stderr(Stdio::null());
     if rt {
@@ -561,8 +561,10 @@ pub fn measure_flood(
         let mut next = Instant::now();
         let mut sent = 0u64;
         while !flag.load(std::sync::atomic::Ordering::Relaxed) {
-            let (s, n) = &flood_inputs[sent as usize % flood_inputs.len()];
-            if c.publish_state(s).is_ok() && c.publish_nominal(n).is_ok() {
+            let k = sent as usize;
+            let (s, n) =
+                crate::alloc_count::stamped(k, &flood_inputs[k % flood_inputs.len()], true);
+            if c.publish_state(&s).is_ok() && c.publish_nominal(&n).is_ok() {
                 sent += 1;
             }
             // Drain the answers so that the flood keeps flowing.
@@ -579,9 +581,9 @@ pub fn measure_flood(
     let mut hist = histogram();
     let t0 = Instant::now();
     for i in 0..ticks + 1000 {
-        let (s, n) = &inputs[i % inputs.len()];
+        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], true);
         let t = Instant::now();
-        let ok = client.filter(s, n, Duration::from_millis(50)).is_ok();
+        let ok = client.filter(&s, &n, Duration::from_millis(50)).is_ok();
         let ns = t.elapsed().as_nanos() as u64;
         if i >= 1000 && ok {
             hist.saturating_record(ns.max(1));

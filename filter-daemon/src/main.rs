@@ -4,7 +4,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use client_sdk::{Diagnostics, FallbackReason, ServiceNames, VehicleId};
 use filter_daemon::daemon::realtime::{self, RealtimeOptions};
-use filter_daemon::daemon::{Daemon, DaemonConfig, LoopMode, RunOptions};
+use filter_daemon::daemon::{Daemon, DaemonClock, DaemonConfig, LoopMode, RunOptions};
 use filter_daemon::{ConfigError, SafetyFilter};
 use iceoryx2::prelude::*;
 use std::path::{Path, PathBuf};
@@ -23,6 +23,12 @@ const EXIT_BAD_CONFIG: u8 = 2;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum ClockArg {
+    Monotonic,
+    Stamps,
 }
 
 #[derive(Subcommand, Debug)]
@@ -51,6 +57,10 @@ enum Command {
         /// Pin the daemon to this CPU.
         #[arg(long)]
         cpu: Option<usize>,
+        /// The clock state ages are judged by; overrides `daemon.clock`. `stamps`: the nominal
+        /// command's own stamp, for simulators and benchmarks that stamp in their own time.
+        #[arg(long, value_enum)]
+        clock: Option<ClockArg>,
     },
     /// Validate a configuration file: exit 0 with a summary, or 2 naming the bad key.
     CheckConfig {
@@ -112,11 +122,17 @@ fn main() -> ExitCode {
             rt,
             rt_priority,
             cpu,
+            clock,
         } => {
-            let cfg = match load_config(config.as_deref()) {
+            let mut cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
+            match clock {
+                Some(ClockArg::Monotonic) => cfg.daemon.clock = DaemonClock::Monotonic,
+                Some(ClockArg::Stamps) => cfg.daemon.clock = DaemonClock::Stamps,
+                None => {}
+            }
             let opts = RealtimeOptions {
                 rt,
                 no_fifo: spin,
