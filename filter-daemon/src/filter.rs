@@ -333,6 +333,12 @@ impl SafetyFilter {
         }
     }
 
+    /// Restarts the disturbance observer (a restarted state stream): its estimate is forgotten
+    /// and its error bound is back at the initial error.
+    pub fn reset_observer(&mut self) {
+        self.observer.reset();
+    }
+
     /// Records a command the daemon published without [`SafetyFilter::filter`] (a fallback
     /// for a refused nominal, a watchdog), so that the observer knows what was applied.
     pub fn note_applied(&mut self, cmd: &FilteredCommand) {

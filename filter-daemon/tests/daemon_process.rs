@@ -701,3 +701,52 @@ fn shared_memory_and_sockets_are_private_to_the_service_user() {
         "the daemon's resources were found ({checked})"
     );
 }
+
+/// A restarted state stream (a new publisher) resets the vehicle's disturbance observer, even
+/// with no gap in the stamps. The daemon judges ages by the stamps here, so that the test sets
+/// every stamp itself: the second client continues 1 ms after the first one's last state.
+#[test]
+fn a_new_state_publisher_resets_the_observer() {
+    let v = vehicle("obsreset");
+    let _daemon = DaemonProcess::start(&v, &["--clock", "stamps"]);
+    let t0 = 1_000_000_000u64;
+    let stamped = |k: u64| {
+        let stamp_ns = t0 + k * 1_000_000;
+        (
+            VehicleState {
+                stamp_ns,
+                ..hover_state()
+            },
+            NominalCommand {
+                stamp_ns,
+                ..NominalCommand::default()
+            },
+        )
+    };
+    let mut first = client(&v);
+    let mut last = None;
+    // 1.5 s of simulated flight: the observer's initial error decays below the flag.
+    for k in 0..1500 {
+        let (s, n) = stamped(k);
+        last = Some(first.filter(&s, &n, DEADLINE).expect("answered"));
+    }
+    let last = last.unwrap();
+    assert_eq!(
+        last.flags & command_flags::OBSERVER_TRANSIENT,
+        0,
+        "{last:?}"
+    );
+    drop(first);
+    let mut second = client(&v);
+    let (s, n) = stamped(1500);
+    let after = second.filter(&s, &n, DEADLINE).expect("answered");
+    assert_ne!(
+        after.flags & command_flags::OBSERVER_TRANSIENT,
+        0,
+        "{after:?}"
+    );
+    assert!(
+        after.observer_error_mps2 > last.observer_error_mps2 + 1.0,
+        "{after:?}"
+    );
+}

@@ -202,11 +202,16 @@ impl VehicleWorker {
     pub fn drain_states(&mut self) {
         while let Ok(Some(sample)) = self.state_sub.receive() {
             let s = *sample.payload();
+            let restarted = self.state_seq.origin.is_some_and(|o| o != sample.origin());
             if s.contract_version != CONTRACT_VERSION
                 || !self.state_seq.accept(sample.origin(), s.seq)
             {
                 self.counters.rejected_samples += 1;
                 continue;
+            }
+            // A new publisher is a restarted state stream: what the observer learned is stale.
+            if restarted {
+                self.filter.reset_observer();
             }
             self.last_state = Some(s);
         }
