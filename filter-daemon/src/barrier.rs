@@ -174,35 +174,71 @@ impl GroundBarrier {
     }
 }
 
-/// Keep-out sphere `h = ‖p − c‖² − R²` (the vehicle stays outside).
+/// Keep-out sphere, in distance coordinates `h = ‖p − c‖ − R` (the vehicle stays outside), with
+/// the braking-curve barrier `h_b = s(h) + ḣ ≥ 0`: the approach speed may not exceed what the
+/// braking deceleration stops before the surface, at any distance. (In `‖p − c‖² − R²`
+/// coordinates the curve would flatten far away; the centre is inside the forbidden region, so
+/// the distance is smooth wherever the barrier matters.)
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KeepOutBarrier {
     /// Centre, m.
     pub center_m: Vector3<f64>,
     /// Radius plus margin, m.
     pub radius_m: f64,
-    /// Gain k (k1 = k2), 1/s.
-    pub gain_per_s: f64,
+    /// The braking curve s(h) (the ground's: distance coordinates).
+    pub curve: BrakingCurve,
+    /// Rate γ, 1/s.
+    pub rate_per_s: f64,
 }
 
 impl KeepOutBarrier {
-    /// h, m².
+    /// The barrier of a sphere with deceleration `braking`, smoothing and rate.
+    pub fn new(
+        center_m: Vector3<f64>,
+        radius_m: f64,
+        braking: f64,
+        smoothing: f64,
+        rate_per_s: f64,
+    ) -> Self {
+        Self {
+            center_m,
+            radius_m,
+            curve: BrakingCurve::ground(braking, smoothing),
+            rate_per_s,
+        }
+    }
+
+    /// h = distance to the surface, m.
     pub fn value(&self, p: &Vector3<f64>) -> f64 {
-        (p - self.center_m).norm_squared() - self.radius_m * self.radius_m
+        (p - self.center_m).norm() - self.radius_m
     }
 
-    /// ∇ₚh, m.
+    /// ∇ₚh: the unit vector away from the centre (dimensionless).
     pub fn gradient(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        2.0 * (p - self.center_m)
+        let d = p - self.center_m;
+        d / d.norm().max(ROW_SCALE_FLOOR_M)
     }
 
-    /// `ḧ + 2k·ḣ + k²·h ≥ 0` with `ḧ = 2‖v‖² + 2dᵀ(u + f)`, d = p − c, normalised by ‖d‖.
+    /// h_b = s(h) + ḣ, m/s.
+    pub fn curve_margin(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> f64 {
+        self.curve.value(self.value(p)) + self.gradient(p).dot(v)
+    }
+
+    /// `s'(h)·ḣ + ḧ + γ·h_b ≥ 0` with `ḧ = n̂ᵀ(u + f) + (‖v‖² − ḣ²)/‖p − c‖`, as
+    /// `−n̂ᵀu ≤ bound`.
     pub fn row(&self, p: &Vector3<f64>, v: &Vector3<f64>, drift: &Vector3<f64>) -> LinearRow {
-        let k = self.gain_per_s;
-        let d = p - self.center_m;
-        let rate = self.gradient(p).dot(v);
-        let bound = v.norm_squared() + d.dot(drift) + k * rate + 0.5 * k * k * self.value(p);
-        LinearRow::scaled(-d, bound, d.norm().max(ROW_SCALE_FLOOR_M))
+        let dist = (p - self.center_m).norm().max(ROW_SCALE_FLOOR_M);
+        let n = self.gradient(p);
+        let h = self.value(p);
+        let hdot = n.dot(v);
+        let centripetal = (v.norm_squared() - hdot * hdot).max(0.0) / dist;
+        LinearRow {
+            normal: -n,
+            bound: n.dot(drift)
+                + centripetal
+                + self.curve.slope(h) * hdot
+                + self.rate_per_s * (self.curve.value(h) + hdot),
+        }
     }
 }
 
@@ -301,22 +337,33 @@ mod tests {
 
     #[test]
     fn keep_out_value_gradient_and_row_match_finite_differences() {
-        let b = KeepOutBarrier {
-            center_m: Vector3::new(1.0, 2.0, 3.0),
-            radius_m: 1.5,
-            gain_per_s: 0.6,
-        };
-        let psi1 =
-            |p: &Vector3<f64>, v: &Vector3<f64>| b.gradient(p).dot(v) + b.gain_per_s * b.value(p);
+        let b = KeepOutBarrier::new(Vector3::new(1.0, 2.0, 3.0), 1.5, 1.5, 0.5, 2.0);
         for (p, v, u, f) in samples() {
+            if (p - b.center_m).norm() < 0.5 {
+                continue; // inside the forbidden region, where the distance is not smooth
+            }
             assert!((fd_gradient(|x| b.value(x), &p) - b.gradient(&p)).norm() < 1e-5);
             let row = b.row(&p, &v, &f);
-            let cond = fd_condition(psi1, b.gain_per_s, p, v, u + f);
-            let scale = 2.0 * (p - b.center_m).norm().max(ROW_SCALE_FLOOR_M);
+            let cond = fd_condition(|x, y| b.curve_margin(x, y), b.rate_per_s, p, v, u + f);
             assert!(
-                ((row.bound - row.normal.dot(&u)) * scale - cond).abs() < 1e-4 * (1.0 + cond.abs())
+                ((row.bound - row.normal.dot(&u)) - cond).abs() < 1e-4 * (1.0 + cond.abs()),
+                "row slack {} vs condition {cond}",
+                row.bound - row.normal.dot(&u)
             );
         }
+    }
+
+    #[test]
+    fn a_far_keep_out_sphere_leaves_room() {
+        // 20 m away at rest: the curve admits sqrt(2·a·20) ≈ 7.7 m/s of approach; the row is slack
+        // by far more than any robust tightening.
+        let b = KeepOutBarrier::new(Vector3::new(21.0, 0.0, 5.0), 1.0, 1.5, 0.5, 2.0);
+        let row = b.row(
+            &Vector3::new(0.0, 0.0, 5.0),
+            &Vector3::zeros(),
+            &Vector3::zeros(),
+        );
+        assert!(row.bound > 10.0, "{row:?}");
     }
 
     #[test]

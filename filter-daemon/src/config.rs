@@ -120,8 +120,6 @@ pub struct BarrierParams {
     /// Smoothing of the braking curve at the boundary, m/s: within it the curve turns into an
     /// exponential approach, so its slope stays finite.
     pub curve_smoothing_mps: f64,
-    /// Gain of the exponential barriers around keep-out spheres, 1/s. Absent: a_b / (2·v_max).
-    pub keep_out_gain_per_s: Option<f64>,
     /// Control period of the loop the filter runs in, s (sampling margin). The filter measures
     /// the real period and widens the margin when that is longer.
     pub sample_period_s: f64,
@@ -140,7 +138,6 @@ impl Default for BarrierParams {
             braking_accel_mps2: None,
             recovery_rate_per_s: 2.0,
             curve_smoothing_mps: 0.5,
-            keep_out_gain_per_s: None,
             sample_period_s: 0.001,
             inner_loop_lag_s: 0.05,
             extra_margin_m: 0.0,
@@ -414,9 +411,6 @@ impl FilterConfig {
             b.l_max_m * 0.5,
             "m",
         )?;
-        if let Some(k) = b.keep_out_gain_per_s {
-            check_open("barrier.keep-out-gain-per-s", k, 0.0, 100.0, "1/s")?;
-        }
         let r = &self.robust;
         check(
             "robust.max-disturbance-mps2",

@@ -91,11 +91,13 @@ impl SafetyFilter {
         };
         let mut keep_out = [None; MAX_KEEP_OUT_ZONES];
         for (slot, zone) in keep_out.iter_mut().zip(&config.keep_out) {
-            *slot = Some(KeepOutBarrier {
-                center_m: Vector3::from(zone.center_m),
-                radius_m: zone.radius_m + gains.margin_m,
-                gain_per_s: gains.keep_out_gain_per_s,
-            });
+            *slot = Some(KeepOutBarrier::new(
+                Vector3::from(zone.center_m),
+                zone.radius_m + gains.margin_m,
+                gains.braking_accel_mps2,
+                gains.curve_smoothing_mps,
+                gains.recovery_rate_per_s,
+            ));
         }
         let n_linear = ROW_KEEP_OUT_0 + config.keep_out.len();
         let weights = Vector3::from(config.solver.weights);

@@ -126,8 +126,6 @@ pub struct BarrierGains {
     pub observer_error_mps2: f64,
     /// Initial error of the observer after a reset: the largest disturbance at hover, m/s².
     pub observer_initial_error_mps2: f64,
-    /// Gain of the keep-out barriers (exponential CBF), 1/s.
-    pub keep_out_gain_per_s: f64,
     /// Distance from L_eff at which a vehicle pushed outward comes to rest when the observer is
     /// at its steady error bound, m (BARRIER.md, "Use of the tether").
     pub rest_offset_m: f64,
@@ -349,7 +347,6 @@ impl BarrierGains {
             tether_weight_n: tether_weight,
             observer_error_mps2: observer_error,
             observer_initial_error_mps2: initial,
-            keep_out_gain_per_s: b.keep_out_gain_per_s.unwrap_or(braking / (2.0 * speed)),
             rest_offset_m: rest_offset,
         })
     }

@@ -54,7 +54,6 @@ fn every_key_out_of_range_is_named() {
         ("barrier", "braking-accel-mps2", "5.0"),
         ("barrier", "recovery-rate-per-s", "0.0"),
         ("barrier", "curve-smoothing-mps", "-0.5"),
-        ("barrier", "keep-out-gain-per-s", "0.0"),
         ("vehicle", "tether-density-kgpm", "-0.1"),
         ("vehicle", "tether-density-kgpm", "0.5"),
         ("vehicle", "tether-weight-fraction", "1.5"),
