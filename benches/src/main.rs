@@ -227,9 +227,15 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
     let find = |n: &str| rows.iter().find(|r| r.name == n);
     let mut md = String::new();
     md.push_str(&format!(
-        "# Leash benchmark report\n\nMachine: {} cores; daemon {}; {} inputs (random operating-envelope states, nominal commands up to 30 m/s²).\n\n",
+        "# Leash benchmark report\n\nMachine: {} cores; daemon {}.\n\nInputs:\n\
+- the in-process, daemon, flood and UDP rows fly a recorded closed-loop flight ({} ticks of \
+the `gusty-boundary` scenario, stamped 1 ms apart in its own time, the daemon judging ages by those \
+stamps): the filter's disturbance observer sees physics, as in the air;\n\
+- `in-process-envelope` and the keep-out scaling take {} independent operating-envelope states \
+with nominal commands up to 30 m/s² (every QP path; the observer at its worst-case error).\n\n",
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         if rt { "with --rt" } else { "without --rt" },
+        flight.len(),
         inputs.len()
     ));
     md.push_str(&report::markdown(&rows));
