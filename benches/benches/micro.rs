@@ -5,10 +5,10 @@
 
 use client_sdk::prelude::*;
 use criterion::{Criterion, criterion_group, criterion_main};
-use filter_daemon::envelope::{Rng, envelope_state, nominal_command};
-use filter_daemon::exact::solve_exact;
-use filter_daemon::qp::{ClarabelQp, QpProblem};
-use filter_daemon::{FilterConfig, SafetyFilter};
+use leash_filter::envelope::{Rng, envelope_state, nominal_command};
+use leash_filter::exact::solve_exact;
+use leash_filter::qp::{ClarabelQp, QpProblem};
+use leash_filter::{FilterConfig, SafetyFilter};
 use nalgebra::Vector3;
 use plant_sim::plant::{PlantInput, PlantParams, PlantState};
 use std::hint::black_box;

@@ -3,11 +3,9 @@
 //! client, only the daemon's thread counted).
 
 use client_sdk::prelude::*;
-use filter_daemon::alloc_counter::{
-    count_allocations as counted, watch_this_thread, watched_allocations,
-};
 use filter_daemon::daemon::{DaemonConfig, LoopMode, RunOptions, spawn};
-use filter_daemon::{FilterConfig, SafetyFilter};
+use leash_filter::{FilterConfig, SafetyFilter};
+use leash_testkit::{count_allocations as counted, watch_this_thread, watched_allocations};
 use std::sync::OnceLock;
 use std::time::Duration;
 

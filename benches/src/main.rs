@@ -11,17 +11,16 @@ mod soak;
 mod udp;
 
 use clap::{Parser, Subcommand};
-use filter_daemon::config::KeepOutZone;
-use filter_daemon::{FilterConfig, SafetyFilter};
 use hdrhistogram::Histogram;
+use leash_filter::config::KeepOutZone;
+use leash_filter::{FilterConfig, SafetyFilter};
 use report::Row;
 use roundtrip::{Mode, Setup};
 use std::path::PathBuf;
 use std::time::Instant;
 
 #[global_allocator]
-static GLOBAL: filter_daemon::alloc_counter::CountingAlloc =
-    filter_daemon::alloc_counter::CountingAlloc;
+static GLOBAL: leash_testkit::CountingAlloc = leash_testkit::CountingAlloc;
 
 #[derive(Parser, Debug)]
 #[command(name = "leash-bench", about = "Leash latency benchmarks")]

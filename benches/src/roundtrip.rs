@@ -5,9 +5,9 @@ use crate::load::Load;
 use crate::report::Row;
 use anyhow::{Context, bail};
 use client_sdk::prelude::*;
-use filter_daemon::envelope::{Rng, envelope_state, nominal_command};
-use filter_daemon::{FilterConfig, SafetyFilter};
 use hdrhistogram::Histogram;
+use leash_filter::envelope::{Rng, envelope_state, nominal_command};
+use leash_filter::{FilterConfig, SafetyFilter};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -373,7 +373,7 @@ pub fn measure_udp(
 /// The Python reference (cvxpy, Clarabel backend) on the same inputs, via benches/peers.
 /// `None` with a message when Python is not available.
 mod client_sdk_rows {
-    pub use filter_daemon::qp::{ROW_GROUND as GROUND, ROW_TETHER as TETHER};
+    pub use leash_filter::qp::{ROW_GROUND as GROUND, ROW_TETHER as TETHER};
 }
 
 pub fn measure_python(

@@ -3,7 +3,7 @@
 //! structs sent as bytes.
 
 use client_sdk::{FilteredCommand, NominalCommand, VehicleState};
-use filter_daemon::{FilterConfig, SafetyFilter};
+use leash_filter::{FilterConfig, SafetyFilter};
 use std::mem::size_of;
 use std::net::UdpSocket;
 

@@ -1,39 +1,11 @@
-//! Leash filter: the CBF-QP tether safety filter as a pure library (no I/O, no allocation per
-//! tick), usable in-process by an autopilot, the simulator and the benchmarks.
+//! Leash filter daemon: the real-time service around the pure filter of `leash-filter`.
 //!
-//! ```
-//! use filter_daemon::{FilterConfig, SafetyFilter};
-//! use client_sdk::prelude::*;
-//!
-//! let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
-//! // 0.8 m inside the enforced sphere, drifting outward at 1 m/s, asked to speed up outward.
-//! let state = VehicleState { position_m: [12.0, 0.0, 2.0], velocity_mps: [1.0, 0.0, 0.0], ..Default::default() };
-//! let nominal = NominalCommand { accel_mps2: [4.0, 0.0, 0.0], ..Default::default() };
-//! let safe = filter.filter(&state, &nominal);
-//! assert_eq!(safe.status(), Some(CommandStatus::Modified));
-//! assert!(safe.accel_mps2[0] < 0.0, "the filter brakes toward the winch");
-//! // 3 m/s outward there is past the braking curve: the flagged maximum brake.
-//! let fast = VehicleState { velocity_mps: [3.0, 0.0, 0.0], ..state };
-//! let brake = filter.filter(&fast, &nominal);
-//! assert!(brake.is_fallback() && brake.flags & command_flags::MAX_BRAKE != 0);
-//! assert!(brake.accel_mps2[0] < -10.0, "about 11 m/s² of horizontal braking while climbing");
-//! ```
-//!
-//! The barrier formulation, the gain rule and the operating envelope are in `BARRIER.md`.
+//! It serves one [`leash_filter::SafetyFilter`] per vehicle over iceoryx2 shared memory, with a
+//! watchdog, latency histograms, diagnostics and `sd_notify` readiness (module [`daemon`]),
+//! and replays recorded traffic through the filter offline (module [`replay`]). An autopilot
+//! that embeds the filter in-process depends on `leash-filter` alone.
 
-pub mod alloc_counter;
-pub mod barrier;
-pub mod config;
 pub mod daemon;
-pub mod envelope;
-pub mod exact;
-pub mod filter;
-pub mod gains;
-pub mod observer;
-pub mod qp;
 pub mod replay;
-pub mod validate;
 
-pub use config::{ConfigError, FilterConfig};
-pub use filter::{FilterOutcome, SafetyFilter};
-pub use gains::BarrierGains;
+pub use leash_filter::{BarrierGains, ConfigError, FilterConfig, FilterOutcome, SafetyFilter};

@@ -3,8 +3,8 @@
 mod common;
 mod loop_alloc;
 
-use filter_daemon::alloc_counter::CountingAlloc;
 use filter_daemon::daemon::LoopMode;
+use leash_testkit::CountingAlloc;
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;

@@ -1,16 +1,16 @@
 //! The daemon's steady-state tick (receive the state and the nominal command, filter, publish,
 //! notify, record the histograms, the watchdog check) allocates nothing. Upstream iceoryx2 0.10
 //! allocated once per loaned sample; the vendored patch removes it
-//! (vendor/LEASH-PATCH-iceoryx2.md). The client runs in the same process; only the daemon side
+//! (vendor/UPSTREAM.md). The client runs in the same process; only the daemon side
 //! is counted. `daemon_loop_no_alloc_*.rs` count the whole serving loop, wake-ups included.
 
 mod common;
 use client_sdk::prelude::*;
 use common::{Rng, envelope_state, nominal_command};
-use filter_daemon::alloc_counter::{CountingAlloc, count_allocations};
 use filter_daemon::daemon::{DaemonParams, VehicleWorker};
 use filter_daemon::{FilterConfig, SafetyFilter};
 use iceoryx2::prelude::*;
+use leash_testkit::{CountingAlloc, count_allocations};
 use std::time::Duration;
 
 #[global_allocator]

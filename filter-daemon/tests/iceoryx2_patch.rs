@@ -1,14 +1,14 @@
-//! The vendored iceoryx2 patch (vendor/LEASH-PATCH-iceoryx2.md) replaces the `Rc` of the
+//! The vendored iceoryx2 patch (vendor/UPSTREAM.md) replaces the `Rc` of the
 //! single-threaded sync policy with a reference count whose blocks are recycled per thread.
 //! These tests pin the semantics upstream's `Rc` had (shared ownership, one drop after the last
 //! handle, abandonment) and the recycling the patch is for.
 
 use core::cell::Cell;
 use core::ptr::NonNull;
-use filter_daemon::alloc_counter::{CountingAlloc, watch_this_thread, watched_allocations};
 use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
 use iceoryx2_cal::arc_sync_policy::ArcSyncPolicy;
 use iceoryx2_cal::arc_sync_policy::single_threaded::SingleThreaded;
+use leash_testkit::{CountingAlloc, watch_this_thread, watched_allocations};
 use std::rc::Rc;
 
 #[global_allocator]

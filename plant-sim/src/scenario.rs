@@ -2,7 +2,7 @@
 //! override, vehicle parameters, a reference, and disturbances.
 
 use crate::plant::PlantParams;
-use filter_daemon::envelope::Rng;
+use leash_filter::envelope::Rng;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -4,8 +4,8 @@ use crate::controller::{ControllerGains, actuate, nominal_accel, winch_force};
 use crate::plant::{PlantParams, PlantState};
 use crate::scenario::{Gusts, ReferenceGen, Scenario};
 use client_sdk::prelude::*;
-use filter_daemon::{FilterConfig, SafetyFilter};
 use hdrhistogram::Histogram;
+use leash_filter::{FilterConfig, SafetyFilter};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -191,7 +191,7 @@ pub struct RunSummary {
 struct SensorModel {
     history: std::collections::VecDeque<(PlantState, f64)>,
     delay_steps: usize,
-    rng: filter_daemon::envelope::Rng,
+    rng: leash_filter::envelope::Rng,
     sensors: crate::scenario::Sensors,
 }
 
@@ -201,7 +201,7 @@ impl SensorModel {
         Self {
             history: std::collections::VecDeque::with_capacity(delay_steps + 2),
             delay_steps,
-            rng: filter_daemon::envelope::Rng::new(scenario.sensors.seed ^ 0x5E05),
+            rng: leash_filter::envelope::Rng::new(scenario.sensors.seed ^ 0x5E05),
             sensors: scenario.sensors.clone(),
         }
     }

@@ -1,7 +1,7 @@
 //! The daemon's configuration file: service-loop settings plus the filter's.
 
-use crate::config::{ConfigError, FilterConfig};
 use client_sdk::VehicleId;
+use leash_filter::config::{ConfigError, FilterConfig};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -76,7 +76,7 @@ fn range(key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError
 }
 
 fn positive(key: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
-    crate::config::check_open(key, v, 0.0, max, unit)
+    leash_filter::config::check_open(key, v, 0.0, max, unit)
 }
 
 impl DaemonConfig {

@@ -9,9 +9,9 @@
 
 use crate::common::{Rng, envelope_state, nominal_command};
 use client_sdk::prelude::*;
-use filter_daemon::alloc_counter::{watch_this_thread, watched_allocations};
 use filter_daemon::daemon::{DaemonConfig, LoopMode, RunOptions, spawn};
 use filter_daemon::{FilterConfig, SafetyFilter};
+use leash_testkit::{watch_this_thread, watched_allocations};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tracing_subscriber::layer::{Context, SubscriberExt};

@@ -1,0 +1,70 @@
+//! Solve-time distribution of `SafetyFilter::filter` over envelope states, per path, with the
+//! Clarabel-only path (fast path off) measured in the same run as the baseline.
+//!
+//! `cargo run --release -p leash-filter --example filter_timing -- [ticks]`
+
+use hdrhistogram::Histogram;
+use leash_filter::envelope::{Rng, envelope_state, nominal_command};
+use leash_filter::prelude::*;
+use std::time::Instant;
+
+fn measure(fast_path: bool, inputs: &[(VehicleState, NominalCommand)]) -> [Histogram<u64>; 4] {
+    let mut cfg = FilterConfig::default();
+    cfg.solver.fast_path = fast_path;
+    let mut filter = SafetyFilter::new(cfg).unwrap();
+    let new = || Histogram::<u64>::new_with_bounds(1, 10_000_000, 3).unwrap();
+    let mut hist = [new(), new(), new(), new()]; // all, passthrough, exact, clarabel
+    for (s, n) in inputs.iter().take(2000) {
+        std::hint::black_box(filter.filter(s, n));
+    }
+    for (s, n) in inputs {
+        let t = Instant::now();
+        let out = std::hint::black_box(filter.filter(s, n));
+        let ns = t.elapsed().as_nanos() as u64;
+        let path = match (out.status(), out.iterations) {
+            (Some(CommandStatus::Passthrough), _) => 1,
+            (Some(CommandStatus::Modified), 0) => 2,
+            _ => 3,
+        };
+        hist[0].saturating_record(ns.max(1));
+        hist[path].saturating_record(ns.max(1));
+    }
+    hist
+}
+
+fn row(name: &str, h: &Histogram<u64>) {
+    let us = |q: f64| h.value_at_quantile(q) as f64 / 1000.0;
+    println!(
+        "| {name:<28} | {:>7} | {:>7.2} | {:>7.2} | {:>7.2} | {:>8.2} |",
+        h.len(),
+        us(0.5),
+        us(0.99),
+        us(0.999),
+        h.max() as f64 / 1000.0
+    );
+}
+
+fn main() {
+    let ticks: usize = std::env::args()
+        .nth(1)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(100_000);
+    let filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let mut rng = Rng::new(42);
+    let inputs: Vec<_> = (0..ticks)
+        .map(|_| (envelope_state(&filter, &mut rng), nominal_command(&mut rng)))
+        .collect();
+    println!("SafetyFilter::filter over {ticks} envelope states (µs)\n");
+    println!("| path                         |   ticks |     p50 |     p99 |   p99.9 |      max |");
+    println!("|------------------------------|---------|---------|---------|---------|----------|");
+    let with = measure(true, &inputs);
+    let without = measure(false, &inputs);
+    row("all, fast path on", &with[0]);
+    row("  passthrough", &with[1]);
+    row("  exact closed form", &with[2]);
+    row("  Clarabel", &with[3]);
+    row("all, Clarabel only (baseline)", &without[0]);
+    let ratio =
+        without[0].value_at_quantile(0.5) as f64 / with[0].value_at_quantile(0.5).max(1) as f64;
+    println!("\nmedian speed-up of the fast path over Clarabel-only, same inputs: {ratio:.2}x");
+}

@@ -1,0 +1,564 @@
+//! Filter configuration: TOML, kebab-case keys with units, unknown keys refused, and a
+//! `validate()` that names the key, the value and the allowed range of anything nonsensical.
+
+use serde::{Deserialize, Serialize};
+
+/// Most keep-out spheres one filter accepts (the constraint bitmask has 32 bits for them).
+pub const MAX_KEEP_OUT_ZONES: usize = 32;
+
+/// Why a configuration was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A key holds a value outside its allowed range.
+    #[error("config key `{key}` = {value} is out of range: allowed {allowed}")]
+    OutOfRange {
+        /// Dotted key path, e.g. `limits.max-tilt-deg`.
+        key: String,
+        /// The offending value, as written.
+        value: String,
+        /// The allowed range, in words.
+        allowed: String,
+    },
+    /// The text is not valid TOML for this schema (unknown key, wrong type, syntax).
+    #[error("config is not valid: {0}")]
+    Parse(String),
+    /// The file could not be read.
+    #[error("cannot read config {path}: {message}")]
+    Io {
+        /// The path that was tried.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+}
+
+impl ConfigError {
+    fn range(key: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
+        Self::OutOfRange {
+            key: key.to_owned(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+
+    /// The key this error names, if any.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            Self::OutOfRange { key, .. } => Some(key),
+            _ => None,
+        }
+    }
+}
+
+/// Rigid-body and aerodynamic parameters the filter's drift model uses (paper Table 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct VehicleParams {
+    /// Vehicle mass, kg.
+    pub mass_kg: f64,
+    /// Gravitational acceleration, m/s².
+    pub gravity_mps2: f64,
+    /// Linear drag coefficients A_x, A_y, A_z, N·s/m (the paper gives none; see BARRIER.md).
+    pub drag_coeff_nspm: [f64; 3],
+    /// Tether linear density, kg/m: its weight pulls the vehicle down (paper Table 1: 0.034).
+    pub tether_density_kgpm: f64,
+    /// Share of the paid-out tether's weight that hangs on the vehicle (½ for a free catenary).
+    pub tether_weight_fraction: f64,
+}
+
+impl Default for VehicleParams {
+    fn default() -> Self {
+        Self {
+            mass_kg: 2.84,
+            gravity_mps2: 9.81,
+            drag_coeff_nspm: [0.25, 0.25, 0.35],
+            tether_density_kgpm: 0.034,
+            tether_weight_fraction: 0.5,
+        }
+    }
+}
+
+/// Thrust and tilt limits, second-order cones on `u + g·e3`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct InputLimits {
+    /// Maximum collective thrust over weight (dimensionless).
+    pub thrust_to_weight: f64,
+    /// Minimum collective thrust over weight, to keep the rotors spinning (dimensionless).
+    pub min_thrust_to_weight: f64,
+    /// Maximum tilt of the thrust vector from vertical, degrees.
+    pub max_tilt_deg: f64,
+}
+
+impl Default for InputLimits {
+    fn default() -> Self {
+        Self {
+            thrust_to_weight: 2.0,
+            min_thrust_to_weight: 0.1,
+            max_tilt_deg: 35.0,
+        }
+    }
+}
+
+/// Barrier geometry, gains and margins.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct BarrierParams {
+    /// Tether reach: the vehicle must keep ‖p‖ ≤ l-max-m, m.
+    pub l_max_m: f64,
+    /// Lowest allowed altitude, m (the ground barrier z ≥ z-min-m).
+    pub ground_z_min_m: f64,
+    /// Speed bound of the operating envelope, m/s: the QP is proven feasible for ‖v‖ ≤ this.
+    /// Absent: the largest speed the feasibility proof admits (BARRIER.md).
+    pub envelope_speed_mps: Option<f64>,
+    /// Deceleration of the braking curve `v_out ≤ sqrt(2·a·distance)`, m/s². Absent: half of
+    /// the authority left after the declared disturbances (the gain rule, BARRIER.md).
+    pub braking_accel_mps2: Option<f64>,
+    /// Rate at which the barrier lets the vehicle close on its braking curve, 1/s.
+    pub recovery_rate_per_s: f64,
+    /// Smoothing of the braking curve at the boundary, m/s: within it the curve turns into an
+    /// exponential approach, so its slope stays finite.
+    pub curve_smoothing_mps: f64,
+    /// Control period of the loop the filter runs in, s (sampling margin). The filter measures
+    /// the real period and widens the margin when that is longer.
+    pub sample_period_s: f64,
+    /// Inner (attitude) loop lag: time for the realised acceleration to follow the command, s.
+    pub inner_loop_lag_s: f64,
+    /// Extra margin on top of the sampling and lag margin, m.
+    pub extra_margin_m: f64,
+}
+
+impl Default for BarrierParams {
+    fn default() -> Self {
+        Self {
+            l_max_m: 13.0,
+            ground_z_min_m: 0.5,
+            envelope_speed_mps: None,
+            braking_accel_mps2: None,
+            recovery_rate_per_s: 2.0,
+            curve_smoothing_mps: 0.5,
+            sample_period_s: 0.001,
+            inner_loop_lag_s: 0.05,
+            extra_margin_m: 0.0,
+        }
+    }
+}
+
+/// Declared bounds on what the model leaves out, and the disturbance observer that estimates
+/// it. The robust margin of every row is derived from these (BARRIER.md, "Robustness").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct RobustParams {
+    /// Largest additive unmodelled acceleration (wind and gust drag, rotor effects), m/s².
+    pub max_disturbance_mps2: f64,
+    /// Largest rate of change of the unmodelled acceleration, m/s³.
+    pub max_disturbance_rate_mps3: f64,
+    /// Largest error of the tension reading, N (bias and noise together).
+    pub tension_error_n: f64,
+    /// Largest relative error of the model mass: the plant weighs (1 ± this)·mass-kg.
+    pub mass_error: f64,
+    /// Largest error of the velocity estimate, m/s (noise; enters the observer's error bound).
+    pub velocity_noise_mps: f64,
+    /// Largest error of a measured acceleration (`VehicleState::accel_mps2`), m/s².
+    pub accel_noise_mps2: f64,
+    /// Observer bandwidth λ, 1/s: its error decays as e^(−λt) and its steady error is ḋ/λ.
+    pub observer_bandwidth_per_s: f64,
+    /// A state gap longer than this resets the observer, s.
+    pub observer_max_gap_s: f64,
+    /// At or below this altitude the vehicle may rest on the ground: the observer resets, m.
+    pub ground_contact_z_m: f64,
+}
+
+impl Default for RobustParams {
+    fn default() -> Self {
+        Self {
+            max_disturbance_mps2: 2.0,
+            max_disturbance_rate_mps3: 3.0,
+            tension_error_n: 2.0,
+            mass_error: 0.2,
+            velocity_noise_mps: 0.02,
+            accel_noise_mps2: 0.3,
+            observer_bandwidth_per_s: 6.0,
+            observer_max_gap_s: 0.1,
+            ground_contact_z_m: 0.1,
+        }
+    }
+}
+
+/// Physical plausibility bounds on the inputs; anything outside is rejected with its own reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct InputEnvelope {
+    /// Largest plausible distance from the winch, m.
+    pub max_range_m: f64,
+    /// Largest plausible speed, m/s.
+    pub max_speed_mps: f64,
+    /// Largest plausible |roll|, |pitch|, rad.
+    pub max_roll_pitch_rad: f64,
+    /// Largest plausible |yaw| (unwrapped), rad.
+    pub max_abs_yaw_rad: f64,
+    /// Largest plausible angular rate, rad/s.
+    pub max_rate_radps: f64,
+    /// Largest plausible tether length paid out, m.
+    pub max_tether_length_m: f64,
+    /// Largest plausible tether tension, N.
+    pub max_tension_n: f64,
+    /// Largest accepted |u_i| of a nominal command, m/s².
+    pub max_nominal_accel_mps2: f64,
+    /// Largest accepted |winch torque| of a nominal command, N·m.
+    pub max_winch_torque_nm: f64,
+}
+
+impl Default for InputEnvelope {
+    fn default() -> Self {
+        Self {
+            max_range_m: 1000.0,
+            max_speed_mps: 40.0,
+            max_roll_pitch_rad: std::f64::consts::PI,
+            max_abs_yaw_rad: 1.0e4,
+            max_rate_radps: 35.0,
+            max_tether_length_m: 1000.0,
+            max_tension_n: 2000.0,
+            max_nominal_accel_mps2: 100.0,
+            max_winch_torque_nm: 50.0,
+        }
+    }
+}
+
+/// Solver bounds and weighting.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct SolverParams {
+    /// Interior-point iteration limit.
+    pub max_iter: u32,
+    /// Wall-time limit of one solve, µs.
+    pub time_limit_us: u64,
+    /// Weights W of ½‖u − u_nom‖²_W per axis (dimensionless, > 0).
+    pub weights: [f64; 3],
+    /// Use the exact closed-form path when no cone is active (cross-checked in tests).
+    pub fast_path: bool,
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        Self {
+            max_iter: 50,
+            time_limit_us: 2000,
+            weights: [1.0, 1.0, 1.0],
+            fast_path: true,
+        }
+    }
+}
+
+/// A sphere the vehicle must stay out of (an obstacle, a person, a mast).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct KeepOutZone {
+    /// Centre, m.
+    pub center_m: [f64; 3],
+    /// Radius, m.
+    pub radius_m: f64,
+}
+
+/// Everything a [`crate::SafetyFilter`] needs. `FilterConfig::default()` is the paper's vehicle.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct FilterConfig {
+    /// Vehicle model.
+    pub vehicle: VehicleParams,
+    /// Input limits.
+    pub limits: InputLimits,
+    /// Barriers.
+    pub barrier: BarrierParams,
+    /// Declared disturbance bounds and the observer.
+    pub robust: RobustParams,
+    /// Input plausibility envelope.
+    pub envelope: InputEnvelope,
+    /// Solver.
+    pub solver: SolverParams,
+    /// Optional keep-out spheres, at most 32.
+    pub keep_out: Vec<KeepOutZone>,
+}
+
+fn check(key: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(ConfigError::range(
+            key,
+            value,
+            format!("{lo} ..= {hi} {unit}"),
+        ))
+    }
+}
+
+/// `lo < value ≤ hi`, finite, or an error naming `key`.
+pub fn check_open(key: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
+    if value.is_finite() && value > lo && value <= hi {
+        Ok(())
+    } else {
+        Err(ConfigError::range(
+            key,
+            value,
+            format!("{lo} < value ≤ {hi} {unit}"),
+        ))
+    }
+}
+
+impl FilterConfig {
+    /// Parses TOML text and validates it.
+    #[cfg(feature = "toml")]
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a TOML file.
+    #[cfg(feature = "toml")]
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// Checks every key against its range, then the derived gains against the feasibility rule.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let v = &self.vehicle;
+        check_open("vehicle.mass-kg", v.mass_kg, 0.0, 1000.0, "kg")?;
+        check("vehicle.gravity-mps2", v.gravity_mps2, 1.0, 30.0, "m/s²")?;
+        for (i, d) in v.drag_coeff_nspm.iter().enumerate() {
+            check(
+                &format!("vehicle.drag-coeff-nspm[{i}]"),
+                *d,
+                0.0,
+                100.0,
+                "N·s/m",
+            )?;
+        }
+        check(
+            "vehicle.tether-density-kgpm",
+            v.tether_density_kgpm,
+            0.0,
+            10.0,
+            "kg/m",
+        )?;
+        check(
+            "vehicle.tether-weight-fraction",
+            v.tether_weight_fraction,
+            0.0,
+            1.0,
+            "",
+        )?;
+        let l = &self.limits;
+        check_open("limits.thrust-to-weight", l.thrust_to_weight, 1.0, 20.0, "")?;
+        check(
+            "limits.min-thrust-to-weight",
+            l.min_thrust_to_weight,
+            0.0,
+            0.95,
+            "",
+        )?;
+        check_open("limits.max-tilt-deg", l.max_tilt_deg, 0.0, 80.0, "deg")?;
+        let b = &self.barrier;
+        check_open("barrier.l-max-m", b.l_max_m, 0.5, 10_000.0, "m")?;
+        check(
+            "barrier.ground-z-min-m",
+            b.ground_z_min_m,
+            -100.0,
+            b.l_max_m * 0.5,
+            "m",
+        )?;
+        if let Some(v) = b.envelope_speed_mps {
+            check_open("barrier.envelope-speed-mps", v, 0.0, 100.0, "m/s")?;
+        }
+        if let Some(a) = b.braking_accel_mps2 {
+            check_open("barrier.braking-accel-mps2", a, 0.0, 100.0, "m/s²")?;
+        }
+        check_open(
+            "barrier.recovery-rate-per-s",
+            b.recovery_rate_per_s,
+            0.0,
+            100.0,
+            "1/s",
+        )?;
+        check_open(
+            "barrier.curve-smoothing-mps",
+            b.curve_smoothing_mps,
+            0.0,
+            10.0,
+            "m/s",
+        )?;
+        check_open("barrier.sample-period-s", b.sample_period_s, 0.0, 0.1, "s")?;
+        check(
+            "barrier.inner-loop-lag-s",
+            b.inner_loop_lag_s,
+            0.0,
+            1.0,
+            "s",
+        )?;
+        check(
+            "barrier.extra-margin-m",
+            b.extra_margin_m,
+            0.0,
+            b.l_max_m * 0.5,
+            "m",
+        )?;
+        let r = &self.robust;
+        check(
+            "robust.max-disturbance-mps2",
+            r.max_disturbance_mps2,
+            0.0,
+            50.0,
+            "m/s²",
+        )?;
+        check(
+            "robust.max-disturbance-rate-mps3",
+            r.max_disturbance_rate_mps3,
+            0.0,
+            1000.0,
+            "m/s³",
+        )?;
+        check("robust.tension-error-n", r.tension_error_n, 0.0, 1.0e4, "N")?;
+        check("robust.mass-error", r.mass_error, 0.0, 0.5, "")?;
+        check(
+            "robust.velocity-noise-mps",
+            r.velocity_noise_mps,
+            0.0,
+            5.0,
+            "m/s",
+        )?;
+        check(
+            "robust.accel-noise-mps2",
+            r.accel_noise_mps2,
+            0.0,
+            50.0,
+            "m/s²",
+        )?;
+        check_open(
+            "robust.observer-bandwidth-per-s",
+            r.observer_bandwidth_per_s,
+            0.0,
+            200.0,
+            "1/s",
+        )?;
+        check_open(
+            "robust.observer-max-gap-s",
+            r.observer_max_gap_s,
+            0.0,
+            10.0,
+            "s",
+        )?;
+        check(
+            "robust.ground-contact-z-m",
+            r.ground_contact_z_m,
+            -100.0,
+            b.ground_z_min_m,
+            "m (at most barrier.ground-z-min-m)",
+        )?;
+        let e = &self.envelope;
+        check_open(
+            "envelope.max-range-m",
+            e.max_range_m,
+            b.l_max_m,
+            1.0e6,
+            "m (above barrier.l-max-m)",
+        )?;
+        check_open(
+            "envelope.max-speed-mps",
+            e.max_speed_mps,
+            0.0,
+            1000.0,
+            "m/s",
+        )?;
+        check_open(
+            "envelope.max-roll-pitch-rad",
+            e.max_roll_pitch_rad,
+            0.0,
+            10.0,
+            "rad",
+        )?;
+        check_open(
+            "envelope.max-abs-yaw-rad",
+            e.max_abs_yaw_rad,
+            0.0,
+            1.0e9,
+            "rad",
+        )?;
+        check_open(
+            "envelope.max-rate-radps",
+            e.max_rate_radps,
+            0.0,
+            1000.0,
+            "rad/s",
+        )?;
+        check_open(
+            "envelope.max-tether-length-m",
+            e.max_tether_length_m,
+            0.0,
+            1.0e6,
+            "m",
+        )?;
+        check_open("envelope.max-tension-n", e.max_tension_n, 0.0, 1.0e7, "N")?;
+        check_open(
+            "envelope.max-nominal-accel-mps2",
+            e.max_nominal_accel_mps2,
+            0.0,
+            1.0e4,
+            "m/s²",
+        )?;
+        check_open(
+            "envelope.max-winch-torque-nm",
+            e.max_winch_torque_nm,
+            0.0,
+            1.0e6,
+            "N·m",
+        )?;
+        let s = &self.solver;
+        if !(5..=10_000).contains(&s.max_iter) {
+            return Err(ConfigError::range(
+                "solver.max-iter",
+                s.max_iter,
+                "5 ..= 10000",
+            ));
+        }
+        if !(10..=1_000_000).contains(&s.time_limit_us) {
+            return Err(ConfigError::range(
+                "solver.time-limit-us",
+                s.time_limit_us,
+                "10 ..= 1000000 µs",
+            ));
+        }
+        for (i, w) in s.weights.iter().enumerate() {
+            check(&format!("solver.weights[{i}]"), *w, 1.0e-3, 1.0e3, "")?;
+        }
+        if self.keep_out.len() > MAX_KEEP_OUT_ZONES {
+            return Err(ConfigError::range(
+                "keep-out",
+                format!("{} zones", self.keep_out.len()),
+                format!("at most {MAX_KEEP_OUT_ZONES} zones"),
+            ));
+        }
+        for (i, z) in self.keep_out.iter().enumerate() {
+            for (j, c) in z.center_m.iter().enumerate() {
+                check(
+                    &format!("keep-out[{i}].center-m[{j}]"),
+                    *c,
+                    -1.0e4,
+                    1.0e4,
+                    "m",
+                )?;
+            }
+            check_open(
+                &format!("keep-out[{i}].radius-m"),
+                z.radius_m,
+                0.0,
+                1.0e4,
+                "m",
+            )?;
+        }
+        crate::gains::BarrierGains::derive(self).map(|_| ())
+    }
+}

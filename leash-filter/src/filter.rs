@@ -1,0 +1,614 @@
+//! `SafetyFilter`: validation, barrier rows, the QP, and the fallback, with no I/O and no
+//! allocation after construction.
+
+use crate::barrier::{GroundBarrier, KeepOutBarrier, LinearRow, TetherBarrier, drift_accel};
+use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
+use crate::exact::solve_exact;
+use crate::gains::{BarrierGains, InputSet, sampling_margin, thrust_factor_range};
+use crate::observer::{DisturbanceObserver, ObserverStep};
+use crate::qp::{
+    ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
+    ROW_MIN_THRUST, ROW_TETHER,
+};
+use crate::validate::{check_nominal, check_state};
+use leash_contract::{
+    CommandStatus, FallbackReason, FilteredCommand, NominalCommand, VehicleState, command_flags,
+};
+use nalgebra::Vector3;
+use std::time::Instant;
+
+/// Above this speed the fallback brakes with the full guaranteed acceleration, m/s; below it the
+/// braking is proportional, so that a vehicle at rest is held without chatter.
+pub const FALLBACK_FULL_BRAKE_SPEED_MPS: f64 = 0.5;
+
+/// What the filter did, in the library's own terms (mirrors [`CommandStatus`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FilterOutcome {
+    /// The nominal command satisfied every constraint.
+    Passthrough,
+    /// The QP changed the command.
+    Modified,
+    /// No verified solution; the most-braking command was returned.
+    Fallback(FallbackReason),
+}
+
+impl FilterOutcome {
+    /// Decodes the outcome of a filtered command.
+    pub fn of(cmd: &FilteredCommand) -> Self {
+        match cmd.status() {
+            Some(CommandStatus::Passthrough) => Self::Passthrough,
+            Some(CommandStatus::Modified) => Self::Modified,
+            _ => Self::Fallback(cmd.reason().unwrap_or(FallbackReason::SolverFailure)),
+        }
+    }
+}
+
+/// Of each new command interval, this share enters the smoothed peak of the command period.
+const PERIOD_DECAY: f64 = 0.01;
+
+/// The CBF-QP tether safety filter of one vehicle, with its disturbance observer.
+#[derive(Debug)]
+pub struct SafetyFilter {
+    config: FilterConfig,
+    gains: BarrierGains,
+    tether: TetherBarrier,
+    ground: GroundBarrier,
+    keep_out: [Option<KeepOutBarrier>; MAX_KEEP_OUT_ZONES],
+    n_linear: usize,
+    cones: InputCones,
+    input_set: InputSet,
+    weights: Vector3<f64>,
+    qp: ClarabelQp,
+    observer: DisturbanceObserver,
+    /// κ = m_model/m_plant at the ends of the declared mass error.
+    thrust_factor: (f64, f64),
+    /// Declared additive bound plus the tension error over the mass, m/s².
+    additive_bound_mps2: f64,
+    last_nominal_stamp_ns: Option<u64>,
+    period_peak_s: f64,
+    margin_m: f64,
+}
+
+/// What the robust layer found while building one tick's rows.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RobustInfo {
+    /// The estimate was beyond what the declared bounds allow on some barrier row.
+    pub bound_exceeded: bool,
+    /// The observer error bound the rows were tightened by, m/s².
+    pub observer_error_mps2: f64,
+}
+
+impl SafetyFilter {
+    /// Validates `config` and builds the solver workspace. All allocation happens here.
+    pub fn new(config: FilterConfig) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let gains = BarrierGains::derive(&config)?;
+        let g = config.vehicle.gravity_mps2;
+        let cones = InputCones {
+            gravity_mps2: g,
+            thrust_max_mps2: config.limits.thrust_to_weight * g,
+            tan_tilt: config.limits.max_tilt_deg.to_radians().tan(),
+        };
+        let mut keep_out = [None; MAX_KEEP_OUT_ZONES];
+        for (slot, zone) in keep_out.iter_mut().zip(&config.keep_out) {
+            *slot = Some(KeepOutBarrier::new(
+                Vector3::from(zone.center_m),
+                zone.radius_m + gains.margin_m,
+                gains.braking_accel_mps2,
+                gains.curve_smoothing_mps,
+                gains.recovery_rate_per_s,
+            ));
+        }
+        let n_linear = ROW_KEEP_OUT_0 + config.keep_out.len();
+        let weights = Vector3::from(config.solver.weights);
+        let observer = DisturbanceObserver::new(
+            &config.robust,
+            config.barrier.inner_loop_lag_s,
+            gains.observer_initial_error_mps2,
+        );
+        let qp = ClarabelQp::new(
+            n_linear,
+            &weights,
+            &cones,
+            config.solver.max_iter,
+            config.solver.time_limit_us as f64 * 1e-6,
+        )
+        .map_err(|e| ConfigError::Parse(format!("solver setup failed: {e}")))?;
+        let b = &config.barrier;
+        Ok(Self {
+            tether: TetherBarrier::new(
+                gains.l_eff_m,
+                gains.braking_accel_mps2,
+                gains.curve_smoothing_mps,
+                gains.recovery_rate_per_s,
+            ),
+            ground: GroundBarrier::new(
+                b.ground_z_min_m,
+                gains.braking_accel_mps2,
+                gains.curve_smoothing_mps,
+                gains.recovery_rate_per_s,
+            ),
+            input_set: InputSet::of(&config),
+            thrust_factor: thrust_factor_range(config.robust.mass_error),
+            additive_bound_mps2: config.robust.max_disturbance_mps2
+                + config.robust.tension_error_n / config.vehicle.mass_kg,
+            last_nominal_stamp_ns: None,
+            period_peak_s: 0.0,
+            margin_m: gains.margin_m,
+            observer,
+            config,
+            gains,
+            keep_out,
+            n_linear,
+            cones,
+            weights,
+            qp,
+        })
+    }
+
+    /// The validated configuration.
+    pub fn config(&self) -> &FilterConfig {
+        &self.config
+    }
+
+    /// Gains, margin and envelope derived from the configuration.
+    pub fn gains(&self) -> &BarrierGains {
+        &self.gains
+    }
+
+    /// The disturbance observer.
+    pub fn observer(&self) -> &DisturbanceObserver {
+        &self.observer
+    }
+
+    /// The command period measured from the nominal commands' stamps (a peak that decays by
+    /// 1 % per command), s; 0 before two commands.
+    pub fn measured_period_s(&self) -> f64 {
+        self.period_peak_s
+    }
+
+    /// The sampling and lag margin in force, m: at the configured period, or wider when the
+    /// measured period is longer.
+    pub fn margin_m(&self) -> f64 {
+        self.margin_m
+    }
+
+    /// The input set (thrust ball, tilt cone, minimum thrust).
+    pub fn input_set(&self) -> &InputSet {
+        &self.input_set
+    }
+
+    /// The thrust and tilt cones.
+    pub fn cones(&self) -> &InputCones {
+        &self.cones
+    }
+
+    /// QP weights.
+    pub fn weights(&self) -> Vector3<f64> {
+        self.weights
+    }
+
+    /// The tether barrier the filter enforces.
+    pub fn tether_barrier(&self) -> &TetherBarrier {
+        &self.tether
+    }
+
+    /// The ground barrier the filter enforces.
+    pub fn ground_barrier(&self) -> &GroundBarrier {
+        &self.ground
+    }
+
+    /// The drift the filter knows at `state`: tension, tether weight, linear drag.
+    pub fn drift(&self, state: &VehicleState) -> Vector3<f64> {
+        drift_accel(
+            &Vector3::from(state.position_m),
+            &Vector3::from(state.velocity_mps),
+            state.tether_tension_n,
+            state.tether_length_m,
+            &self.config.vehicle,
+        )
+    }
+
+    /// Builds the QP of a validated state and nominal command with the observer as it stands
+    /// (it does not advance the observer).
+    pub fn problem(&self, state: &VehicleState, nominal: &NominalCommand) -> QpProblem {
+        self.problem_with_info(state, nominal).0
+    }
+
+    fn problem_with_info(
+        &self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+    ) -> (QpProblem, RobustInfo) {
+        let p = Vector3::from(state.position_m);
+        let v = Vector3::from(state.velocity_mps);
+        let drift = self.drift(state);
+        let mut rows = [LinearRow::SLACK; MAX_LINEAR_ROWS];
+        rows[ROW_TETHER] = self.tether.row(&p, &v, &drift);
+        rows[ROW_GROUND] = self.ground.row(&p, &v, &drift);
+        for (i, zone) in self.keep_out.iter().flatten().enumerate() {
+            rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, &drift);
+        }
+        let mut info = RobustInfo {
+            observer_error_mps2: self.observer.error_bound(),
+            ..RobustInfo::default()
+        };
+        for row in rows[..self.n_linear]
+            .iter_mut()
+            .enumerate()
+            .filter(|(i, _)| *i != ROW_MIN_THRUST)
+            .map(|(_, r)| r)
+        {
+            self.robustify(row, info.observer_error_mps2);
+        }
+        info.bound_exceeded = self.estimate_beyond_bounds(info.observer_error_mps2);
+        let g = self.config.vehicle.gravity_mps2;
+        rows[ROW_MIN_THRUST] = LinearRow {
+            normal: -Vector3::z(),
+            bound: g * (1.0 - self.config.limits.min_thrust_to_weight),
+        };
+        (
+            QpProblem {
+                nominal: Vector3::from(nominal.accel_mps2),
+                rows,
+                n_linear: self.n_linear,
+            },
+            info,
+        )
+    }
+
+    /// Tightens one barrier row `nᵀ(u + f) ≤ b` for what the model leaves out (BARRIER.md,
+    /// "The robust row"). The plant realises `κ·(u + g·e3) − g·e3 + f + d_add` with κ in the
+    /// declared mass range; for each end of κ the additive part along n is what the estimate
+    /// implies for that κ, widened by the observer's error bound and capped by the declared
+    /// additive bound: `nᵀu ≤ min_κ (b − W_κ − (κ − 1)·g·n_z)/κ`.
+    fn robustify(&self, row: &mut LinearRow, error_bound: f64) {
+        let n = row.normal;
+        let scale = n.norm();
+        if scale <= 0.0 {
+            return;
+        }
+        let g = self.config.vehicle.gravity_mps2;
+        let a_a = self.observer.applied() + Vector3::z() * g;
+        let along_est = n.dot(&self.observer.estimate());
+        let (cap, e) = (self.additive_bound_mps2 * scale, error_bound * scale);
+        let mut bound = f64::INFINITY;
+        for k in [self.thrust_factor.0, self.thrust_factor.1] {
+            let additive_est = along_est - (k - 1.0) * n.dot(&a_a);
+            let worst = (additive_est + e).min(cap).max(additive_est);
+            bound = bound.min((row.bound - worst - (k - 1.0) * g * n.z) / k);
+        }
+        row.bound = bound;
+    }
+
+    /// True if no mass error of the declared range leaves an additive part of the estimate
+    /// within the declared additive bound plus the observer's error bound:
+    /// `min_κ ‖d̂ − (κ − 1)·a_applied‖ > additive + e`. (It implies the same along every row
+    /// normal: the additive part along n is linear in κ, so an endpoint of κ explains it too.)
+    fn estimate_beyond_bounds(&self, error_bound: f64) -> bool {
+        let a_a = self.observer.applied() + Vector3::z() * self.config.vehicle.gravity_mps2;
+        let d = self.observer.estimate();
+        let (k_lo, k_hi) = self.thrust_factor;
+        let c = if a_a.norm_squared() > 1e-12 {
+            (d.dot(&a_a) / a_a.norm_squared()).clamp(k_lo - 1.0, k_hi - 1.0)
+        } else {
+            0.0
+        };
+        (d - a_a * c).norm() > self.additive_bound_mps2 + error_bound
+    }
+
+    /// Advances the period estimate with a nominal command's stamp and widens the margin and
+    /// the enforced sphere when the period is longer than configured.
+    fn track_period(&mut self, stamp_ns: u64) {
+        if let Some(last) = self.last_nominal_stamp_ns
+            && stamp_ns > last
+        {
+            let dt = (stamp_ns - last) as f64 * 1e-9;
+            if dt <= self.config.robust.observer_max_gap_s {
+                self.period_peak_s =
+                    dt.max(self.period_peak_s * (1.0 - PERIOD_DECAY) + dt * PERIOD_DECAY);
+            }
+        }
+        if self
+            .last_nominal_stamp_ns
+            .is_none_or(|last| stamp_ns > last)
+        {
+            self.last_nominal_stamp_ns = Some(stamp_ns);
+        }
+        let b = &self.config.barrier;
+        let period = b.sample_period_s.max(self.period_peak_s);
+        let margin = (sampling_margin(
+            self.gains.envelope_speed_mps,
+            self.input_set.thrust_max_mps2,
+            period,
+            b.inner_loop_lag_s,
+        ) + b.extra_margin_m)
+            .min(0.5 * b.l_max_m);
+        if margin != self.margin_m {
+            self.margin_m = margin;
+            self.tether = TetherBarrier::new(
+                b.l_max_m - margin,
+                self.gains.braking_accel_mps2,
+                self.gains.curve_smoothing_mps,
+                self.gains.recovery_rate_per_s,
+            );
+        }
+    }
+
+    /// Restarts the disturbance observer (a restarted state stream): its estimate is forgotten
+    /// and its error bound is back at the initial error.
+    pub fn reset_observer(&mut self) {
+        self.observer.reset();
+    }
+
+    /// Records a command the daemon published without [`SafetyFilter::filter`] (a fallback
+    /// for a refused nominal, a watchdog), so that the observer knows what was applied.
+    pub fn note_applied(&mut self, cmd: &FilteredCommand) {
+        self.observer.set_applied(&Vector3::from(cmd.accel_mps2));
+    }
+
+    /// Solves `problem` with Clarabel only (no fast path); for cross-checks and benchmarks.
+    pub fn solve_clarabel(&mut self, problem: &QpProblem) -> QpOutcome {
+        self.qp.solve(problem, &self.weights, &self.cones)
+    }
+
+    /// Filters one nominal command against one state. Never panics, never returns a
+    /// non-finite number, never returns the nominal command without checking it.
+    pub fn filter(&mut self, state: &VehicleState, nominal: &NominalCommand) -> FilteredCommand {
+        let start = Instant::now();
+        let mut out = self.filter_untimed(state, nominal);
+        out.solve_ns = start.elapsed().as_nanos().min(u64::MAX as u128) as u64;
+        out
+    }
+
+    fn filter_untimed(
+        &mut self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+    ) -> FilteredCommand {
+        if let Err(reason) = check_state(state, &self.config.envelope) {
+            self.observer.reset();
+            return self.fallback(state, nominal, reason);
+        }
+        if let Err(reason) = check_nominal(nominal, &self.config.envelope) {
+            return self.fallback(state, nominal, reason);
+        }
+        self.track_period(nominal.stamp_ns);
+        let drift = self.drift(state);
+        let step = self.observer.update(state, &drift);
+        let (problem, info) = self.problem_with_info(state, nominal);
+        let mut flags = self.flags(&info);
+        if step == ObserverStep::OutOfOrder {
+            flags |= command_flags::OBSERVER_TRANSIENT;
+        }
+        let exit = self.envelope_exit(state);
+        if exit.norm() > 0.0 {
+            return self.brake_along(
+                state,
+                nominal,
+                exit,
+                FallbackReason::OutsideEnvelope,
+                flags,
+                0,
+            );
+        }
+        let u_nom = problem.nominal;
+        let solved = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
+            Ok((CommandStatus::Passthrough, u_nom, 0))
+        } else if let Some(u) = self
+            .config
+            .solver
+            .fast_path
+            .then(|| solve_exact(&problem, &self.weights, &self.cones))
+            .flatten()
+        {
+            Ok((CommandStatus::Modified, u, 0))
+        } else {
+            match self.qp.solve(&problem, &self.weights, &self.cones) {
+                QpOutcome::Solved { u, iterations } => Ok((CommandStatus::Modified, u, iterations)),
+                QpOutcome::Infeasible { iterations } => {
+                    Err((FallbackReason::Infeasible, iterations))
+                }
+                QpOutcome::Failed { iterations } => {
+                    Err((FallbackReason::SolverFailure, iterations))
+                }
+            }
+        };
+        // A non-finite answer is a solver failure like any other.
+        let solved = solved.and_then(|(status, u, iterations)| {
+            if u.iter().all(|x| x.is_finite()) {
+                Ok((status, u, iterations))
+            } else {
+                Err((FallbackReason::SolverFailure, iterations))
+            }
+        });
+        let (status, u, iterations) = match solved {
+            Ok(answer) => answer,
+            Err((reason, iterations)) => {
+                return self.max_brake(state, nominal, &problem, reason, flags, iterations);
+            }
+        };
+        let mut out = self.annotate(state, nominal);
+        out.status = status as u8;
+        out.reason = FallbackReason::None as u8;
+        out.flags = flags;
+        out.accel_mps2 = [u.x, u.y, u.z];
+        out.yaw_rad = nominal.yaw_rad;
+        out.winch_torque_nm = nominal.winch_torque_nm;
+        out.active_constraints = problem.active_set(&u, &self.cones);
+        out.iterations = iterations;
+        if !is_finite_command(&out) {
+            // Inputs are validated and annotations zeroed when not finite; kept as a last guard.
+            let zero = Vector3::zeros();
+            return self.brake_along(
+                state,
+                nominal,
+                zero,
+                FallbackReason::SolverFailure,
+                flags,
+                0,
+            );
+        }
+        self.observer.set_applied(&u);
+        out
+    }
+
+    fn flags(&self, info: &RobustInfo) -> u16 {
+        let mut flags = 0;
+        if info.bound_exceeded {
+            flags |= command_flags::BOUND_EXCEEDED;
+        }
+        if self.observer.transient_error() > 0.05 {
+            flags |= command_flags::OBSERVER_TRANSIENT;
+        }
+        if self.period_peak_s > self.config.barrier.sample_period_s * 1.05 {
+            flags |= command_flags::PERIOD_WIDENED;
+        }
+        flags
+    }
+
+    /// How far the state is past each barrier's braking curve, as a push against the barrier
+    /// gradients (zero inside the envelope). The curve margin must be short by more than the
+    /// declared velocity noise (plus 0.05 m/s), so that noise at rest never trips it.
+    fn envelope_exit(&self, state: &VehicleState) -> Vector3<f64> {
+        let p = Vector3::from(state.position_m);
+        let v = Vector3::from(state.velocity_mps);
+        let slack = self.config.robust.velocity_noise_mps + 0.05;
+        let r = p.norm().max(crate::barrier::ROW_SCALE_FLOOR_M);
+        let tether_short = -self.tether.curve_margin(&p, &v) / (2.0 * r) - slack;
+        let ground_short = -self.ground.curve_margin(&p, &v) - slack;
+        let mut push = Vector3::zeros();
+        if tether_short > 0.0 {
+            push -= p / r * tether_short;
+        }
+        if ground_short > 0.0 {
+            push += Vector3::z() * ground_short;
+        }
+        push
+    }
+
+    /// The answer when no command satisfies every row: the command of the input set that goes
+    /// furthest against the barrier gradient of the rows that cannot be met (the best the vehicle
+    /// can do to get back), flagged. Rows are weighted by how far beyond reach they are.
+    fn max_brake(
+        &mut self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+        problem: &QpProblem,
+        reason: FallbackReason,
+        flags: u16,
+        iterations: u32,
+    ) -> FilteredCommand {
+        let mut push = Vector3::zeros();
+        for (i, row) in problem.rows[..problem.n_linear].iter().enumerate() {
+            let scale = row.normal.norm();
+            if i == ROW_MIN_THRUST || scale <= 0.0 {
+                continue;
+            }
+            let n = row.normal / scale;
+            // How far the best single-row effort still misses this row, m/s² (≥ 0: out of reach).
+            let reach = -self.input_set.support(&-n) * scale - row.bound;
+            let need = -row.bound / scale;
+            let w = reach.max(0.0) + 1e-3 * need.max(0.0);
+            push -= n * w;
+        }
+        self.brake_along(state, nominal, push, reason, flags, iterations)
+    }
+
+    /// The flagged maximum-authority command along `push`; the plain fallback if `push` is zero.
+    fn brake_along(
+        &mut self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+        push: Vector3<f64>,
+        reason: FallbackReason,
+        flags: u16,
+        iterations: u32,
+    ) -> FilteredCommand {
+        if push.norm() <= 1e-12 {
+            let mut fb = self.fallback(state, nominal, reason);
+            fb.flags = flags;
+            fb.iterations = iterations;
+            self.observer.set_applied(&Vector3::from(fb.accel_mps2));
+            return fb;
+        }
+        let u = self.input_set.furthest_along(&push);
+        let mut out = self.annotate(state, nominal);
+        out.status = CommandStatus::Fallback as u8;
+        out.reason = reason as u8;
+        out.flags = flags | command_flags::MAX_BRAKE;
+        out.accel_mps2 = [u.x, u.y, u.z];
+        out.yaw_rad = nominal.yaw_rad;
+        out.winch_torque_nm = 0.0;
+        out.active_constraints = 0;
+        out.iterations = iterations;
+        if !is_finite_command(&out) {
+            return self.fallback(state, nominal, reason);
+        }
+        self.observer.set_applied(&u);
+        out
+    }
+
+    /// The flagged fallback: the most-braking command inside the guaranteed input ball (so inside
+    /// the thrust and tilt cones), holding the current yaw, with the winch torque released to 0.
+    /// Uses the state only where it is finite.
+    pub fn fallback(
+        &self,
+        state: &VehicleState,
+        nominal: &NominalCommand,
+        reason: FallbackReason,
+    ) -> FilteredCommand {
+        let mut out = self.annotate(state, nominal);
+        let v = Vector3::from(state.velocity_mps);
+        let speed = v.norm();
+        let brake = if speed.is_finite() && speed > 1e-9 {
+            let mag = self.gains.hover_ball_mps2 * (speed / FALLBACK_FULL_BRAKE_SPEED_MPS).min(1.0);
+            -v * (mag / speed)
+        } else {
+            Vector3::zeros()
+        };
+        out.status = CommandStatus::Fallback as u8;
+        out.reason = reason as u8;
+        out.accel_mps2 = [brake.x, brake.y, brake.z];
+        let yaw = state.attitude_rad[2];
+        out.yaw_rad = if yaw.is_finite() && yaw.abs() <= self.config.envelope.max_abs_yaw_rad {
+            yaw
+        } else {
+            0.0
+        };
+        out.winch_torque_nm = 0.0;
+        out.active_constraints = 0;
+        out.iterations = 0;
+        out
+    }
+
+    /// Echoes the inputs' sequence numbers and stamps and fills the barrier values (0 where the
+    /// state is not finite).
+    fn annotate(&self, state: &VehicleState, nominal: &NominalCommand) -> FilteredCommand {
+        let p = Vector3::from(state.position_m);
+        let v = Vector3::from(state.velocity_mps);
+        let finite_or_zero = |x: f64| if x.is_finite() { x } else { 0.0 };
+        FilteredCommand {
+            state_seq: state.seq,
+            state_stamp_ns: state.stamp_ns,
+            nominal_seq: nominal.seq,
+            nominal_stamp_ns: nominal.stamp_ns,
+            tether_barrier_m2: finite_or_zero(self.tether.value(&p)),
+            ground_barrier_m: finite_or_zero(self.ground.value(&p)),
+            tether_curve_m2ps: finite_or_zero(self.tether.curve_margin(&p, &v)),
+            disturbance_mps2: self.observer.estimate().into(),
+            observer_error_mps2: self.observer.error_bound(),
+            command_period_s: self.period_peak_s,
+            ..FilteredCommand::default()
+        }
+    }
+}
+
+fn is_finite_command(c: &FilteredCommand) -> bool {
+    c.accel_mps2.iter().all(|x| x.is_finite())
+        && c.yaw_rad.is_finite()
+        && c.winch_torque_nm.is_finite()
+        && c.tether_barrier_m2.is_finite()
+        && c.ground_barrier_m.is_finite()
+        && c.tether_curve_m2ps.is_finite()
+}

@@ -1,0 +1,379 @@
+//! The disturbance observer: one per vehicle, it estimates the acceleration the filter's model
+//! leaves out (wind, mass error, sensor bias, anything) from consecutive states and the commands
+//! actually applied, and bounds its own error. BARRIER.md, "The observer".
+//!
+//! The model is `p̈ = u_a + f(x) + d`, where `u_a` is the applied command seen through the
+//! inner loop's lag (first order, time constant τ) and `f` the known drift. Between two states
+//! the velocity changes by `∫(u_a + f + d)`, so the mean of `d` over the interval is measured
+//! from the velocity difference (or read directly from a measured acceleration), and the
+//! estimate follows it through a first-order filter of bandwidth λ:
+//! `d̂ ← d̂ + (1 − e^(−λ·Δt))·(d_measured − d̂)`. With `‖ḋ‖ ≤ ḋ_max` and velocity errors
+//! `≤ n_v` its error obeys `‖d − d̂‖ ≤ e0·e^(−λ·t) + ḋ_max/λ + ḋ_max·Δt + 2λ·n_v`
+//! (Alan, Molnar, Daş, Ames, Orosz, L-CSS 2023, discretised), `t` the time since the last reset.
+
+use crate::config::RobustParams;
+use leash_contract::VehicleState;
+use nalgebra::Vector3;
+
+/// What happened to the observer on one state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObserverStep {
+    /// The state advanced the estimate.
+    Updated,
+    /// The first state, or one after a gap, a ground contact or a non-monotonic stamp: the
+    /// estimate restarted from zero with its full initial error.
+    Reset,
+    /// The same state as last time (same stamp and sequence): nothing changed.
+    Duplicate,
+    /// A state older than the last one: ignored.
+    OutOfOrder,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LastState {
+    stamp_ns: u64,
+    velocity: Vector3<f64>,
+    drift: Vector3<f64>,
+}
+
+/// The observer of one vehicle. No allocation; `Copy`-sized state only.
+#[derive(Debug, Clone)]
+pub struct DisturbanceObserver {
+    bandwidth_per_s: f64,
+    lag_s: f64,
+    max_gap_s: f64,
+    ground_contact_z_m: f64,
+    rate_bound_mps3: f64,
+    velocity_noise_mps: f64,
+    accel_noise_mps2: f64,
+    initial_error_mps2: f64,
+    cap_mps2: f64,
+    last: Option<LastState>,
+    applied_cmd: Vector3<f64>,
+    applied_lagged: Vector3<f64>,
+    estimate: Vector3<f64>,
+    since_reset_s: f64,
+    last_dt_s: f64,
+    used_measured_accel: bool,
+    resets: u64,
+    updates: u64,
+}
+
+impl DisturbanceObserver {
+    /// An observer with the declared bounds `robust`, the inner-loop lag it assumes, and
+    /// `initial_error_mps2`, the largest disturbance it may face right after a reset.
+    pub fn new(robust: &RobustParams, lag_s: f64, initial_error_mps2: f64) -> Self {
+        Self {
+            bandwidth_per_s: robust.observer_bandwidth_per_s,
+            lag_s,
+            max_gap_s: robust.observer_max_gap_s,
+            ground_contact_z_m: robust.ground_contact_z_m,
+            rate_bound_mps3: robust.max_disturbance_rate_mps3,
+            velocity_noise_mps: robust.velocity_noise_mps,
+            accel_noise_mps2: robust.accel_noise_mps2,
+            initial_error_mps2,
+            // Bounded whatever the input: twice the worst disturbance the bounds allow.
+            cap_mps2: 2.0 * initial_error_mps2 + 1.0,
+            last: None,
+            applied_cmd: Vector3::zeros(),
+            applied_lagged: Vector3::zeros(),
+            estimate: Vector3::zeros(),
+            since_reset_s: 0.0,
+            last_dt_s: 0.0,
+            used_measured_accel: false,
+            resets: 0,
+            updates: 0,
+        }
+    }
+
+    /// The current estimate d̂, m/s².
+    pub fn estimate(&self) -> Vector3<f64> {
+        self.estimate
+    }
+
+    /// The applied command as the inner loop realises it now (the lag model), m/s².
+    pub fn applied(&self) -> Vector3<f64> {
+        self.applied_lagged
+    }
+
+    /// Resets since construction.
+    pub fn resets(&self) -> u64 {
+        self.resets
+    }
+
+    /// States that advanced the estimate since construction.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Bound on ‖d − d̂‖ now, m/s²: the decaying initial error plus the steady part.
+    pub fn error_bound(&self) -> f64 {
+        self.transient_error() + self.steady_error()
+    }
+
+    /// The decaying part of the error bound, m/s².
+    pub fn transient_error(&self) -> f64 {
+        self.initial_error_mps2 * (-self.bandwidth_per_s * self.since_reset_s).exp()
+    }
+
+    /// The steady part of the error bound: rate, interval and noise terms, m/s².
+    pub fn steady_error(&self) -> f64 {
+        let noise = if self.used_measured_accel {
+            self.accel_noise_mps2
+        } else {
+            2.0 * self.bandwidth_per_s * self.velocity_noise_mps
+        };
+        self.rate_bound_mps3 * (1.0 / self.bandwidth_per_s + self.last_dt_s) + noise
+    }
+
+    /// Forgets everything: the next state starts afresh (a restart of the vehicle's stream).
+    pub fn reset(&mut self) {
+        self.last = None;
+        self.estimate = Vector3::zeros();
+        self.since_reset_s = 0.0;
+        self.resets += 1;
+    }
+
+    /// Records the command that will be applied until the next state, m/s².
+    pub fn set_applied(&mut self, u: &Vector3<f64>) {
+        if u.iter().all(|x| x.is_finite()) {
+            self.applied_cmd = *u;
+        }
+    }
+
+    /// Advances the estimate with a validated state and the known drift at that state.
+    pub fn update(&mut self, state: &VehicleState, drift: &Vector3<f64>) -> ObserverStep {
+        let velocity = Vector3::from(state.velocity_mps);
+        let here = LastState {
+            stamp_ns: state.stamp_ns,
+            velocity,
+            drift: *drift,
+        };
+        let Some(last) = self.last else {
+            return self.restart(here);
+        };
+        // The same instant again (a re-sent or re-numbered sample): nothing new to learn.
+        if state.stamp_ns == last.stamp_ns {
+            return ObserverStep::Duplicate;
+        }
+        if state.stamp_ns < last.stamp_ns {
+            return ObserverStep::OutOfOrder;
+        }
+        let dt = (state.stamp_ns - last.stamp_ns) as f64 * 1e-9;
+        if dt <= 0.0 || dt > self.max_gap_s || state.position_m[2] <= self.ground_contact_z_m {
+            return self.restart(here);
+        }
+        // The lag model over the interval: u_a relaxes toward the held command.
+        let (decay, integral) = if self.lag_s > 0.0 {
+            let decay = (-dt / self.lag_s).exp();
+            let integral = self.applied_cmd * dt
+                + (self.applied_lagged - self.applied_cmd) * (self.lag_s * (1.0 - decay));
+            (decay, integral)
+        } else {
+            (0.0, self.applied_cmd * dt)
+        };
+        self.applied_lagged = self.applied_cmd + (self.applied_lagged - self.applied_cmd) * decay;
+        let measured = match state.measured_accel() {
+            Some(a) => {
+                self.used_measured_accel = true;
+                Vector3::from(a) - self.applied_lagged - drift
+            }
+            None => {
+                self.used_measured_accel = false;
+                (velocity - last.velocity - integral - (last.drift + drift) * (0.5 * dt)) / dt
+            }
+        };
+        if !measured.iter().all(|x| x.is_finite()) {
+            return self.restart(here);
+        }
+        let alpha = 1.0 - (-self.bandwidth_per_s * dt).exp();
+        self.estimate += (measured - self.estimate) * alpha;
+        let n = self.estimate.norm();
+        if n > self.cap_mps2 {
+            self.estimate *= self.cap_mps2 / n;
+        }
+        self.since_reset_s += dt;
+        self.last_dt_s = dt;
+        self.last = Some(here);
+        self.updates += 1;
+        ObserverStep::Updated
+    }
+
+    fn restart(&mut self, here: LastState) -> ObserverStep {
+        self.reset();
+        self.applied_lagged = self.applied_cmd;
+        self.last = Some(here);
+        ObserverStep::Reset
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::envelope::Rng;
+
+    fn state(seq: u64, t_s: f64, p: Vector3<f64>, v: Vector3<f64>) -> VehicleState {
+        VehicleState {
+            seq,
+            stamp_ns: (t_s * 1e9).round() as u64,
+            position_m: p.into(),
+            velocity_mps: v.into(),
+            ..VehicleState::default()
+        }
+    }
+
+    /// Simulates p̈ = u_a + d(t) with the lag model and feeds the observer every `dt`.
+    #[allow(clippy::too_many_arguments)]
+    fn fly(
+        obs: &mut DisturbanceObserver,
+        d: impl Fn(f64) -> Vector3<f64>,
+        u: impl Fn(f64) -> Vector3<f64>,
+        dt: f64,
+        duration: f64,
+        noise: f64,
+        rng: &mut Rng,
+        mut check: impl FnMut(f64, &DisturbanceObserver, Vector3<f64>),
+    ) {
+        let (mut p, mut v) = (Vector3::new(0.0, 0.0, 5.0), Vector3::zeros());
+        let mut ua = Vector3::zeros();
+        let sub = 100;
+        let h = dt / sub as f64;
+        let steps = (duration / dt) as u64;
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            let noisy = v + rng.in_ball(noise);
+            obs.update(&state(k + 1, t, p, noisy), &Vector3::zeros());
+            check(t, obs, d(t));
+            let cmd = u(t);
+            obs.set_applied(&cmd);
+            for j in 0..sub {
+                let tt = t + j as f64 * h;
+                ua += (cmd - ua) * (h / obs.lag_s);
+                let a = ua + d(tt);
+                v += a * h;
+                p += v * h;
+            }
+        }
+    }
+
+    #[test]
+    fn tracks_a_constant_disturbance_and_the_bound_holds() {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
+        let mut rng = Rng::new(1);
+        let d = Vector3::new(1.2, -0.4, 0.8);
+        fly(
+            &mut obs,
+            |_| d,
+            |t| Vector3::new((t * 2.0).sin(), 0.0, 0.3 * (t * 3.0).cos()),
+            0.001,
+            5.0,
+            0.0,
+            &mut rng,
+            |t, o, truth| {
+                if t > 0.002 {
+                    assert!(
+                        (truth - o.estimate()).norm() <= o.error_bound() + 1e-6,
+                        "t {t}: error {} > bound {}",
+                        (truth - o.estimate()).norm(),
+                        o.error_bound()
+                    );
+                }
+            },
+        );
+        assert!((obs.estimate() - d).norm() < 0.01, "{}", obs.estimate());
+    }
+
+    #[test]
+    fn bound_holds_for_a_varying_disturbance_with_noise_at_20_ms() {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
+        let mut rng = Rng::new(2);
+        // ‖ḋ‖ ≤ 1.5·2 = 3 m/s³ = the default rate bound.
+        let d = |t: f64| Vector3::new(1.5 * (2.0 * t).sin(), 0.5, 0.0);
+        fly(
+            &mut obs,
+            d,
+            |t| Vector3::new(0.0, 2.0 * (t * 0.7).sin(), 0.0),
+            0.02,
+            20.0,
+            r.velocity_noise_mps,
+            &mut rng,
+            |t, o, truth| {
+                if t > 0.05 {
+                    let err = (truth - o.estimate()).norm();
+                    assert!(err <= o.error_bound(), "t {t}: {err} > {}", o.error_bound());
+                }
+            },
+        );
+    }
+
+    #[test]
+    fn resets_on_gaps_ground_contact_and_ignores_duplicates_and_old_samples() {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
+        let p = Vector3::new(0.0, 0.0, 5.0);
+        assert_eq!(
+            obs.update(&state(1, 0.0, p, Vector3::zeros()), &Vector3::zeros()),
+            ObserverStep::Reset
+        );
+        let s2 = state(2, 0.001, p, Vector3::new(0.01, 0.0, 0.0));
+        assert_eq!(obs.update(&s2, &Vector3::zeros()), ObserverStep::Updated);
+        assert_eq!(obs.update(&s2, &Vector3::zeros()), ObserverStep::Duplicate);
+        let old = state(1, 0.0005, p, Vector3::zeros());
+        assert_eq!(
+            obs.update(&old, &Vector3::zeros()),
+            ObserverStep::OutOfOrder
+        );
+        let after_gap = state(3, 1.0, p, Vector3::zeros());
+        assert_eq!(
+            obs.update(&after_gap, &Vector3::zeros()),
+            ObserverStep::Reset
+        );
+        assert_eq!(obs.estimate(), Vector3::zeros());
+        assert!((obs.error_bound() - 4.0 - obs.steady_error()).abs() < 1e-12);
+        let on_ground = state(4, 1.001, Vector3::new(1.0, 0.0, 0.0), Vector3::zeros());
+        assert_eq!(
+            obs.update(&on_ground, &Vector3::zeros()),
+            ObserverStep::Reset
+        );
+    }
+
+    #[test]
+    fn stays_bounded_on_garbage_velocities() {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
+        let mut rng = Rng::new(3);
+        for k in 0..10_000u64 {
+            let v = rng.in_ball(40.0);
+            obs.update(
+                &state(k + 1, k as f64 * 1e-3, Vector3::new(0.0, 0.0, 5.0), v),
+                &Vector3::zeros(),
+            );
+            assert!(obs.estimate().norm() <= 9.0 + 1e-9);
+            assert!(obs.estimate().iter().all(|x| x.is_finite()));
+        }
+    }
+
+    #[test]
+    fn uses_a_measured_acceleration_when_flagged() {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.0, 4.0);
+        let d = Vector3::new(0.0, 0.7, 0.0);
+        for k in 0..2000u64 {
+            let mut s = state(
+                k + 1,
+                k as f64 * 1e-3,
+                Vector3::new(0.0, 0.0, 5.0),
+                Vector3::zeros(),
+            );
+            s.flags = leash_contract::state_flags::ACCEL_VALID;
+            s.accel_mps2 = d.into();
+            obs.update(&s, &Vector3::zeros());
+        }
+        assert!((obs.estimate() - d).norm() < 1e-3);
+        let rate = r.max_disturbance_rate_mps3;
+        let expected = rate / r.observer_bandwidth_per_s + rate * 1e-3 + r.accel_noise_mps2;
+        assert!((obs.steady_error() - expected).abs() < 1e-12);
+    }
+}

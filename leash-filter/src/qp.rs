@@ -1,0 +1,316 @@
+//! The CBF-QP `min ½‖u − u_nom‖²_W` over linear barrier rows and the thrust and tilt cones,
+//! solved by a Clarabel workspace built once with a fixed sparsity pattern, plus an exact
+//! closed-form path for the case where no cone is active.
+
+use crate::barrier::LinearRow;
+use crate::config::MAX_KEEP_OUT_ZONES;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultInfo, DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus,
+    SupportedConeT,
+};
+use leash_contract::constraint_bit;
+use nalgebra::Vector3;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+/// Index of the tether row among the linear rows.
+pub const ROW_TETHER: usize = 0;
+/// Index of the ground row.
+pub const ROW_GROUND: usize = 1;
+/// Index of the minimum-thrust row.
+pub const ROW_MIN_THRUST: usize = 2;
+/// Index of the first keep-out row.
+pub const ROW_KEEP_OUT_0: usize = 3;
+/// Most linear rows.
+pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES;
+
+/// A constraint counts as active (binding) when its slack is below this, m/s².
+pub const ACTIVE_TOL: f64 = 1e-6;
+/// A solver answer is accepted when no constraint is violated by more than this, m/s².
+pub const VERIFY_TOL: f64 = 1e-6;
+
+/// Thrust and tilt limits as cones on the thrust acceleration `a = u + g·e3`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InputCones {
+    /// g, m/s².
+    pub gravity_mps2: f64,
+    /// ‖a‖ ≤ this, m/s².
+    pub thrust_max_mps2: f64,
+    /// ‖(a_x, a_y)‖ ≤ tan(tilt)·a_z.
+    pub tan_tilt: f64,
+}
+
+impl InputCones {
+    /// Violation of the thrust cone (positive: violated), m/s².
+    pub fn thrust_residual(&self, u: &Vector3<f64>) -> f64 {
+        Vector3::new(u.x, u.y, u.z + self.gravity_mps2).norm() - self.thrust_max_mps2
+    }
+
+    /// Violation of the tilt cone as a distance (positive: violated), m/s².
+    pub fn tilt_residual(&self, u: &Vector3<f64>) -> f64 {
+        let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
+        (u.xy().norm() - self.tan_tilt * (u.z + self.gravity_mps2)) * cos
+    }
+
+    /// Euclidean projection onto the input set (thrust ball ∩ tilt cone), closed form. Both share
+    /// the apex `−g·e3`, so the projection onto their intersection is the projection onto the
+    /// cone followed by the projection onto the ball.
+    pub fn project(&self, u: &Vector3<f64>) -> Vector3<f64> {
+        let apex = Vector3::new(0.0, 0.0, -self.gravity_mps2);
+        let x = u - apex;
+        let (h, s) = (x.xy().norm(), x.z);
+        let in_cone = if h <= self.tan_tilt * s {
+            x
+        } else {
+            let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
+            let sin = self.tan_tilt * cos;
+            let along = h * sin + s * cos;
+            if along <= 0.0 {
+                Vector3::zeros()
+            } else {
+                let radial = x.xy() / h;
+                Vector3::new(radial.x * sin, radial.y * sin, cos) * along
+            }
+        };
+        let r = in_cone.norm();
+        let in_set = if r > self.thrust_max_mps2 {
+            in_cone * (self.thrust_max_mps2 / r)
+        } else {
+            in_cone
+        };
+        apex + in_set
+    }
+}
+
+/// The rows of one tick. Unused keep-out slots hold [`LinearRow::SLACK`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QpProblem {
+    /// Weighted target.
+    pub nominal: Vector3<f64>,
+    /// Linear rows; only the first `n_linear` are used.
+    pub rows: [LinearRow; MAX_LINEAR_ROWS],
+    /// Rows in use: 3 plus the number of keep-out zones.
+    pub n_linear: usize,
+}
+
+impl QpProblem {
+    /// Largest violation over all rows and cones of `u` (≤ 0: feasible), m/s².
+    pub fn max_violation(&self, u: &Vector3<f64>, cones: &InputCones) -> f64 {
+        let lin = self.rows[..self.n_linear]
+            .iter()
+            .map(|r| r.residual(u))
+            .fold(f64::NEG_INFINITY, f64::max);
+        lin.max(cones.thrust_residual(u))
+            .max(cones.tilt_residual(u))
+    }
+
+    /// Bitmask of constraints within [`ACTIVE_TOL`] of binding at `u`.
+    pub fn active_set(&self, u: &Vector3<f64>, cones: &InputCones) -> u64 {
+        let mut mask = 0;
+        for (i, row) in self.rows[..self.n_linear].iter().enumerate() {
+            if row.residual(u) >= -ACTIVE_TOL {
+                mask |= match i {
+                    ROW_TETHER => constraint_bit::TETHER,
+                    ROW_GROUND => constraint_bit::GROUND,
+                    ROW_MIN_THRUST => constraint_bit::MIN_THRUST,
+                    k => constraint_bit::KEEP_OUT_0 << (k - ROW_KEEP_OUT_0),
+                };
+            }
+        }
+        if cones.thrust_residual(u) >= -ACTIVE_TOL {
+            mask |= constraint_bit::THRUST_CONE;
+        }
+        if cones.tilt_residual(u) >= -ACTIVE_TOL {
+            mask |= constraint_bit::TILT_CONE;
+        }
+        mask
+    }
+}
+
+/// Result of one QP solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum QpOutcome {
+    /// A verified optimal `u`, with the interior-point iteration count (0: closed form).
+    Solved {
+        /// The solution, m/s².
+        u: Vector3<f64>,
+        /// Interior-point iterations.
+        iterations: u32,
+    },
+    /// The rows and cones have no common point.
+    Infeasible {
+        /// Iterations spent.
+        iterations: u32,
+    },
+    /// The solver stopped without a verified answer.
+    Failed {
+        /// Iterations spent.
+        iterations: u32,
+    },
+}
+
+/// One Clarabel workspace with the fixed pattern: 3 variables, `n_linear` nonnegative rows,
+/// a 4-dimensional thrust cone and a 3-dimensional tilt cone.
+pub struct ClarabelQp {
+    solver: DefaultSolver<f64>,
+    clock: Instant,
+    deadline_ns: Arc<AtomicU64>,
+    time_limit_ns: u64,
+    n_linear: usize,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    a_values: Vec<f64>,
+    /// For each column, the index in `a_values` of each linear row's dense entry.
+    a_index: [[usize; MAX_LINEAR_ROWS]; 3],
+}
+
+impl std::fmt::Debug for ClarabelQp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ClarabelQp")
+            .field("n_linear", &self.n_linear)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ClarabelQp {
+    /// Builds the workspace once. `n_linear` is 3 plus the number of keep-out zones.
+    pub fn new(
+        n_linear: usize,
+        weights: &Vector3<f64>,
+        cones: &InputCones,
+        max_iter: u32,
+        time_limit_s: f64,
+    ) -> Result<Self, String> {
+        assert!((ROW_KEEP_OUT_0..=MAX_LINEAR_ROWS).contains(&n_linear));
+        let m = n_linear + 7;
+        let thrust0 = n_linear;
+        let tilt0 = n_linear + 4;
+        // Column-major pattern; every barrier row is dense (structural zeros kept) so that any
+        // direction can be written into it each tick without changing the pattern.
+        let mut colptr = vec![0usize];
+        let mut rowval = Vec::new();
+        let mut nzval = Vec::new();
+        let mut a_index = [[usize::MAX; MAX_LINEAR_ROWS]; 3];
+        for (col, index) in a_index.iter_mut().enumerate() {
+            for (row, slot) in index.iter_mut().enumerate().take(n_linear) {
+                let dense = row == ROW_TETHER || row >= ROW_KEEP_OUT_0;
+                if dense || col == 2 {
+                    *slot = nzval.len();
+                    rowval.push(row);
+                    nzval.push(if col == 2 { -1.0 } else { 0.0 });
+                }
+            }
+            rowval.push(thrust0 + 1 + col);
+            nzval.push(-1.0);
+            if col == 2 {
+                rowval.push(tilt0);
+                nzval.push(-cones.tan_tilt);
+            } else {
+                rowval.push(tilt0 + 1 + col);
+                nzval.push(-1.0);
+            }
+            colptr.push(nzval.len());
+        }
+        let a = CscMatrix::new(m, 3, colptr, rowval, nzval.clone());
+        let p = CscMatrix::new(
+            3,
+            3,
+            vec![0, 1, 2, 3],
+            vec![0, 1, 2],
+            weights.iter().copied().collect(),
+        );
+        let g = cones.gravity_mps2;
+        let mut b = vec![1.0; m];
+        b[ROW_MIN_THRUST] = g;
+        b[thrust0..thrust0 + 4].copy_from_slice(&[cones.thrust_max_mps2, 0.0, 0.0, g]);
+        b[tilt0..tilt0 + 3].copy_from_slice(&[cones.tan_tilt * g, 0.0, 0.0]);
+        let cone_spec = [
+            SupportedConeT::NonnegativeConeT(n_linear),
+            SupportedConeT::SecondOrderConeT(4),
+            SupportedConeT::SecondOrderConeT(3),
+        ];
+        let settings: DefaultSettings<f64> = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .presolve_enable(false)
+            .input_sparse_dropzeros(false)
+            .max_iter(max_iter)
+            .build()
+            .map_err(|e| e.to_string())?;
+        let q = vec![0.0; 3];
+        let mut solver =
+            DefaultSolver::new(&p, &q, &a, &b, &cone_spec, settings).map_err(|e| e.to_string())?;
+        // Clarabel's own `time_limit` sums timers across solves and fires early on a reused
+        // workspace, so the per-solve wall-time bound is a termination callback on our clock.
+        let clock = Instant::now();
+        let deadline_ns = Arc::new(AtomicU64::new(u64::MAX));
+        let deadline = Arc::clone(&deadline_ns);
+        solver.set_termination_callback(move |_info: &DefaultInfo<f64>| {
+            clock.elapsed().as_nanos() as u64 > deadline.load(Ordering::Relaxed)
+        });
+        let time_limit_ns = (time_limit_s * 1e9) as u64;
+        Ok(Self {
+            solver,
+            clock,
+            deadline_ns,
+            time_limit_ns,
+            n_linear,
+            q,
+            b,
+            a_values: nzval,
+            a_index,
+        })
+    }
+
+    /// Writes this tick's data into the workspace and solves. No allocation.
+    pub fn solve(
+        &mut self,
+        problem: &QpProblem,
+        weights: &Vector3<f64>,
+        cones: &InputCones,
+    ) -> QpOutcome {
+        debug_assert_eq!(problem.n_linear, self.n_linear);
+        for i in 0..3 {
+            self.q[i] = -weights[i] * problem.nominal[i];
+        }
+        for (r, row) in problem.rows[..self.n_linear].iter().enumerate() {
+            for col in 0..3 {
+                let idx = self.a_index[col][r];
+                if idx != usize::MAX {
+                    self.a_values[idx] = row.normal[col];
+                }
+            }
+            self.b[r] = row.bound;
+        }
+        let updated = self
+            .solver
+            .update_q(&self.q)
+            .and_then(|_| self.solver.update_A(&self.a_values))
+            .and_then(|_| self.solver.update_b(&self.b));
+        if updated.is_err() {
+            return QpOutcome::Failed { iterations: 0 };
+        }
+        let now_ns = self.clock.elapsed().as_nanos() as u64;
+        self.deadline_ns
+            .store(now_ns.saturating_add(self.time_limit_ns), Ordering::Relaxed);
+        self.solver.solve();
+        let iterations = self.solver.info.iterations;
+        match self.solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                let x = &self.solver.solution.x;
+                let u = Vector3::new(x[0], x[1], x[2]);
+                if u.iter().all(|c| c.is_finite()) && problem.max_violation(&u, cones) <= VERIFY_TOL
+                {
+                    QpOutcome::Solved { u, iterations }
+                } else {
+                    QpOutcome::Failed { iterations }
+                }
+            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                QpOutcome::Infeasible { iterations }
+            }
+            _ => QpOutcome::Failed { iterations },
+        }
+    }
+}

@@ -1,0 +1,113 @@
+//! Configuration: TOML round trip, unknown keys refused, and every out-of-range key named.
+
+use leash_filter::{ConfigError, FilterConfig, SafetyFilter};
+
+#[test]
+fn default_round_trips_through_toml() {
+    let cfg = FilterConfig::default();
+    let text = toml::to_string(&cfg).unwrap();
+    assert_eq!(FilterConfig::from_toml_str(&text).unwrap(), cfg);
+    assert!(
+        text.contains("l-max-m = 13.0"),
+        "keys are kebab-case with units: {text}"
+    );
+}
+
+#[test]
+fn empty_text_is_the_default() {
+    assert_eq!(
+        FilterConfig::from_toml_str("").unwrap(),
+        FilterConfig::default()
+    );
+}
+
+#[test]
+fn unknown_keys_and_wrong_types_are_refused() {
+    let err = FilterConfig::from_toml_str("[barrier]\nl-max = 13.0\n").unwrap_err();
+    assert!(
+        matches!(&err, ConfigError::Parse(m) if m.contains("l-max")),
+        "{err}"
+    );
+    let err = FilterConfig::from_toml_str("[barrier]\nl-max-m = \"long\"\n").unwrap_err();
+    assert!(matches!(err, ConfigError::Parse(_)));
+}
+
+/// Each key set to a nonsensical value must be refused with that key named.
+#[test]
+fn every_key_out_of_range_is_named() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("vehicle", "mass-kg", "0.0"),
+        ("vehicle", "mass-kg", "nan"),
+        ("vehicle", "gravity-mps2", "-9.81"),
+        ("vehicle", "drag-coeff-nspm", "[0.1, -1.0, 0.1]"),
+        ("limits", "thrust-to-weight", "0.9"),
+        ("limits", "min-thrust-to-weight", "1.5"),
+        ("limits", "max-tilt-deg", "95.0"),
+        ("barrier", "l-max-m", "-13.0"),
+        ("barrier", "ground-z-min-m", "20.0"),
+        ("barrier", "envelope-speed-mps", "0.0"),
+        ("barrier", "envelope-speed-mps", "9.0"),
+        ("barrier", "sample-period-s", "0.0"),
+        ("barrier", "inner-loop-lag-s", "2.0"),
+        ("barrier", "extra-margin-m", "-1.0"),
+        ("barrier", "braking-accel-mps2", "0.0"),
+        ("barrier", "braking-accel-mps2", "5.0"),
+        ("barrier", "recovery-rate-per-s", "0.0"),
+        ("barrier", "curve-smoothing-mps", "-0.5"),
+        ("vehicle", "tether-density-kgpm", "-0.1"),
+        ("vehicle", "tether-density-kgpm", "0.5"),
+        ("vehicle", "tether-weight-fraction", "1.5"),
+        ("robust", "max-disturbance-mps2", "-1.0"),
+        ("robust", "max-disturbance-mps2", "20.0"),
+        ("robust", "max-disturbance-rate-mps3", "nan"),
+        ("robust", "tension-error-n", "-2.0"),
+        ("robust", "mass-error", "0.9"),
+        ("robust", "velocity-noise-mps", "-0.1"),
+        ("robust", "accel-noise-mps2", "inf"),
+        ("robust", "observer-bandwidth-per-s", "0.0"),
+        ("robust", "observer-max-gap-s", "0.0"),
+        ("robust", "ground-contact-z-m", "3.0"),
+        ("envelope", "max-range-m", "5.0"),
+        ("envelope", "max-speed-mps", "0.0"),
+        ("envelope", "max-roll-pitch-rad", "-1.0"),
+        ("envelope", "max-abs-yaw-rad", "0.0"),
+        ("envelope", "max-rate-radps", "inf"),
+        ("envelope", "max-tether-length-m", "0.0"),
+        ("envelope", "max-tension-n", "-1.0"),
+        ("envelope", "max-nominal-accel-mps2", "0.0"),
+        ("envelope", "max-winch-torque-nm", "0.0"),
+        ("solver", "max-iter", "1"),
+        ("solver", "time-limit-us", "0"),
+        ("solver", "weights", "[1.0, 0.0, 1.0]"),
+    ];
+    for (section, key, value) in cases {
+        let text = format!("[{section}]\n{key} = {value}\n");
+        let err = FilterConfig::from_toml_str(&text).expect_err(&text);
+        let named = err.key().unwrap_or_default();
+        assert!(
+            named.starts_with(&format!("{section}.{key}")),
+            "{text}: named {named:?} ({err})"
+        );
+        let msg = err.to_string();
+        assert!(msg.contains("allowed"), "{msg}");
+        // SafetyFilter::new refuses the same config.
+        let cfg: FilterConfig = toml::from_str(&text).unwrap();
+        assert!(SafetyFilter::new(cfg).is_err());
+    }
+}
+
+#[test]
+fn keep_out_zones_are_checked() {
+    let text = "[[keep-out]]\ncenter-m = [1.0, 2.0, 3.0]\nradius-m = -1.0\n";
+    assert_eq!(
+        FilterConfig::from_toml_str(text).unwrap_err().key(),
+        Some("keep-out[0].radius-m")
+    );
+    let many: String = (0..33)
+        .map(|i| format!("[[keep-out]]\ncenter-m = [{i}.0, 0.0, 5.0]\nradius-m = 0.5\n"))
+        .collect();
+    assert_eq!(
+        FilterConfig::from_toml_str(&many).unwrap_err().key(),
+        Some("keep-out")
+    );
+}
