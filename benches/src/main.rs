@@ -63,7 +63,7 @@ struct AllArgs {
 }
 
 fn main() -> anyhow::Result<()> {
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    filter_daemon::logging::init("warn");
     match Cli::parse().command {
         Command::Roundtrip(args) => roundtrip::run(&args),
         Command::UdpServe { addr } => udp::serve(&addr),
@@ -133,7 +133,7 @@ fn slope(points: &[(f64, f64)]) -> f64 {
 fn all(args: &AllArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     std::fs::create_dir_all(&args.out)?;
-    let daemon = roundtrip::daemon_path(&args.daemon)?;
+    let daemon = filter_daemon::process::daemon_binary(args.daemon.as_deref())?;
     let inputs = roundtrip::envelope_inputs(4096);
     let flight = roundtrip::flight_inputs()?;
     let (free, fixed) = if args.quick {

@@ -118,18 +118,8 @@ pub fn percentile_plot(path: &Path, series: &[(String, Histogram<u64>)]) -> anyh
         .x_desc("-log10(1 - quantile)")
         .y_desc("latency [µs]")
         .draw()?;
-    let palette = [
-        RGBColor(31, 119, 180),
-        RGBColor(214, 39, 40),
-        RGBColor(44, 160, 44),
-        RGBColor(255, 127, 14),
-        RGBColor(148, 103, 189),
-        RGBColor(90, 90, 90),
-        RGBColor(23, 190, 207),
-        RGBColor(188, 189, 34),
-    ];
     for (i, (name, h)) in series.iter().enumerate() {
-        let color = palette[i % palette.len()];
+        let color = plant_sim::palette::series(i);
         let points: Vec<(f64, f64)> = (0..=90)
             .map(|k| {
                 let x = k as f64 * 0.05;

@@ -3,8 +3,10 @@
 
 use crate::load::Load;
 use crate::report::Row;
-use anyhow::{Context, bail};
+use anyhow::bail;
 use client_sdk::prelude::*;
+use filter_daemon::daemon::{DaemonClock, DaemonConfig};
+use filter_daemon::process::{DaemonLaunch, DaemonProcess, daemon_binary};
 use hdrhistogram::Histogram;
 use leash_filter::envelope::{Rng, envelope_state, nominal_command};
 use leash_filter::{FilterConfig, SafetyFilter};
@@ -88,8 +90,7 @@ pub fn envelope_inputs(n: usize) -> Vec<(VehicleState, NominalCommand)> {
 /// in order. The stamps are left 0: a client stamps them as it sends (monotonic time), and the
 /// in-process loop restamps them 1 ms apart, so that the observer works as it does in the air.
 pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../plant-sim/scenarios/gusty-boundary.toml");
+    let path = plant_sim::data::data_file("scenarios", "gusty-boundary.toml")?;
     let scenario = plant_sim::scenario::Scenario::from_file(&path)?;
     let filter = SafetyFilter::new(plant_sim::sim::filter_config(&scenario))?;
     let mut link = plant_sim::sim::FilterLink::InProcess(Box::new(filter));
@@ -115,18 +116,22 @@ pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
 }
 
 /// The filter-daemon binary next to this one, or `explicit`.
-pub fn daemon_path(explicit: &Option<PathBuf>) -> anyhow::Result<PathBuf> {
-    if let Some(p) = explicit {
-        return Ok(p.clone());
+/// Starts a daemon with the built-in filter serving `vehicles`, judging state age by the
+/// inputs' own stamps, with `extra` arguments (`--spin`, `--rt`); returns once it serves.
+pub fn launch_daemon(
+    daemon: &Path,
+    vehicles: &[String],
+    extra: &[&str],
+) -> anyhow::Result<DaemonProcess> {
+    let mut cfg = DaemonConfig::default();
+    cfg.daemon.vehicles = vehicles.to_vec();
+    cfg.daemon.clock = DaemonClock::Stamps;
+    let path = std::env::temp_dir().join(format!("leash-bench-{}.toml", vehicles.join("-")));
+    let mut launch = DaemonLaunch::new(daemon, cfg, path).ready_within(Duration::from_secs(15));
+    for a in extra {
+        launch = launch.arg(a);
     }
-    let p = std::env::current_exe()?.with_file_name("filter-daemon");
-    if !p.exists() {
-        bail!(
-            "{} not found; build it with `cargo build --release -p filter-daemon` or pass --daemon",
-            p.display()
-        );
-    }
-    Ok(p)
+    launch.spawn()
 }
 
 /// A child process terminated on drop.
@@ -180,24 +185,18 @@ pub fn measure_daemon(
     let vehicles: Vec<String> = (0..setup.vehicles)
         .map(|i| format!("bench{}v{i}", std::process::id()))
         .collect();
-    let mut cmd = Command::new(daemon);
     // The inputs are a flight stamped 1 ms apart in its own time (see `stamped`): the daemon
     // judges state age by those stamps, as for a lockstep simulator, so that the observer sees
     // physics and not the benchmark's free-running pace.
-    cmd.args(["run", "--clock", "stamps"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
-    for v in &vehicles {
-        cmd.args(["--vehicle", v]);
-    }
+    let mut extra = Vec::new();
     if setup.mode == Mode::Spin {
-        cmd.arg("--spin");
+        extra.push("--spin");
     }
     if setup.rt {
-        cmd.arg("--rt");
+        extra.push("--rt");
     }
-    let child = ChildGuard(cmd.spawn().context("starting filter-daemon")?);
-    let pid = child.0.id();
+    let child = launch_daemon(daemon, &vehicles, &extra)?;
+    let pid = child.pid();
     let mut clients = Vec::new();
     for v in &vehicles {
         clients.push(
@@ -484,7 +483,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         rt: args.rt,
         ticks: args.ticks,
     };
-    let (row, _) = measure_daemon(&setup, &flight, &daemon_path(&args.daemon)?, "round trip")?;
+    let (row, _) = measure_daemon(
+        &setup,
+        &flight,
+        &daemon_binary(args.daemon.as_deref())?,
+        "round trip",
+    )?;
     let (mut env, _) = measure_in_process(&inputs, args.ticks.min(100_000), args.load, false);
     env.name = "in-process, envelope samples".into();
     let (mut ip, _) = measure_in_process(&flight, args.ticks.min(100_000), args.load, true);
@@ -532,14 +536,8 @@ pub fn measure_flood(
     let tag = if pin { "p" } else { "" };
     let a = format!("bench{}fa{tag}", std::process::id());
     let b = format!("bench{}fb{tag}", std::process::id());
-    let mut cmd = Command::new(daemon);
-    cmd.args(["run", "--clock", "stamps", "--vehicle", &a, "--vehicle", &b])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
-    if rt {
-        cmd.arg("--rt");
-    }
-    let _child = ChildGuard(cmd.spawn().context("starting filter-daemon")?);
+    let extra: &[&str] = if rt { &["--rt"] } else { &[] };
+    let _child = launch_daemon(daemon, &[a.clone(), b.clone()], extra)?;
     let mut client = Client::builder()
         .vehicle(&a)
         .deadline(Duration::from_millis(50))

@@ -5,14 +5,15 @@
 //! 1 MiB, or a leaked file descriptor. Writes `soak.json`.
 
 use crate::load::Load;
-use crate::roundtrip::{ChildGuard, cpu_seconds, daemon_path};
-use anyhow::{Context, bail};
+use crate::roundtrip::cpu_seconds;
+use anyhow::bail;
 use client_sdk::prelude::*;
+use filter_daemon::process::{DaemonLaunch, daemon_binary};
 use plant_sim::scenario::Scenario;
 use plant_sim::sim::{FilterLink, filter_config, run};
 use serde::Serialize;
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+
 use std::time::{Duration, Instant};
 
 /// Arguments of `soak`.
@@ -24,9 +25,9 @@ pub struct Args {
     /// Output directory for soak.json.
     #[arg(long, default_value = "soak-out")]
     pub out: PathBuf,
-    /// Scenario directory.
-    #[arg(long, default_value_os_t = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../plant-sim/scenarios")))]
-    pub scenarios: PathBuf,
+    /// Scenario directory; default: the shipped scenarios (see `plant_sim::data`).
+    #[arg(long)]
+    pub scenarios: Option<PathBuf>,
     /// No background load.
     #[arg(long)]
     pub no_load: bool,
@@ -102,18 +103,13 @@ fn fds(pid: u32) -> u64 {
 /// Runs the soak. Returns the report; the caller exits non-zero if it lists failures.
 pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
     std::fs::create_dir_all(&args.out)?;
-    let mut files: Vec<_> = std::fs::read_dir(&args.scenarios)
-        .with_context(|| format!("scenario directory {}", args.scenarios.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-        .collect();
-    files.sort();
+    let (scenario_dir, files) = plant_sim::data::scenario_files(args.scenarios.as_deref())?;
     let scenarios: Vec<Scenario> = files
         .iter()
         .map(|f| Scenario::from_file(f))
         .collect::<Result<_, _>>()?;
     if scenarios.is_empty() {
-        bail!("no scenarios in {}", args.scenarios.display());
+        bail!("no scenarios in {}", scenario_dir.display());
     }
     // One daemon per distinct filter configuration the scenarios imply (their L_max, model,
     // period and [filter] keys), so that every scenario flies against the filter it asks for.
@@ -127,7 +123,7 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
         });
         daemon_of.push(i);
     }
-    let binary = daemon_path(&args.daemon)?;
+    let binary = daemon_binary(args.daemon.as_deref())?;
     let mut daemons = Vec::new();
     let mut links = Vec::new();
     let mut vehicles = Vec::new();
@@ -136,17 +132,14 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
         let mut cfg = filter_daemon::daemon::DaemonConfig::default();
         cfg.daemon.vehicles = vec![vehicle.clone()];
         cfg.filter = filter.clone();
-        let config_path = args.out.join(format!("soak-daemon-{i}.toml"));
-        std::fs::write(&config_path, toml::to_string(&cfg)?)?;
-        let mut cmd = Command::new(&binary);
-        cmd.args(["run", "--config"])
-            .arg(&config_path)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null());
+        let mut launch =
+            DaemonLaunch::new(&binary, cfg, args.out.join(format!("soak-daemon-{i}.toml")))
+                .log(args.out.join(format!("soak-daemon-{i}.log")))
+                .ready_within(Duration::from_secs(15));
         if args.rt {
-            cmd.arg("--rt");
+            launch = launch.arg("--rt");
         }
-        daemons.push(ChildGuard(cmd.spawn().context("starting filter-daemon")?));
+        daemons.push(launch.spawn()?);
         let client = Client::builder()
             .vehicle(&vehicle)
             .deadline(Duration::from_millis(20))
@@ -160,7 +153,7 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
         });
         vehicles.push(vehicle);
     }
-    let pids: Vec<u32> = daemons.iter().map(|d| d.0.id()).collect();
+    let pids: Vec<u32> = daemons.iter().map(|d| d.pid()).collect();
     let sum = |f: &dyn Fn(u32) -> u64| pids.iter().map(|p| f(*p)).sum::<u64>();
     let _load = (!args.no_load).then(|| Load::start(2));
     // With --rt the simulated autopilot is real-time too, one step below the daemon; it sleeps

@@ -27,8 +27,13 @@ pub mod event_ids {
 
 /// Samples a subscriber of nominal or filtered commands can hold before the oldest is overwritten.
 pub const COMMAND_BUFFER: usize = 64;
-/// Samples a state subscriber holds; only the freshest is used.
-pub const STATE_BUFFER: usize = 4;
+/// Samples a state subscriber may hold: the daemon keeps only the freshest (its subscriber asks
+/// for [`DAEMON_STATE_BUFFER`]); a recorder needs room to fall a few milliseconds behind.
+pub const STATE_BUFFER: usize = 64;
+/// The daemon's own state buffer: it uses the freshest state only.
+pub const DAEMON_STATE_BUFFER: usize = 4;
+/// Diagnostics samples a subscriber holds (one every summary period).
+pub const DIAGNOSTICS_BUFFER: usize = 4;
 /// Subscribers per topic (the autopilot, the daemon, recorders, `stats`).
 pub const MAX_SUBSCRIBERS: usize = 8;
 
@@ -125,7 +130,7 @@ impl VehicleServices {
             nominal_event: event_service(node, &names.nominal)?,
             filtered: pubsub(node, &names.filtered, COMMAND_BUFFER, 0)?,
             filtered_event: event_service(node, &names.filtered)?,
-            diagnostics: pubsub(node, &names.diagnostics, STATE_BUFFER, 1)?,
+            diagnostics: pubsub(node, &names.diagnostics, DIAGNOSTICS_BUFFER, 1)?,
             vehicle: vehicle.clone(),
             names,
         })

@@ -6,6 +6,10 @@
 //! that embeds the filter in-process depends on `leash-filter` alone.
 
 pub mod daemon;
+pub mod logging;
+pub mod process;
+pub mod record;
 pub mod replay;
+pub mod stats;
 
 pub use leash_filter::{BarrierGains, ConfigError, FilterConfig, FilterOutcome, SafetyFilter};

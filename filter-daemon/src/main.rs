@@ -2,23 +2,43 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use client_sdk::{Diagnostics, FallbackReason, ServiceNames, VehicleId};
+use client_sdk::VehicleId;
 use filter_daemon::daemon::realtime::{self, RealtimeOptions};
 use filter_daemon::daemon::{Daemon, DaemonClock, DaemonConfig, LoopMode, RunOptions};
+use filter_daemon::record::{RecordLimits, record};
+use filter_daemon::stats::{DiagnosticsReader, VehicleStats, discover_vehicles};
 use filter_daemon::{ConfigError, SafetyFilter};
 use iceoryx2::prelude::*;
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-/// Exit code for a refused configuration.
-const EXIT_BAD_CONFIG: u8 = 2;
+/// Exit codes (sysexits.h), also listed by `--help`.
+mod exit {
+    /// A failure while running (IPC, I/O, a replay that differs under `--check`).
+    pub const FAILURE: u8 = 1;
+    /// EX_USAGE: the command line is wrong.
+    pub const USAGE: u8 = 64;
+    /// EX_CONFIG: the configuration file is refused; the message names the key. The systemd
+    /// unit does not restart on it (`RestartPreventExitStatus=78`).
+    pub const CONFIG: u8 = 78;
+}
+
+const EXIT_CODES_HELP: &str = "\
+Exit codes:
+  0   success (`run`: a clean stop on SIGINT or SIGTERM)
+  1   failure while running (IPC, I/O; `replay --check`: the replay differs from the recording)
+  64  usage error (EX_USAGE): unknown option, missing argument
+  78  configuration refused (EX_CONFIG): the message names the key; systemd does not restart";
 
 #[derive(Parser, Debug)]
 #[command(
     name = "filter-daemon",
     version,
-    about = "Leash: CBF-QP tether safety filter sidecar over iceoryx2"
+    about = "Leash: CBF-QP tether safety filter sidecar over iceoryx2",
+    after_help = EXIT_CODES_HELP
 )]
 struct Cli {
     #[command(subcommand)]
@@ -35,9 +55,10 @@ enum ClockArg {
 enum Command {
     /// Serve vehicles until SIGINT or SIGTERM.
     Run {
-        /// Configuration file (TOML); built-in defaults when absent.
+        /// Configuration file (TOML). Required: the daemon never flies a built-in vehicle by
+        /// accident. deploy/config/filter-daemon.toml documents every key.
         #[arg(long)]
-        config: Option<PathBuf>,
+        config: PathBuf,
         /// Vehicle id to serve; repeatable. Overrides `daemon.vehicles` of the config.
         #[arg(long = "vehicle")]
         vehicles: Vec<String>,
@@ -62,57 +83,87 @@ enum Command {
         #[arg(long, value_enum)]
         clock: Option<ClockArg>,
     },
-    /// Validate a configuration file: exit 0 with a summary, or 2 naming the bad key.
+    /// Validate a configuration file: exit 0 with a summary, or 78 naming the bad key.
     CheckConfig {
         /// The file to check.
         path: PathBuf,
     },
-    /// Print a running daemon's counters and latency percentiles for one vehicle.
+    /// Print a running daemon's counters and latency percentiles, per vehicle.
     Stats {
-        /// Vehicle id.
+        /// Vehicle id; repeatable. Every vehicle served on this host when absent.
+        #[arg(long = "vehicle")]
+        vehicles: Vec<String>,
+        /// `text` for people, `json` (a list of objects, one per vehicle) for scripts.
+        #[arg(long, value_enum, default_value_t = StatsFormat::Text)]
+        format: StatsFormat,
+        /// A live view: one line per vehicle with rates, status counts, latency and misses,
+        /// refreshed every --period-s until interrupted (or --count refreshes).
         #[arg(long)]
-        vehicle: String,
+        watch: bool,
+        /// Refresh period of --watch, s.
+        #[arg(long, default_value_t = 1.0)]
+        period_s: f64,
+        /// Stop --watch after this many refreshes.
+        #[arg(long)]
+        count: Option<u64>,
         /// How long to wait for a diagnostics sample, ms.
         #[arg(long, default_value_t = 7000)]
         timeout_ms: u64,
     },
+    /// Record a vehicle's live state, nominal and filtered traffic in the replay schema.
+    Record {
+        /// Vehicle id.
+        #[arg(long)]
+        vehicle: String,
+        /// Output CSV.
+        #[arg(long)]
+        output: PathBuf,
+        /// Stop after this many rows (else on SIGINT or SIGTERM).
+        #[arg(long)]
+        count: Option<u64>,
+        /// Stop after this long, s.
+        #[arg(long)]
+        duration_s: Option<f64>,
+    },
     /// Run recorded ticks from CSV through the same filter, offline.
     Replay {
-        /// Input CSV (header row; extra columns pass through).
+        /// Input CSV in the tick schema (a recording, plant-sim telemetry, or hand-written with
+        /// at least the required columns; extra columns pass through).
         #[arg(long)]
         input: PathBuf,
         /// Output CSV.
         #[arg(long)]
         output: PathBuf,
-        /// Configuration file; built-in defaults when absent.
+        /// Configuration file the recording was made with. Required, as for `run`.
         #[arg(long)]
-        config: Option<PathBuf>,
+        config: PathBuf,
+        /// Exit 1 unless every recorded answer is reproduced bit for bit.
+        #[arg(long)]
+        check: bool,
     },
 }
 
-fn load_config(path: Option<&Path>) -> Result<DaemonConfig, ConfigError> {
-    match path {
-        Some(p) => DaemonConfig::from_file(p),
-        None => Ok(DaemonConfig::default()),
-    }
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum StatsFormat {
+    Text,
+    Json,
 }
 
 fn bad_config(e: &ConfigError) -> ExitCode {
     eprintln!("filter-daemon: {e}");
-    ExitCode::from(EXIT_BAD_CONFIG)
+    ExitCode::from(exit::CONFIG)
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    // iceoryx2 logs to the console by itself; keep it to errors unless asked (IOX2_LOG_LEVEL).
-    set_log_level_from_env_or(LogLevel::Error);
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() { exit::USAGE } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    filter_daemon::logging::init("info");
     let result = match cli.command {
         Command::Run {
             config,
@@ -124,7 +175,7 @@ fn main() -> ExitCode {
             cpu,
             clock,
         } => {
-            let mut cfg = match load_config(config.as_deref()) {
+            let mut cfg = match DaemonConfig::from_file(&config) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
@@ -149,6 +200,12 @@ fn main() -> ExitCode {
                     "real-time mode: memory locked, SCHED_FIFO, PM QoS 0 µs"
                 );
             }
+            tracing::info!(
+                config = %config.display(),
+                l_max_m = cfg.filter.barrier.l_max_m,
+                mass_kg = cfg.filter.vehicle.mass_kg,
+                "configuration loaded"
+            );
             let result = run(cfg, vehicles, histogram_log, spin);
             drop(guard);
             result
@@ -161,26 +218,48 @@ fn main() -> ExitCode {
             Err(e) => return bad_config(&e),
         },
         Command::Stats {
-            vehicle,
+            vehicles,
+            format,
+            watch,
+            period_s,
+            count,
             timeout_ms,
-        } => stats(&vehicle, Duration::from_millis(timeout_ms)),
+        } => {
+            if !(period_s.is_finite() && period_s > 0.0) {
+                eprintln!("filter-daemon: --period-s must be a positive number of seconds");
+                return ExitCode::from(exit::USAGE);
+            }
+            stats(
+                &vehicles,
+                format,
+                watch.then_some((Duration::from_secs_f64(period_s), count)),
+                Duration::from_millis(timeout_ms),
+            )
+        }
+        Command::Record {
+            vehicle,
+            output,
+            count,
+            duration_s,
+        } => record_cmd(&vehicle, &output, count, duration_s),
         Command::Replay {
             input,
             output,
             config,
+            check,
         } => {
-            let cfg = match load_config(config.as_deref()) {
+            let cfg = match DaemonConfig::from_file(&config) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
-            replay(cfg, &input, &output)
+            replay(cfg, &input, &output, check)
         }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("filter-daemon: {e:#}");
-            ExitCode::FAILURE
+            ExitCode::from(exit::FAILURE)
         }
     }
 }
@@ -280,88 +359,185 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
     println!("  tick budget            {} µs", cfg.daemon.tick_budget_us);
 }
 
-fn stats(vehicle: &str, timeout: Duration) -> anyhow::Result<()> {
-    let id = VehicleId::new(vehicle)?;
-    let names = ServiceNames::for_vehicle(&id);
+fn stats(
+    vehicles: &[String],
+    format: StatsFormat,
+    watch: Option<(Duration, Option<u64>)>,
+    timeout: Duration,
+) -> anyhow::Result<()> {
     let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
-    let name = ServiceName::new(&names.diagnostics).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let service = node
-        .service_builder(&name)
-        .publish_subscribe::<Diagnostics>()
-        .open()
-        .map_err(|e| anyhow::anyhow!("no daemon serves vehicle {id} ({e:?})"))?;
-    let sub = service
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let start = Instant::now();
-    loop {
-        let mut last = None;
-        while let Some(sample) = sub.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
-            last = Some(*sample);
+    let ids = if vehicles.is_empty() {
+        let found = discover_vehicles(&node);
+        if found.is_empty() {
+            anyhow::bail!("no vehicle is served on this host (no leash/*/diagnostics service)");
         }
-        if let Some(d) = last {
-            print_diagnostics(&id, &d);
+        found
+    } else {
+        vehicles
+            .iter()
+            .map(|v| VehicleId::new(v).with_context(|| format!("--vehicle {v:?}")))
+            .collect::<anyhow::Result<_>>()?
+    };
+    let readers = ids
+        .iter()
+        .map(|id| DiagnosticsReader::open(&node, id))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // The first sample of every vehicle, within the timeout (diagnostics keep one in history).
+    let start = Instant::now();
+    let mut latest: Vec<Option<client_sdk::Diagnostics>> = vec![None; readers.len()];
+    while latest.iter().any(Option::is_none) {
+        for (slot, r) in latest.iter_mut().zip(&readers) {
+            if let Some(d) = r.latest()? {
+                *slot = Some(d);
+            }
+        }
+        if let Some(i) = latest.iter().position(Option::is_none)
+            && start.elapsed() >= timeout
+        {
+            anyhow::bail!(
+                "no diagnostics from vehicle {} within {timeout:?}",
+                readers[i].vehicle
+            );
+        }
+        if node.wait(Duration::from_millis(20)).is_err() {
             return Ok(());
         }
-        if start.elapsed() >= timeout {
-            anyhow::bail!("no diagnostics from vehicle {id} within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-fn print_diagnostics(id: &VehicleId, d: &Diagnostics) {
-    let us = |ns: u64| ns as f64 / 1000.0;
-    let state = if d.daemon_state == client_sdk::DaemonState::Stopping as u8 {
-        "stopping"
-    } else {
-        "running"
+    let report = |latest: &[Option<client_sdk::Diagnostics>]| -> Vec<VehicleStats> {
+        latest
+            .iter()
+            .zip(&readers)
+            .filter_map(|(d, r)| {
+                d.as_ref()
+                    .map(|d| VehicleStats::from_diagnostics(&r.vehicle, d))
+            })
+            .collect()
     };
-    println!(
-        "vehicle {id}: {state}, up {:.1} s",
-        d.uptime_ns as f64 * 1e-9
-    );
-    println!(
-        "  ticks {}  passthrough {}  modified {}  fallback {}  deadline misses {}  rejected {}",
-        d.ticks, d.passthrough, d.modified, d.fallback, d.deadline_misses, d.rejected_samples
-    );
-    for r in FallbackReason::ALL.iter().skip(1) {
-        let n = d.fallback_by_reason[*r as usize];
-        if n > 0 {
-            println!("    fallback {:<24} {n}", r.as_str());
+    let Some((period, count)) = watch else {
+        let stats = report(&latest);
+        match format {
+            StatsFormat::Json => println!("{}", serde_json::to_string_pretty(&stats)?),
+            StatsFormat::Text => stats.iter().for_each(|s| print!("{}", s.to_text())),
         }
-    }
-    let [dx, dy, dz] = d.disturbance_mps2;
-    println!(
-        "  beyond declared bounds {}  maximum brake {}  command period {:.2} ms  margin {:.3} m",
-        d.bound_exceeded,
-        d.max_brake,
-        d.command_period_s * 1e3,
-        d.margin_m
-    );
-    println!("  disturbance estimate  ({dx:+.3}, {dy:+.3}, {dz:+.3}) m/s²");
-    println!("  latency (µs)   count      p50      p99    p99.9      max");
-    for (name, s) in [
-        ("solve", d.solve),
-        ("tick", d.tick),
-        ("end-to-end", d.end_to_end),
-    ] {
-        println!(
-            "  {name:<12} {:>7} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
-            s.count,
-            us(s.p50_ns),
-            us(s.p99_ns),
-            us(s.p999_ns),
-            us(s.max_ns)
-        );
+        return Ok(());
+    };
+    // --watch: rates between the two newest samples of each vehicle.
+    let mut previous: BTreeMap<String, VehicleStats> = BTreeMap::new();
+    let mut rates: BTreeMap<String, f64> = BTreeMap::new();
+    let terminal = std::io::stdout().is_terminal();
+    let mut refreshes = 0u64;
+    loop {
+        for (slot, r) in latest.iter_mut().zip(&readers) {
+            if let Some(d) = r.latest()? {
+                *slot = Some(d);
+            }
+        }
+        let stats = report(&latest);
+        for s in &stats {
+            if let Some(p) = previous.get(&s.vehicle)
+                && s.uptime_s > p.uptime_s
+            {
+                let rate = (s.ticks.saturating_sub(p.ticks)) as f64 / (s.uptime_s - p.uptime_s);
+                rates.insert(s.vehicle.clone(), rate);
+            }
+            if previous
+                .get(&s.vehicle)
+                .is_none_or(|p| p.uptime_s != s.uptime_s)
+            {
+                previous.insert(s.vehicle.clone(), s.clone());
+            }
+        }
+        match format {
+            StatsFormat::Json => println!("{}", serde_json::to_string(&stats)?),
+            StatsFormat::Text => {
+                if terminal {
+                    print!("\x1b[2J\x1b[H"); // clear the screen, as `top` does
+                }
+                println!(
+                    "{:<16} {:<8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>6} {:>6} {:>8} {:>8} {:>8} {:>8}",
+                    "vehicle",
+                    "state",
+                    "up s",
+                    "ticks/s",
+                    "passthru",
+                    "modified",
+                    "fallback",
+                    "misses",
+                    "rej",
+                    "e2e p50",
+                    "p99",
+                    "p99.9",
+                    "max µs"
+                );
+                for s in &stats {
+                    let e2e = s.latency.get("end_to_end");
+                    let p = |f: fn(&filter_daemon::stats::Percentiles) -> f64| e2e.map_or(0.0, f);
+                    println!(
+                        "{:<16} {:<8} {:>8.1} {:>8.1} {:>9} {:>9} {:>8} {:>6} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+                        s.vehicle,
+                        s.state,
+                        s.uptime_s,
+                        rates.get(&s.vehicle).copied().unwrap_or(0.0),
+                        s.passthrough,
+                        s.modified,
+                        s.fallback,
+                        s.deadline_misses,
+                        s.rejected_samples,
+                        p(|p| p.p50_us),
+                        p(|p| p.p99_us),
+                        p(|p| p.p999_us),
+                        p(|p| p.max_us),
+                    );
+                }
+                if !terminal {
+                    println!();
+                }
+            }
+        }
+        refreshes += 1;
+        if count.is_some_and(|n| refreshes >= n) || node.wait(period).is_err() {
+            return Ok(());
+        }
     }
 }
 
-fn replay(mut cfg: DaemonConfig, input: &Path, output: &Path) -> anyhow::Result<()> {
+fn record_cmd(
+    vehicle: &str,
+    output: &Path,
+    count: Option<u64>,
+    duration_s: Option<f64>,
+) -> anyhow::Result<()> {
+    let id = VehicleId::new(vehicle).with_context(|| format!("--vehicle {vehicle:?}"))?;
+    let duration = duration_s
+        .map(|d| {
+            anyhow::ensure!(d.is_finite() && d > 0.0, "--duration-s must be positive");
+            Ok(Duration::from_secs_f64(d))
+        })
+        .transpose()?;
+    let file = std::fs::File::create(output)
+        .with_context(|| format!("cannot create {}", output.display()))?;
+    let summary = record(
+        &id,
+        std::io::BufWriter::new(file),
+        RecordLimits {
+            rows: count,
+            duration,
+        },
+    )?;
+    println!(
+        "recorded {} ticks of vehicle {id} into {} ({} answers without their inputs and {} watchdog fallbacks left out)",
+        summary.rows,
+        output.display(),
+        summary.unmatched,
+        summary.watchdog
+    );
+    Ok(())
+}
+
+fn replay(mut cfg: DaemonConfig, input: &Path, output: &Path, check: bool) -> anyhow::Result<()> {
     // Offline results must not depend on machine load: the wall-time bound is lifted, the
     // iteration bound stays.
     cfg.filter.solver.time_limit_us = 1_000_000;
@@ -382,5 +558,22 @@ fn replay(mut cfg: DaemonConfig, input: &Path, output: &Path) -> anyhow::Result<
         summary.unparsable_rows,
         summary.fallback_rows
     );
+    if summary.recorded_rows > 0 {
+        println!(
+            "recorded answers: {} of {} reproduced bit for bit{}",
+            summary.recorded_rows - summary.differing_rows,
+            summary.recorded_rows,
+            summary
+                .first_difference
+                .map_or(String::new(), |r| format!(" (first difference in row {r})"))
+        );
+    }
+    if check && (summary.recorded_rows == 0 || summary.differing_rows > 0) {
+        anyhow::bail!(
+            "--check: {} of {} recorded answers differ",
+            summary.differing_rows,
+            summary.recorded_rows
+        );
+    }
     Ok(())
 }

@@ -3,8 +3,8 @@
 
 mod common;
 use client_sdk::prelude::*;
-use client_sdk::transport::VehicleServices;
 use common::{Rng, envelope_state, nominal_command};
+use filter_daemon::process::DaemonLaunch;
 use filter_daemon::{FilterConfig, SafetyFilter};
 use iceoryx2::prelude::*;
 use std::io::Write;
@@ -34,10 +34,9 @@ fn test_config(vehicle: &str, extra: &str) -> PathBuf {
     path
 }
 
-struct DaemonProcess {
-    child: Child,
-    log: PathBuf,
-}
+/// The shared launcher (`filter_daemon::process`) with this file's test configuration; the
+/// daemon's log goes to a scratch file that failures quote.
+struct DaemonProcess(filter_daemon::process::DaemonProcess);
 
 impl DaemonProcess {
     fn start(vehicle: &str, args: &[&str]) -> Self {
@@ -50,76 +49,26 @@ impl DaemonProcess {
             "{vehicle}-{}.log",
             Instant::now().elapsed().as_nanos()
         ));
-        let child = Command::new(DAEMON)
-            .args(["run", "--config", config.to_str().unwrap()])
-            .args(args)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .expect("filter-daemon starts");
-        let daemon = Self { child, log };
-        daemon.wait_until_serving(vehicle);
-        daemon
-    }
-
-    fn wait_until_serving(&self, vehicle: &str) {
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .unwrap();
-        let name = ServiceName::new(&format!("leash/{vehicle}/filtered")).unwrap();
-        let start = Instant::now();
-        loop {
-            if let Ok(Some(details)) =
-                ipc::Service::details(&name, node.config(), MessagingPattern::PublishSubscribe)
-            {
-                let _ = details;
-                // The service exists; the daemon's publisher is the only one allowed.
-                let svc = VehicleServices::open_or_create(&node, &VehicleId::new(vehicle).unwrap())
-                    .unwrap();
-                if svc.filtered.dynamic_config().number_of_publishers() > 0 {
-                    return;
-                }
-            }
-            assert!(
-                start.elapsed() < Duration::from_secs(20),
-                "daemon did not come up; log: {}",
-                self.log_text()
-            );
-            std::thread::sleep(Duration::from_millis(20));
+        let mut launch = DaemonLaunch::with_config_file(DAEMON, config).log(log);
+        for a in args {
+            launch = launch.arg(a);
         }
+        Self(launch.spawn().expect("filter-daemon starts and serves"))
     }
 
     fn log_text(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
+        self.0.log_text()
     }
 
     fn signal(&self, sig: i32) {
-        // SAFETY: sending a signal to our own child process.
-        unsafe { libc::kill(self.child.id() as i32, sig) };
+        self.0.signal(sig);
     }
 
     fn wait_exit(&mut self, within: Duration) -> std::process::ExitStatus {
-        let start = Instant::now();
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                return status;
-            }
-            assert!(
-                start.elapsed() < within,
-                "daemon did not exit; log: {}",
-                self.log_text()
-            );
-            std::thread::sleep(Duration::from_millis(10));
+        match self.0.wait_exit(within) {
+            Ok(status) => status,
+            Err(e) => panic!("{e}; log: {}", self.log_text()),
         }
-    }
-}
-
-impl Drop for DaemonProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
@@ -296,7 +245,7 @@ fn nan_input_gives_a_fallback_and_the_daemon_keeps_serving() {
         cmd.reason()
     );
     assert!(
-        daemon.child.try_wait().unwrap().is_none(),
+        daemon.0.try_wait().unwrap().is_none(),
         "daemon still running"
     );
 }
@@ -361,7 +310,7 @@ fn daemon_serves_a_new_client_after_kill_9_of_the_old_one() {
         );
     }
     assert!(
-        daemon.child.try_wait().unwrap().is_none(),
+        daemon.0.try_wait().unwrap().is_none(),
         "daemon still running"
     );
 }
@@ -424,7 +373,7 @@ fn sigint_exits_cleanly_and_sigstop_sigcont_does_not() {
     daemon.signal(libc::SIGCONT);
     std::thread::sleep(Duration::from_millis(100));
     assert!(
-        daemon.child.try_wait().unwrap().is_none(),
+        daemon.0.try_wait().unwrap().is_none(),
         "SIGSTOP/SIGCONT stopped the daemon"
     );
     let cmd = c
@@ -475,17 +424,58 @@ fn sigterm_exits_cleanly_and_leaves_no_service_behind() {
 }
 
 #[test]
-fn bad_config_exits_2_naming_the_key() {
+fn exit_codes_tell_a_bad_config_from_a_usage_error() {
     let path = scratch("bad.toml");
     std::fs::write(&path, "[filter.barrier]\nl-max-m = -3.0\n").unwrap();
-    for sub in [vec!["run", "--config"], vec!["check-config"]] {
+    // 78 (EX_CONFIG), naming the key, for every subcommand that reads a configuration.
+    let csv = scratch("exit-codes.csv");
+    std::fs::write(&csv, "stamp_ns\n").unwrap();
+    let (csv, out_csv) = (csv.to_str().unwrap(), scratch("exit-out.csv"));
+    let out_csv = out_csv.to_str().unwrap();
+    for sub in [
+        vec!["run", "--config"],
+        vec!["check-config"],
+        vec!["replay", "--input", csv, "--output", out_csv, "--config"],
+    ] {
         let out = Command::new(DAEMON).args(&sub).arg(&path).output().unwrap();
-        assert_eq!(out.status.code(), Some(2), "{sub:?}");
+        assert_eq!(out.status.code(), Some(78), "{sub:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(
             err.contains("filter.barrier.l-max-m") && err.contains("-3"),
             "{err}"
         );
+    }
+    // A file that is not there is a configuration error too.
+    let out = Command::new(DAEMON)
+        .args(["check-config", "/nonexistent/leash.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    // 64 (EX_USAGE): `run` without --config (never a silent built-in vehicle), an unknown
+    // option, an unknown subcommand, a bad value.
+    for args in [
+        vec!["run"],
+        vec!["run", "--config", "x.toml", "--bogus"],
+        vec!["fly"],
+        vec!["run", "--config", "x.toml", "--rt-priority", "200"],
+        vec!["stats", "--period-s", "0", "--watch"],
+    ] {
+        let out = Command::new(DAEMON).args(&args).output().unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(64),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let out = Command::new(DAEMON).arg("run").output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--config"));
+    // --help exits 0 and lists the codes.
+    let out = Command::new(DAEMON).arg("--help").output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let help = String::from_utf8_lossy(&out.stdout);
+    for code in ["64", "78", "EX_CONFIG", "EX_USAGE"] {
+        assert!(help.contains(code), "{help}");
     }
     let out = Command::new(DAEMON)
         .args(["check-config", "../deploy/config/filter-daemon.toml"])
@@ -520,6 +510,8 @@ fn replay_keeps_every_row() {
             input.to_str().unwrap(),
             "--output",
             output.to_str().unwrap(),
+            "--config",
+            "../deploy/config/filter-daemon.toml",
         ])
         .output()
         .unwrap();
@@ -577,6 +569,193 @@ fn stats_reads_the_diagnostics_of_a_running_daemon() {
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("no command period in {text}"));
     assert!(period_ms >= 20.0, "{text}");
+}
+
+#[test]
+fn stats_json_round_trips_and_watch_refreshes() {
+    let v = vehicle("statsjson");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    let mut modified = 0;
+    for i in 0..40 {
+        // Every fourth command pushes outward from near the boundary: the filter modifies it.
+        let (state, nominal) = if i % 4 == 0 {
+            (
+                VehicleState {
+                    position_m: [12.0, 0.0, 2.0],
+                    velocity_mps: [1.0, 0.0, 0.0],
+                    ..hover_state()
+                },
+                NominalCommand {
+                    accel_mps2: [4.0, 0.0, 0.0],
+                    ..NominalCommand::default()
+                },
+            )
+        } else {
+            (hover_state(), NominalCommand::default())
+        };
+        let out = c.filter(&state, &nominal, DEADLINE).unwrap();
+        modified += u64::from(out.status() == Some(CommandStatus::Modified));
+    }
+    assert!(modified > 0);
+    std::thread::sleep(Duration::from_millis(700));
+    let out = Command::new(DAEMON)
+        .args(["stats", "--vehicle", &v, "--format", "json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stats: Vec<filter_daemon::stats::VehicleStats> =
+        serde_json::from_slice(&out.stdout).expect("stats --format json parses");
+    assert_eq!(stats.len(), 1);
+    let s = &stats[0];
+    assert_eq!(s.vehicle, v);
+    assert_eq!(s.state, "running");
+    // 40 answered commands (the ticks), then the watchdog's fallbacks while the client is
+    // silent, which count as fallbacks but answer no command.
+    let watchdog = s.fallback_by_reason.get("watchdog").copied().unwrap_or(0);
+    assert!(watchdog > 0, "{s:?}");
+    assert_eq!(s.ticks, 40, "{s:?}");
+    assert_eq!(s.modified, modified);
+    assert_eq!(
+        s.passthrough + s.modified + s.fallback - watchdog,
+        40,
+        "{s:?}"
+    );
+    assert!(s.latency["solve"].p50_us > 0.0);
+    // Serialising what was parsed gives the same JSON back.
+    let again = serde_json::to_value(&stats).unwrap();
+    let original: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(again, original);
+
+    // Without --vehicle it finds the vehicle; --watch prints one line per vehicle per refresh.
+    let out = Command::new(DAEMON)
+        .args(["stats", "--watch", "--period-s", "0.2", "--count", "3"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.matches("ticks/s").count(), 3, "{text}");
+    assert!(
+        text.lines().filter(|l| l.starts_with(&v)).count() >= 3,
+        "{text}"
+    );
+}
+
+#[test]
+fn record_then_replay_reproduces_the_live_answers() {
+    let v = vehicle("record");
+    let config = test_config(&v, "");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let output = scratch(&format!("{v}-ticks.csv"));
+    let recorder = Command::new(DAEMON)
+        .args([
+            "record",
+            "--vehicle",
+            &v,
+            "--count",
+            "300",
+            "--duration-s",
+            "60",
+        ])
+        .arg("--output")
+        .arg(&output)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500)); // the recorder subscribes
+    let mut c = client(&v);
+    let mut rng = Rng::new(11);
+    let sampler = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let mut answers = Vec::new();
+    for k in 0..300u64 {
+        let mut s = envelope_state(&sampler, &mut rng);
+        s.seq = k + 1;
+        s.stamp_ns = monotonic_ns();
+        let mut n = nominal_command(&mut rng);
+        n.seq = k + 1;
+        n.stamp_ns = s.stamp_ns;
+        answers.push(c.filter(&s, &n, DEADLINE).unwrap());
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    let done = recorder.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&done.stdout);
+    assert!(
+        done.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    assert!(said.contains("recorded 300 ticks"), "{said}");
+    let recorded = std::fs::read_to_string(&output).unwrap();
+    assert_eq!(recorded.lines().count(), 301, "header + 300 ticks");
+    // The recording holds what the client was answered.
+    let header: Vec<&str> = recorded.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for (line, answer) in recorded.lines().skip(1).zip(&answers) {
+        let f: Vec<&str> = line.split(',').collect();
+        let ax: f64 = f[col("ax_mps2")].parse().unwrap();
+        assert_eq!(ax.to_bits(), answer.accel_mps2[0].to_bits(), "{line}");
+        assert_eq!(f[col("state_seq")], answer.state_seq.to_string());
+    }
+    // Replayed through the same configuration, offline: every answer, bit for bit.
+    let replay_with = |config: &std::path::Path| {
+        Command::new(DAEMON)
+            .args(["replay", "--check", "--input"])
+            .arg(&output)
+            .arg("--output")
+            .arg(scratch(&format!("{v}-replayed.csv")))
+            .arg("--config")
+            .arg(config)
+            .output()
+            .unwrap()
+    };
+    let out = replay_with(&config);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(said.contains("300 of 300 reproduced bit for bit"), "{said}");
+    // And --check does fail: with another configuration the answers differ.
+    let other = scratch(&format!("{v}-other.toml"));
+    std::fs::write(&other, "[filter.barrier]\nl-max-m = 11.0\n").unwrap();
+    let out = replay_with(&other);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+#[test]
+fn logs_to_a_file_are_plain_text_and_name_the_configuration() {
+    let v = vehicle("plainlog");
+    let mut daemon = DaemonProcess::start(&v, &[]);
+    daemon.signal(libc::SIGTERM);
+    let status = daemon.wait_exit(Duration::from_secs(10));
+    assert!(status.success());
+    let log = daemon.log_text();
+    assert!(!log.is_empty());
+    // stderr is a file here, not a terminal: no ANSI escape anywhere.
+    assert!(
+        !log.contains('\u{1b}'),
+        "ANSI escapes in a log file:\n{log}"
+    );
+    // The built-in vehicle is never flown silently: the log says which tether it enforces.
+    assert!(
+        log.contains("configuration loaded") && log.contains("l_max_m=13"),
+        "{log}"
+    );
 }
 
 #[test]

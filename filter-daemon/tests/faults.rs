@@ -3,12 +3,13 @@
 
 use client_sdk::prelude::*;
 use client_sdk::transport::{PubSub, VehicleServices};
+use filter_daemon::process::{DaemonLaunch, DaemonProcess};
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::prelude::*;
 use std::collections::BTreeSet;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const DAEMON: &str = env!("CARGO_BIN_EXE_filter-daemon");
@@ -18,16 +19,7 @@ fn vehicle(test: &str) -> String {
     format!("f{}-{test}", std::process::id())
 }
 
-struct Daemon(Child);
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn start_daemon(v: &str) -> Daemon {
+fn start_daemon(v: &str) -> DaemonProcess {
     let dir = std::env::temp_dir().join(format!("leash-faults-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cfg: PathBuf = dir.join(format!("{v}.toml"));
@@ -37,13 +29,9 @@ fn start_daemon(v: &str) -> Daemon {
         "[daemon]\nvehicles = [\"{v}\"]\n[filter.solver]\ntime-limit-us = 1000000"
     )
     .unwrap();
-    let child = Command::new(DAEMON)
-        .args(["run", "--config", cfg.to_str().unwrap()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
+    DaemonLaunch::with_config_file(DAEMON, cfg)
         .spawn()
-        .unwrap();
-    Daemon(child)
+        .expect("filter-daemon starts and serves")
 }
 
 fn connected(v: &str) -> Client {
@@ -169,7 +157,7 @@ fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
     let daemon = start_daemon(&v);
     drop(connected(&v));
     std::thread::sleep(Duration::from_millis(300));
-    let fds_before = fds(daemon.0.id());
+    let fds_before = fds(daemon.pid());
     let census_node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
@@ -243,10 +231,10 @@ fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
         "leaked iceoryx2 files of killed clients: {stale_files:?}"
     );
     assert!(
-        fds(daemon.0.id()) <= fds_before,
+        fds(daemon.pid()) <= fds_before,
         "daemon descriptors grew: {} → {}",
         fds_before,
-        fds(daemon.0.id())
+        fds(daemon.pid())
     );
 }
 
@@ -261,7 +249,7 @@ fn a_paused_daemon_is_reported_and_the_loop_recovers() {
             .unwrap();
     }
     // SAFETY: signalling our own child.
-    unsafe { libc::kill(daemon.0.id() as i32, libc::SIGSTOP) };
+    unsafe { libc::kill(daemon.pid() as i32, libc::SIGSTOP) };
     let paused = Instant::now();
     let err = c
         .filter(&hover(), &NominalCommand::default(), short)
@@ -272,7 +260,7 @@ fn a_paused_daemon_is_reported_and_the_loop_recovers() {
     );
     std::thread::sleep(Duration::from_millis(200).saturating_sub(paused.elapsed()));
     // SAFETY: as above.
-    unsafe { libc::kill(daemon.0.id() as i32, libc::SIGCONT) };
+    unsafe { libc::kill(daemon.pid() as i32, libc::SIGCONT) };
     // After the pause the daemon answers the command sent during it, late, against the
     // freshest state it has; the answer's stamps show the stall.
     let late = c

@@ -5,7 +5,9 @@
 
 pub mod controller;
 pub mod daemon_process;
+pub mod data;
 pub mod output;
+pub mod palette;
 pub mod plant;
 pub mod scenario;
 pub mod sim;

@@ -1,14 +1,16 @@
 //! `plant-sim`: runs scenarios of the tethered UAV through Leash and writes telemetry, plots and
 //! a summary. `plant-sim demo` is Leash's main job on a machine without a drone.
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::{Parser, Subcommand, ValueEnum};
 use client_sdk::prelude::*;
 use filter_daemon::SafetyFilter;
-use plant_sim::daemon_process::{DaemonChild, daemon_binary};
+use plant_sim::daemon_process::{daemon_binary, start_for_scenario};
 use plant_sim::output;
 use plant_sim::scenario::Scenario;
-use plant_sim::sim::{FilterLink, RunSummary, Sample, filter_config, run};
+use plant_sim::sim::{
+    FilterLink, RunSummary, Sample, TickSample, default_tick_every, filter_config, run_recorded,
+};
 use std::path::{Path, PathBuf};
 
 use std::time::Duration;
@@ -58,14 +60,19 @@ enum Cmd {
         /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
         #[arg(long)]
         daemon: Option<PathBuf>,
+        /// Control ticks per telemetry row; default: about 100 rows per simulated second.
+        /// 1 keeps every tick, and `filter-daemon replay --check` then reproduces the run.
+        #[arg(long)]
+        telemetry_every: Option<usize>,
     },
     /// Fly a grid of disturbances, errors, periods and targets in process, in parallel; write
     /// sweep.json, sweep.md and heat maps. Exits non-zero if a cell inside the declared bounds
     /// left the sphere or hit the ground, or a cell beyond them did so without a flag.
     Sweep {
-        /// Grid file (TOML, see plant-sim/SCENARIOS.md).
-        #[arg(long, default_value_os_t = default_sweep())]
-        grid: PathBuf,
+        /// Grid file (TOML, see plant-sim/SCENARIOS.md); default: the shipped
+        /// `sweeps/default.toml` (found as described in plant-sim/SCENARIOS.md).
+        #[arg(long)]
+        grid: Option<PathBuf>,
         /// Output directory.
         #[arg(long, default_value = "out/sweep")]
         out: PathBuf,
@@ -73,26 +80,24 @@ enum Cmd {
         #[arg(long)]
         jobs: Option<usize>,
     },
+    /// List the shipped scenarios and where they were found.
+    Scenarios {
+        /// Scenario directory; default: the shipped scenarios.
+        #[arg(long)]
+        dir: Option<PathBuf>,
+    },
     /// Run every shipped scenario through a spawned filter-daemon and write everything to --out.
     Demo {
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
-        /// Scenario directory.
-        #[arg(long, default_value_os_t = default_scenarios())]
-        scenarios: PathBuf,
+        /// Scenario directory; default: the shipped scenarios.
+        #[arg(long)]
+        scenarios: Option<PathBuf>,
         /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
         #[arg(long)]
         daemon: Option<PathBuf>,
     },
-}
-
-fn default_sweep() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("sweeps/default.toml")
-}
-
-fn default_scenarios() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios")
 }
 
 fn link_for(mode: Mode, scenario: &Scenario, vehicle: &str) -> anyhow::Result<FilterLink> {
@@ -116,16 +121,24 @@ fn link_for(mode: Mode, scenario: &Scenario, vehicle: &str) -> anyhow::Result<Fi
 struct Outcome {
     summary: RunSummary,
     samples: Vec<Sample>,
+    ticks: Vec<TickSample>,
     latencies: Vec<f64>,
 }
 
-fn run_one(scenario: &Scenario, mode: Mode, vehicle: &str) -> anyhow::Result<Outcome> {
+fn run_one(
+    scenario: &Scenario,
+    mode: Mode,
+    vehicle: &str,
+    tick_every: Option<usize>,
+) -> anyhow::Result<Outcome> {
     let mut link = link_for(mode, scenario, vehicle)?;
-    let (summary, samples) = run(scenario, &mut link, 10)?;
+    let every = tick_every.unwrap_or_else(|| default_tick_every(scenario));
+    let (summary, samples, ticks) = run_recorded(scenario, &mut link, 10, every)?;
     let latencies = samples.iter().map(|s| s.latency_us).collect();
     Ok(Outcome {
         summary,
         samples,
+        ticks,
         latencies,
     })
 }
@@ -153,7 +166,7 @@ fn write_outputs(
 }
 
 fn main() -> anyhow::Result<()> {
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    filter_daemon::logging::init("warn");
     match Cli::parse().command {
         Cmd::Run {
             scenario,
@@ -162,12 +175,13 @@ fn main() -> anyhow::Result<()> {
             spawn_daemon,
             vehicle,
             daemon,
+            telemetry_every,
         } => {
             let sc = Scenario::from_file(&scenario)?;
             std::fs::create_dir_all(&out)?;
             let child = if spawn_daemon && matches!(mode, Mode::Lockstep | Mode::Realtime) {
-                Some(DaemonChild::start(
-                    &daemon_binary(&daemon)?,
+                Some(start_for_scenario(
+                    &daemon_binary(daemon.as_deref())?,
                     &sc,
                     &vehicle,
                     &out,
@@ -175,11 +189,11 @@ fn main() -> anyhow::Result<()> {
             } else {
                 None
             };
-            let o = run_one(&sc, mode, &vehicle)?;
+            let o = run_one(&sc, mode, &vehicle, telemetry_every)?;
             if let Some(c) = child {
                 c.stop()?;
             }
-            output::write_csv(&out.join(format!("{}.csv", sc.name)), &o.samples)?;
+            output::write_telemetry(&out.join(format!("{}.csv", sc.name)), &o.ticks)?;
             output::scenario_plots(&out, &o.summary, &o.samples, None)?;
             let md = write_outputs(
                 &out,
@@ -198,7 +212,22 @@ fn main() -> anyhow::Result<()> {
                 );
             }
         }
+        Cmd::Scenarios { dir } => {
+            let (dir, files) = plant_sim::data::scenario_files(dir.as_deref())?;
+            println!("scenarios in {}:", dir.display());
+            for f in files {
+                let sc = Scenario::from_file(&f)?;
+                println!(
+                    "  {:<20} {:>5.0} s  {}",
+                    sc.name, sc.duration_s, sc.description
+                );
+            }
+        }
         Cmd::Sweep { grid, out, jobs } => {
+            let grid = match grid {
+                Some(g) => g,
+                None => plant_sim::data::data_file("sweeps", "default.toml")?,
+            };
             let g = plant_sim::sweep::Grid::from_file(&grid)?;
             let jobs =
                 jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -220,24 +249,19 @@ fn main() -> anyhow::Result<()> {
             scenarios,
             daemon,
         } => {
-            let binary = daemon_binary(&daemon)?;
+            let binary = daemon_binary(daemon.as_deref())?;
+            let (_, files) = plant_sim::data::scenario_files(scenarios.as_deref())?;
             std::fs::create_dir_all(&out)?;
-            let mut files: Vec<_> = std::fs::read_dir(&scenarios)
-                .with_context(|| format!("scenario directory {}", scenarios.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-                .collect();
-            files.sort();
             let (mut runs, mut offs, mut lat) = (Vec::new(), Vec::new(), Vec::new());
             for file in &files {
                 let sc = Scenario::from_file(file)?;
                 let vehicle = format!("demo-{}", sc.name);
                 eprintln!("plant-sim: {} through filter-daemon ...", sc.name);
-                let child = DaemonChild::start(&binary, &sc, &vehicle, &out)?;
-                let on = run_one(&sc, Mode::Lockstep, &vehicle)?;
+                let child = start_for_scenario(&binary, &sc, &vehicle, &out)?;
+                let on = run_one(&sc, Mode::Lockstep, &vehicle, None)?;
                 child.stop()?;
-                let off = run_one(&sc, Mode::Off, &vehicle)?;
-                output::write_csv(&out.join(format!("{}.csv", sc.name)), &on.samples)?;
+                let off = run_one(&sc, Mode::Off, &vehicle, Some(0))?;
+                output::write_telemetry(&out.join(format!("{}.csv", sc.name)), &on.ticks)?;
                 output::scenario_plots(&out, &on.summary, &on.samples, Some(&off.samples))?;
                 lat.push((sc.name.clone(), on.latencies));
                 runs.push(on.summary);

@@ -1,66 +1,39 @@
 //! Run output: telemetry CSV, SVG plots (plotters' SVG backend: no system font libraries),
 //! `summary.json` and the Markdown summary table.
 
-use crate::sim::{RunSummary, Sample};
+use crate::sim::{RunSummary, Sample, TRUTH_COLUMNS, TickSample};
+use filter_daemon::replay::{tick_columns, tick_fields};
 use plotters::prelude::*;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-const COLORS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(90, 90, 90),
-];
+use crate::palette::SERIES as COLORS;
 
-/// Writes the telemetry of one run as CSV.
-pub fn write_csv(path: &Path, samples: &[Sample]) -> anyhow::Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(
-        f,
-        "t_s,px_m,py_m,pz_m,rx_m,ry_m,rz_m,vx_mps,vy_mps,vz_mps,roll_rad,pitch_rad,yaw_rad,\
-tether_length_m,tether_tension_n,ux_nom_mps2,uy_nom_mps2,uz_nom_mps2,ux_mps2,uy_mps2,uz_mps2,\
-tether_barrier_m2,status,reason,latency_us,dx_mps2,dy_mps2,dz_mps2,observer_error_mps2,flags"
-    )?;
-    for s in samples {
-        let status = client_sdk::CommandStatus::from_u8(s.status).map_or("unknown", |c| c.as_str());
-        let reason =
-            client_sdk::FallbackReason::from_u8(s.reason).map_or("unknown", |r| r.as_str());
-        writeln!(
-            f,
-            "{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{status},{reason},{:.3},{},{},{},{},{}",
-            s.t_s,
-            s.p[0],
-            s.p[1],
-            s.p[2],
-            s.r[0],
-            s.r[1],
-            s.r[2],
-            s.v[0],
-            s.v[1],
-            s.v[2],
-            s.euler[0],
-            s.euler[1],
-            s.euler[2],
-            s.tether_length_m,
-            s.tension_n,
-            s.u_nom[0],
-            s.u_nom[1],
-            s.u_nom[2],
-            s.u_safe[0],
-            s.u_safe[1],
-            s.u_safe[2],
-            s.tether_barrier_m2,
-            s.latency_us,
-            s.disturbance_mps2[0],
-            s.disturbance_mps2[1],
-            s.disturbance_mps2[2],
-            s.observer_error_mps2,
-            s.flags
-        )?;
+/// Writes the telemetry of one run: one row per recorded control tick in the tick schema of
+/// `filter_daemon::replay` (what the filter saw and answered), then the simulator's truth.
+/// `filter-daemon replay` reads it back.
+pub fn write_telemetry(path: &Path, ticks: &[TickSample]) -> anyhow::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record(tick_columns().chain(TRUTH_COLUMNS))?;
+    for t in ticks {
+        let mut row = tick_fields(&t.state, &t.nominal, &t.command);
+        row.extend(
+            [
+                t.t_s,
+                t.p[0],
+                t.p[1],
+                t.p[2],
+                t.r[0],
+                t.r[1],
+                t.r[2],
+                t.tension_n,
+                t.latency_us,
+            ]
+            .iter()
+            .map(f64::to_string),
+        );
+        w.write_record(&row)?;
     }
+    w.flush()?;
     Ok(())
 }
 
@@ -122,7 +95,7 @@ pub fn line_plot(
         .y_desc(y_label)
         .draw()?;
     for (i, s) in series.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+        let color = crate::palette::series(i);
         let style = ShapeStyle::from(&color).stroke_width(if s.dashed { 1 } else { 2 });
         let drawn = if s.dashed {
             chart.draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, style))?
@@ -544,11 +517,7 @@ pub fn heat_map(
             } else {
                 0.0
             };
-            let color = RGBColor(
-                (40.0 + 215.0 * t) as u8,
-                (90.0 + 100.0 * (1.0 - t)) as u8,
-                (200.0 * (1.0 - t)) as u8,
-            );
+            let color = crate::palette::heat(t);
             chart.draw_series(std::iter::once(Rectangle::new(
                 [(seg(i), seg(j)), (seg(i + 1), seg(j + 1))],
                 color.filled(),

@@ -225,12 +225,65 @@ impl SensorModel {
     }
 }
 
-/// Runs `scenario` through `link`. Returns the summary and the telemetry (every `decimate` ticks).
+/// One control tick as the filter saw and answered it, with the simulator's ground truth: a
+/// row of the telemetry CSV, in `filter_daemon::replay`'s tick schema plus [`TRUTH_COLUMNS`].
+#[derive(Debug, Clone, Copy)]
+pub struct TickSample {
+    /// The state given to the filter (sensed: noise, delay and bias included).
+    pub state: VehicleState,
+    /// The nominal command given to the filter.
+    pub nominal: NominalCommand,
+    /// The answer.
+    pub command: FilteredCommand,
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// True position, m.
+    pub p: [f64; 3],
+    /// Reference position, m.
+    pub r: [f64; 3],
+    /// True tension, N.
+    pub tension_n: f64,
+    /// Filter latency (solve, or round trip through the daemon), µs.
+    pub latency_us: f64,
+}
+
+/// The simulator's columns after the tick schema's.
+pub const TRUTH_COLUMNS: [&str; 9] = [
+    "t_s",
+    "true_px_m",
+    "true_py_m",
+    "true_pz_m",
+    "ref_x_m",
+    "ref_y_m",
+    "ref_z_m",
+    "true_tension_n",
+    "latency_us",
+];
+
+/// Control ticks between telemetry rows for about 100 rows per second of simulated time.
+pub fn default_tick_every(scenario: &Scenario) -> usize {
+    let period = scenario.control_steps() as f64 * scenario.dt_s;
+    ((0.01 / period).round() as usize).max(1)
+}
+
+/// Runs `scenario` through `link`. Returns the summary and the plot samples (every `decimate`
+/// physics steps).
 pub fn run(
     scenario: &Scenario,
     link: &mut FilterLink,
     decimate: usize,
 ) -> anyhow::Result<(RunSummary, Vec<Sample>)> {
+    run_recorded(scenario, link, decimate, 0).map(|(summary, samples, _)| (summary, samples))
+}
+
+/// [`run`], also keeping every `tick_every`-th control tick (0: none) as a [`TickSample`];
+/// with 1, the ticks replay through `filter-daemon replay` to the same answers.
+pub fn run_recorded(
+    scenario: &Scenario,
+    link: &mut FilterLink,
+    decimate: usize,
+    tick_every: usize,
+) -> anyhow::Result<(RunSummary, Vec<Sample>, Vec<TickSample>)> {
     let dt = scenario.dt_s;
     let model = scenario.vehicle.clone();
     let plant = PlantParams {
@@ -258,6 +311,7 @@ pub fn run(
     let steps = (scenario.duration_s / dt).round() as u64;
     let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
     let mut samples = Vec::with_capacity((steps as usize / decimate.max(1)) + 1);
+    let mut ticks = Vec::new();
     let mut summary = RunSummary {
         name: scenario.name.clone(),
         mode: link.mode_name().to_owned(),
@@ -383,6 +437,18 @@ pub fn run(
                 chatter_n += 1;
             }
             last_u = Some(u_safe);
+            if tick_every > 0 && control_k.is_multiple_of(tick_every as u64) {
+                ticks.push(TickSample {
+                    state,
+                    nominal,
+                    command: cmd,
+                    t_s: t,
+                    p: s.p.into(),
+                    r: refs.0.into(),
+                    tension_n: plant.tension_n(&s),
+                    latency_us: latency_ns as f64 / 1000.0,
+                });
+            }
             held = Some((cmd, u_nom, latency_ns));
         }
         let (cmd, u_nom, latency_ns) = held.expect("a command is held from the first tick");
@@ -452,5 +518,5 @@ pub fn run(
         p99: us(hist.value_at_quantile(0.99)),
         max: us(hist.max()),
     };
-    Ok((summary, samples))
+    Ok((summary, samples, ticks))
 }

@@ -5,7 +5,7 @@
 //! holds on every tick; after the restart the daemon serves the same client again.
 
 use client_sdk::prelude::*;
-use plant_sim::daemon_process::{DaemonChild, daemon_binary};
+use plant_sim::daemon_process::{daemon_binary, start_for_scenario};
 use plant_sim::scenario::Scenario;
 use plant_sim::sim::{FilterLink, run};
 use std::path::PathBuf;
@@ -21,8 +21,8 @@ fn fly_through_a_daemon_crash(file: &str) {
     let vehicle = format!("crash{}{}", std::process::id(), sc.name.len());
     let out = std::env::temp_dir().join(format!("leash-crash-{vehicle}"));
     std::fs::create_dir_all(&out).unwrap();
-    let binary = daemon_binary(&None).unwrap();
-    let first = DaemonChild::start(&binary, &sc, &vehicle, &out).unwrap();
+    let binary = daemon_binary(None).unwrap();
+    let first = start_for_scenario(&binary, &sc, &vehicle, &out).unwrap();
 
     // Kill it 3 s into the flight, restart it 2 s later.
     let (sc2, binary2, vehicle2, out2) = (sc.clone(), binary.clone(), vehicle.clone(), out.clone());
@@ -31,7 +31,7 @@ fn fly_through_a_daemon_crash(file: &str) {
         let killed_at = Instant::now();
         first.kill_hard().unwrap();
         std::thread::sleep(Duration::from_secs(2));
-        let second = DaemonChild::start(&binary2, &sc2, &vehicle2, &out2).unwrap();
+        let second = start_for_scenario(&binary2, &sc2, &vehicle2, &out2).unwrap();
         (killed_at, Instant::now(), second)
     });
 

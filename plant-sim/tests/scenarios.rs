@@ -4,7 +4,7 @@
 use client_sdk::prelude::*;
 use filter_daemon::SafetyFilter;
 use nalgebra::Vector3;
-use plant_sim::daemon_process::{DaemonChild, daemon_binary};
+use plant_sim::daemon_process::{daemon_binary, start_for_scenario};
 use plant_sim::scenario::Scenario;
 use plant_sim::sim::{FilterLink, RunSummary, filter_config, run};
 use std::path::PathBuf;
@@ -157,8 +157,8 @@ fn line_scenario_through_the_real_daemon_matches_in_process() {
     std::fs::create_dir_all(&dir).unwrap();
     let vehicle = format!("simtest{}", std::process::id());
     let binary =
-        daemon_binary(&None).expect("filter-daemon binary (cargo test --workspace builds it)");
-    let daemon = DaemonChild::start(&binary, &sc, &vehicle, &dir).unwrap();
+        daemon_binary(None).expect("filter-daemon binary (cargo test --workspace builds it)");
+    let daemon = start_for_scenario(&binary, &sc, &vehicle, &dir).unwrap();
     let client = Client::builder()
         .vehicle(&vehicle)
         .deadline(Duration::from_millis(200))

@@ -124,6 +124,7 @@ impl VehicleWorker {
         let state_sub = services
             .state
             .subscriber_builder()
+            .buffer_size(client_sdk::transport::DAEMON_STATE_BUFFER)
             .create()
             .map_err(|e| transport(&n.state, e))?;
         let nominal_sub = services
