@@ -5,7 +5,8 @@
 use std::io::IsTerminal;
 
 /// Installs the subscriber: `RUST_LOG` if set, else `default_filter` (e.g. `"info"`); iceoryx2
-/// at warning level unless `IOX2_LOG_LEVEL` says otherwise.
+/// at error level unless `IOX2_LOG_LEVEL` says otherwise (its warnings include "No config file
+/// was loaded" at every start, which says nothing about the vehicle).
 pub fn init(default_filter: &str) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(
@@ -15,5 +16,5 @@ pub fn init(default_filter: &str) {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .try_init();
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Warn);
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
 }
