@@ -4,6 +4,7 @@
 //! `cargo build --release -p filter-daemon -p benches && ./target/release/leash-bench all --out bench-out`
 
 mod alloc_count;
+mod clients;
 mod load;
 mod report;
 mod roundtrip;
@@ -201,6 +202,10 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
         r.name = format!("udp-loopback{}", if load { "+load" } else { "" });
         push(&mut rows, (r, h));
     }
+    // The same hover loop through the Rust, C and Python clients.
+    for r in clients::measure(&daemon, if args.quick { 2_000 } else { 20_000 }, rt)? {
+        push(&mut rows, r);
+    }
     let venv_ready = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("peers/.venv/bin/python")
         .exists();
@@ -266,6 +271,21 @@ with nominal commands up to 30 m/s² (every QP path; the observer at its worst-c
         find("udp-loopback+load"),
         find("spin+load"),
         "UDP loopback sidecar against the iceoryx2 daemon (spin, load)",
+    ));
+    md.push_str(&ratio(
+        find("client-c"),
+        find("client-rust"),
+        "C client against the Rust client (same hover loop, free-running)",
+    ));
+    md.push_str(&ratio(
+        find("client-python"),
+        find("client-rust"),
+        "Python client (stock iceoryx2 wheel) against the Rust client (free-running)",
+    ));
+    md.push_str(&ratio(
+        find("client-python-1kHz"),
+        find("client-rust-1kHz"),
+        "Python client against the Rust client at 1 kHz",
     ));
     md.push_str(&ratio(
         find("event+load"),

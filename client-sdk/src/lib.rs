@@ -8,6 +8,7 @@
 //! assert_eq!(state.contract_version, CONTRACT_VERSION);
 //! ```
 
+pub mod capi;
 pub mod client;
 pub mod clock;
 pub mod transport;

@@ -194,6 +194,8 @@ pub enum FallbackReason {
 
 impl FallbackReason {
     /// All reasons, in wire order.
+    ///
+    /// cbindgen:ignore
     pub const ALL: [FallbackReason; 13] = [
         Self::None,
         Self::NonFiniteState,

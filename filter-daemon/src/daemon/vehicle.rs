@@ -83,6 +83,8 @@ pub struct VehicleWorker {
     filter: SafetyFilter,
     params: DaemonParams,
     last_state: Option<VehicleState>,
+    /// Why the newest state sample was refused, until an acceptable one arrives.
+    state_refused: Option<FallbackReason>,
     state_seq: SeqTracker,
     nominal_seq: SeqTracker,
     last_nominal_rx_ns: u64,
@@ -162,6 +164,7 @@ impl VehicleWorker {
             filter,
             params: params.clone(),
             last_state: None,
+            state_refused: None,
             state_seq: SeqTracker::default(),
             nominal_seq: SeqTracker::default(),
             last_nominal_rx_ns: 0,
@@ -204,12 +207,21 @@ impl VehicleWorker {
         while let Ok(Some(sample)) = self.state_sub.receive() {
             let s = *sample.payload();
             let restarted = self.state_seq.origin.is_some_and(|o| o != sample.origin());
-            if s.contract_version != CONTRACT_VERSION
-                || !self.state_seq.accept(sample.origin(), s.seq)
-            {
+            let refused = if s.contract_version != CONTRACT_VERSION {
+                Some(FallbackReason::ContractMismatch)
+            } else if !self.state_seq.accept(sample.origin(), s.seq) {
+                Some(FallbackReason::OutOfOrder)
+            } else {
+                None
+            };
+            if refused.is_some() {
+                // Not silently dropped: the newest state was refused, so the next command is
+                // answered with a fallback naming why, not against an older state.
                 self.counters.rejected_samples += 1;
+                self.state_refused = refused;
                 continue;
             }
+            self.state_refused = None;
             // A new publisher is a restarted state stream: what the observer learned is stale.
             if restarted {
                 self.filter.reset_observer();
@@ -242,6 +254,7 @@ impl VehicleWorker {
             if refused.is_some() {
                 self.counters.rejected_samples += 1;
             }
+            let refused = refused.or(self.state_refused);
             let now_ns = match self.params.clock {
                 super::config::DaemonClock::Monotonic => received_ns,
                 super::config::DaemonClock::Stamps => nominal.stamp_ns,
