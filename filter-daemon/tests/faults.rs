@@ -373,6 +373,27 @@ fn adversarial_samples_through_shared_memory_get_the_right_reason() {
         FallbackReason::ContractMismatch,
         "wrong contract version",
     );
+    // A state of another contract version, or one whose sequence number goes backwards, is
+    // not silently dropped: the next command is answered with the reason, not against the
+    // older state.
+    let (mut s, n) = good(next());
+    s.contract_version = 1;
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::ContractMismatch,
+        "a state of another contract version",
+    );
+    let (mut s, n) = good(next());
+    s.seq = 7;
+    expect(
+        &mut c,
+        s,
+        n,
+        FallbackReason::OutOfOrder,
+        "a state sequence going backwards",
+    );
     let (mut s, n) = good(next());
     s.position_m = [9000.0, 0.0, 5.0];
     expect(
