@@ -1,0 +1,7 @@
+//! `leash-mavlink`: a MAVLink bridge between an offboard application (or a ground station) and
+//! PX4 or ArduPilot that filters the application's local setpoints through the Leash daemon.
+//! Frames and conventions: [`convert`]; the bridge: [`bridge`].
+
+pub mod bridge;
+pub mod convert;
+pub mod frame;

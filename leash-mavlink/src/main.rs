@@ -1,0 +1,98 @@
+//! `leash-mavlink`: the bridge binary. Prints its counters to stderr once a second.
+
+use clap::Parser;
+use leash_mavlink::bridge::{Bridge, BridgeConfig, Failsafe};
+use leash_mavlink::convert::{Frames, OuterLoop};
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "leash-mavlink",
+    version,
+    about = "Filters offboard MAVLink setpoints through Leash"
+)]
+struct Cli {
+    /// Where the offboard application or ground station sends to.
+    #[arg(long, default_value = "127.0.0.1:14550")]
+    app_listen: SocketAddr,
+    /// Where the autopilot sends its MAVLink stream to (PX4 SITL's offboard link: 14540).
+    #[arg(long, default_value = "127.0.0.1:14540")]
+    autopilot_listen: SocketAddr,
+    /// Vehicle id the daemon serves.
+    #[arg(long, default_value = "uav1")]
+    vehicle: String,
+    /// The winch drum in the autopilot's local NED frame, m: N,E,D.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,0,0",
+        num_args = 3,
+        allow_hyphen_values = true
+    )]
+    winch_ned: Vec<f64>,
+    /// NAMED_VALUE_FLOAT name of the paid-out tether length.
+    #[arg(long, default_value = "TETH_LEN")]
+    length_name: String,
+    /// NAMED_VALUE_FLOAT name of the tether tension.
+    #[arg(long, default_value = "TETH_TEN")]
+    tension_name: String,
+    /// The autopilot's system id.
+    #[arg(long, default_value_t = 1)]
+    target_system: u8,
+    /// The autopilot's component id.
+    #[arg(long, default_value_t = 1)]
+    target_component: u8,
+    /// What to send when the filter cannot answer.
+    #[arg(long, value_enum, default_value_t = Failsafe::Brake)]
+    failsafe: Failsafe,
+    /// Oldest vehicle state filtered with, ms.
+    #[arg(long, default_value_t = 100)]
+    max_state_age_ms: u64,
+    /// Daemon round-trip deadline, ms.
+    #[arg(long, default_value_t = 20)]
+    deadline_ms: u64,
+    /// Datagrams per second accepted from each side.
+    #[arg(long, default_value_t = 2000)]
+    max_rate_hz: u32,
+    /// Stop after this long, s (default: run until killed).
+    #[arg(long)]
+    duration_s: Option<f64>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let cfg = BridgeConfig {
+        app_listen: cli.app_listen,
+        autopilot_listen: cli.autopilot_listen,
+        vehicle: cli.vehicle,
+        frames: Frames {
+            winch_ned: [cli.winch_ned[0], cli.winch_ned[1], cli.winch_ned[2]],
+        },
+        length_name: cli.length_name,
+        tension_name: cli.tension_name,
+        target: (cli.target_system, cli.target_component),
+        outer: OuterLoop::default(),
+        failsafe: cli.failsafe,
+        max_state_age: Duration::from_millis(cli.max_state_age_ms),
+        deadline: Duration::from_millis(cli.deadline_ms),
+        max_rate_hz: cli.max_rate_hz,
+    };
+    let mut bridge = Bridge::new(cfg)?;
+    let start = Instant::now();
+    let mut printed = Instant::now();
+    loop {
+        bridge.poll()?;
+        if printed.elapsed() >= Duration::from_secs(1) {
+            eprintln!("leash-mavlink: {}", bridge.counters());
+            printed = Instant::now();
+        }
+        if cli
+            .duration_s
+            .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
+            eprintln!("leash-mavlink: {}", bridge.counters());
+            return Ok(());
+        }
+    }
+}
