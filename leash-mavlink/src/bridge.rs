@@ -4,7 +4,7 @@
 //! reaches the autopilot as the filtered acceleration setpoint.
 
 use crate::convert::{Frames, OuterLoop, euler_to_leash, vector_to_leash, vector_to_ned};
-use crate::frame::{FrameError, encode, split};
+use crate::frame::{Frame, FrameError, encode, split};
 use client_sdk::prelude::*;
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
@@ -186,21 +186,29 @@ impl Bridge {
         Ok(())
     }
 
-    fn refuse(&mut self, e: FrameError) {
-        match e {
-            FrameError::Malformed => self.counters.malformed += 1,
-            FrameError::BadCrc | FrameError::BadPayload => self.counters.bad_crc += 1,
+    /// The frames of a datagram from `side` (0 autopilot, 1 application), or `None` when it is
+    /// over the rate limit or refused, each counted.
+    fn admit<'d>(&mut self, side: usize, datagram: &'d [u8]) -> Option<Vec<Frame<'d>>> {
+        if !self.limits[side].allow(self.cfg.max_rate_hz) {
+            self.counters.flood += 1;
+            return None;
+        }
+        match split(datagram) {
+            Ok(frames) => Some(frames),
+            Err(FrameError::Malformed) => {
+                self.counters.malformed += 1;
+                None
+            }
+            Err(FrameError::BadCrc | FrameError::BadPayload) => {
+                self.counters.bad_crc += 1;
+                None
+            }
         }
     }
 
     fn on_autopilot(&mut self, datagram: &[u8]) {
-        if !self.limits[0].allow(self.cfg.max_rate_hz) {
-            self.counters.flood += 1;
+        let Some(frames) = self.admit(0, datagram) else {
             return;
-        }
-        let frames = match split(datagram) {
-            Ok(f) => f,
-            Err(e) => return self.refuse(e),
         };
         for f in &frames {
             match &f.message {
@@ -236,13 +244,8 @@ impl Bridge {
     }
 
     fn on_app(&mut self, datagram: &[u8]) {
-        if !self.limits[1].allow(self.cfg.max_rate_hz) {
-            self.counters.flood += 1;
+        let Some(frames) = self.admit(1, datagram) else {
             return;
-        }
-        let frames = match split(datagram) {
-            Ok(f) => f,
-            Err(e) => return self.refuse(e),
         };
         for f in &frames {
             if let Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp)) = &f.message {
