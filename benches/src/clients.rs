@@ -6,6 +6,7 @@ use crate::report::Row;
 use crate::roundtrip::{cpu_seconds, histogram, launch_daemon};
 use anyhow::{Context, bail};
 use client_sdk::prelude::*;
+use filter_daemon::process::DaemonProcess;
 use hdrhistogram::Histogram;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -84,9 +85,17 @@ fn parse(stdout: &[u8]) -> anyhow::Result<Histogram<u64>> {
     Ok(h)
 }
 
-/// `--rt` for the daemon when the report runs real-time, as its daemon rows do.
-fn daemon_args(rt: bool) -> &'static [&'static str] {
-    if rt { &["--rt"] } else { &[] }
+/// A daemon of its own for the row `name`, with `--rt` when the report runs real-time (as its
+/// daemon rows do); returns the vehicle it serves.
+fn own_daemon(daemon: &Path, name: &str, rt: bool) -> anyhow::Result<(String, DaemonProcess)> {
+    let vehicle = format!(
+        "bench{}{}",
+        std::process::id(),
+        name.replace(['+', '-'], "")
+    );
+    let extra: &[&str] = if rt { &["--rt"] } else { &[] };
+    let child = launch_daemon(daemon, std::slice::from_ref(&vehicle), extra)?;
+    Ok((vehicle, child))
 }
 
 fn foreign(
@@ -97,12 +106,7 @@ fn foreign(
     rate_hz: f64,
     rt: bool,
 ) -> anyhow::Result<(Row, Histogram<u64>)> {
-    let vehicle = format!(
-        "bench{}{}",
-        std::process::id(),
-        name.replace(['+', '-'], "")
-    );
-    let child = launch_daemon(daemon, std::slice::from_ref(&vehicle), daemon_args(rt))?;
+    let (vehicle, child) = own_daemon(daemon, name, rt)?;
     let pid = child.pid();
     cmd.arg(&vehicle).arg(ticks.to_string());
     if rate_hz > 0.0 {
@@ -136,12 +140,7 @@ fn rust(
     rt: bool,
     name: &str,
 ) -> anyhow::Result<(Row, Histogram<u64>)> {
-    let vehicle = format!(
-        "bench{}{}",
-        std::process::id(),
-        name.replace(['+', '-'], "")
-    );
-    let child = launch_daemon(daemon, std::slice::from_ref(&vehicle), daemon_args(rt))?;
+    let (vehicle, child) = own_daemon(daemon, name, rt)?;
     let mut client = Client::builder()
         .vehicle(&vehicle)
         .deadline(Duration::from_millis(50))

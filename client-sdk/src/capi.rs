@@ -23,6 +23,19 @@ use std::ffi::{CStr, CString, c_char};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::time::Duration;
 
+/// The system libraries a program linking `libclient_sdk.a` needs after it on Linux (what
+/// `rustc --print native-static-libs` lists), as linker arguments.
+/// cbindgen:ignore
+pub const NATIVE_STATIC_LIBS: &[&str] = &[
+    "-lgcc_s",
+    "-lutil",
+    "-lrt",
+    "-lpthread",
+    "-lm",
+    "-ldl",
+    "-lc",
+];
+
 /// The wire contract version this library speaks (`VehicleState.contract_version` etc.).
 pub const LEASH_CONTRACT_VERSION: u32 = 2;
 /// `VehicleState.flags`: `accel_mps2` carries a measured acceleration.

@@ -311,13 +311,10 @@ impl Bridge {
                 yaw_rad: self.vehicle.rpy[2],
                 ..NominalCommand::default()
             };
-            self.client
-                .filter(&state, &nominal, self.cfg.deadline)
-                .ok()
-                .map(|cmd| (cmd, v))
+            self.client.filter(&state, &nominal, self.cfg.deadline).ok()
         });
         let out = match answer {
-            Some((cmd, _)) if cmd.accel_mps2.iter().all(|a| a.is_finite()) => {
+            Some(cmd) if cmd.accel_mps2.iter().all(|a| a.is_finite()) => {
                 self.counters.filtered += 1;
                 accel_setpoint(sp, vector_to_ned(cmd.accel_mps2))
             }
