@@ -3,13 +3,15 @@
 //! `SET_POSITION_TARGET_LOCAL_NED`, which becomes an acceleration, goes through the daemon, and
 //! reaches the autopilot as the filtered acceleration setpoint.
 
-use crate::convert::{Frames, OuterLoop, euler_to_leash, vector_to_leash, vector_to_ned};
+use crate::convert::{
+    Frames, OuterLoop, euler_to_leash, odometry_to_ned, vector_to_leash, vector_to_ned,
+};
 use crate::frame::{Frame, FrameError, encode, split};
 use client_sdk::prelude::*;
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    MavFrame, MavMessage, MavSeverity, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
-    STATUSTEXT_DATA,
+    MavFrame, MavMessage, MavSeverity, ODOMETRY_DATA, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
@@ -23,6 +25,24 @@ pub enum Failsafe {
     Hold,
 }
 
+/// Where the tether station's paid-out length and tension come from. Either way the bridge
+/// reads them from any system or component on the autopilot's side.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TetherSource {
+    /// Two `NAMED_VALUE_FLOAT`s: the paid-out length (m) and the tension (N).
+    NamedValueFloat {
+        /// Name of the length.
+        length: String,
+        /// Name of the tension.
+        tension: String,
+    },
+    /// One `DEBUG_VECT` of this name: `x` the paid-out length (m), `y` the tension (N).
+    DebugVect {
+        /// The vector's name.
+        name: String,
+    },
+}
+
 /// The bridge's settings.
 #[derive(Debug, Clone)]
 pub struct BridgeConfig {
@@ -34,10 +54,10 @@ pub struct BridgeConfig {
     pub vehicle: String,
     /// The winch in the autopilot's local frame.
     pub frames: Frames,
-    /// `NAMED_VALUE_FLOAT` names of the tether station's paid-out length and tension.
-    pub length_name: String,
-    /// See `length_name`.
-    pub tension_name: String,
+    /// Where the tether length and tension come from.
+    pub tether: TetherSource,
+    /// Oldest tether length and tension the bridge filters with.
+    pub max_tether_age: Duration,
     /// The autopilot's system and component ids: setpoints for others are dropped.
     pub target: (u8, u8),
     /// The outer loop for position and velocity setpoints.
@@ -71,13 +91,15 @@ pub struct Counters {
     pub wrong_target: u64,
     /// Datagrams over the rate limit.
     pub flood: u64,
+    /// State messages in a frame the bridge cannot use (`ODOMETRY` not in local NED).
+    pub unusable_state: u64,
 }
 
 impl std::fmt::Display for Counters {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={}",
+            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={} unusable_state={}",
             self.to_app,
             self.to_autopilot,
             self.filtered,
@@ -85,18 +107,47 @@ impl std::fmt::Display for Counters {
             self.malformed,
             self.bad_crc,
             self.wrong_target,
-            self.flood
+            self.flood,
+            self.unusable_state
         )
     }
 }
 
+/// A position and velocity in the winch frame, with when it arrived (both clocks: the
+/// `Instant` for the age, the monotonic stamp for the daemon).
+#[derive(Debug, Clone, Copy)]
+struct Fix {
+    p: [f64; 3],
+    v: [f64; 3],
+    at: Instant,
+    stamp_ns: u64,
+}
+
 #[derive(Debug, Default)]
 struct Vehicle {
-    p: Option<([f64; 3], [f64; 3], Instant)>,
+    fix: Option<Fix>,
     rpy: [f64; 3],
     rates: [f64; 3],
-    length: f64,
-    tension: f64,
+    length: Option<(f64, Instant)>,
+    tension: Option<(f64, Instant)>,
+}
+
+/// Why the bridge could not filter a setpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum NoAnswer {
+    StaleState,
+    StaleTether,
+    Daemon,
+}
+
+impl NoAnswer {
+    fn text(self) -> &'static str {
+        match self {
+            Self::StaleState => "leash: vehicle state stale, failsafe sent",
+            Self::StaleTether => "leash: tether data stale, failsafe sent",
+            Self::Daemon => "leash: filter unavailable, failsafe sent",
+        }
+    }
 }
 
 struct RateLimit {
@@ -143,7 +194,7 @@ impl Bridge {
         let app = UdpSocket::bind(cfg.app_listen)?;
         let autopilot = UdpSocket::bind(cfg.autopilot_listen)?;
         for s in [&app, &autopilot] {
-            s.set_read_timeout(Some(Duration::from_millis(1)))?;
+            s.set_nonblocking(true)?;
         }
         let client = Client::builder()
             .vehicle(&cfg.vehicle)
@@ -172,18 +223,40 @@ impl Bridge {
         self.counters
     }
 
-    /// Handles whatever arrived on either side; waits at most about 2 ms.
+    /// Waits up to 2 ms for either side, then handles every datagram that has arrived on
+    /// both, so a flood on one side is read (and counted) as fast as it comes.
     pub fn poll(&mut self) -> anyhow::Result<()> {
+        use std::os::fd::AsRawFd;
+        let mut fds = [&self.autopilot, &self.app].map(|s| libc::pollfd {
+            fd: s.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        });
+        // SAFETY: `fds` is a valid array of two pollfds for the duration of the call.
+        let n = unsafe { libc::poll(fds.as_mut_ptr(), 2, 2) };
+        if n < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e.into());
+            }
+        }
         let mut buf = [0u8; 2048];
-        if let Ok((n, from)) = self.autopilot.recv_from(&mut buf) {
-            self.autopilot_peer = Some(from);
-            self.on_autopilot(&buf[..n]);
+        loop {
+            let mut any = false;
+            if let Ok((n, from)) = self.autopilot.recv_from(&mut buf) {
+                self.autopilot_peer = Some(from);
+                self.on_autopilot(&buf[..n]);
+                any = true;
+            }
+            if let Ok((n, from)) = self.app.recv_from(&mut buf) {
+                self.app_peer = Some(from);
+                self.on_app(&buf[..n]);
+                any = true;
+            }
+            if !any {
+                return Ok(());
+            }
         }
-        if let Ok((n, from)) = self.app.recv_from(&mut buf) {
-            self.app_peer = Some(from);
-            self.on_app(&buf[..n]);
-        }
-        Ok(())
     }
 
     /// The frames of a datagram from `side` (0 autopilot, 1 application), or `None` when it is
@@ -215,23 +288,32 @@ impl Bridge {
                 Some(MavMessage::LOCAL_POSITION_NED(m)) => {
                     let p = [m.x, m.y, m.z].map(f64::from);
                     let v = [m.vx, m.vy, m.vz].map(f64::from);
-                    self.vehicle.p = Some((
-                        self.cfg.frames.position_to_leash(p),
-                        vector_to_leash(v),
-                        Instant::now(),
-                    ));
+                    self.fix(p, v);
                 }
+                Some(MavMessage::ODOMETRY(m)) => self.odometry(m),
                 Some(MavMessage::ATTITUDE(m)) => {
                     self.vehicle.rpy = euler_to_leash([m.roll, m.pitch, m.yaw].map(f64::from));
                     self.vehicle.rates =
                         euler_to_leash([m.rollspeed, m.pitchspeed, m.yawspeed].map(f64::from));
                 }
                 Some(MavMessage::NAMED_VALUE_FLOAT(m)) => {
-                    let name = m.name.to_str().unwrap_or("").trim_end_matches('\0');
-                    if name == self.cfg.length_name {
-                        self.vehicle.length = f64::from(m.value);
-                    } else if name == self.cfg.tension_name {
-                        self.vehicle.tension = f64::from(m.value);
+                    if let TetherSource::NamedValueFloat { length, tension } = &self.cfg.tether {
+                        let name = m.name.to_str().unwrap_or("").trim_end_matches('\0');
+                        let value = Some((f64::from(m.value), Instant::now()));
+                        if name == length {
+                            self.vehicle.length = value;
+                        } else if name == tension {
+                            self.vehicle.tension = value;
+                        }
+                    }
+                }
+                Some(MavMessage::DEBUG_VECT(m)) => {
+                    if let TetherSource::DebugVect { name } = &self.cfg.tether
+                        && m.name.to_str().unwrap_or("").trim_end_matches('\0') == name
+                    {
+                        let now = Instant::now();
+                        self.vehicle.length = Some((f64::from(m.x), now));
+                        self.vehicle.tension = Some((f64::from(m.y), now));
                     }
                 }
                 _ => {}
@@ -241,6 +323,58 @@ impl Bridge {
                 self.counters.to_app += 1;
             }
         }
+    }
+
+    /// A position and velocity in the autopilot's NED frame, just received.
+    fn fix(&mut self, p_ned: [f64; 3], v_ned: [f64; 3]) {
+        if !p_ned.iter().chain(&v_ned).all(|x| x.is_finite()) {
+            self.counters.unusable_state += 1;
+            return;
+        }
+        self.vehicle.fix = Some(Fix {
+            p: self.cfg.frames.position_to_leash(p_ned),
+            v: vector_to_leash(v_ned),
+            at: Instant::now(),
+            stamp_ns: monotonic_ns(),
+        });
+    }
+
+    fn odometry(&mut self, m: &ODOMETRY_DATA) {
+        let Some(o) = odometry_to_ned(m) else {
+            self.counters.unusable_state += 1;
+            return;
+        };
+        self.fix(o.position, o.velocity);
+        self.vehicle.rpy = euler_to_leash(o.euler);
+        self.vehicle.rates = euler_to_leash(o.rates);
+    }
+
+    /// The state to filter with, or why there is none.
+    fn state(&self) -> Result<VehicleState, NoAnswer> {
+        let fix = self
+            .vehicle
+            .fix
+            .filter(|f| f.at.elapsed() <= self.cfg.max_state_age)
+            .ok_or(NoAnswer::StaleState)?;
+        let fresh = |x: Option<(f64, Instant)>| {
+            x.filter(|(_, at)| at.elapsed() <= self.cfg.max_tether_age)
+                .map(|(v, _)| v)
+        };
+        let (Some(length), Some(tension)) =
+            (fresh(self.vehicle.length), fresh(self.vehicle.tension))
+        else {
+            return Err(NoAnswer::StaleTether);
+        };
+        Ok(VehicleState {
+            stamp_ns: fix.stamp_ns,
+            position_m: fix.p,
+            velocity_mps: fix.v,
+            attitude_rad: self.vehicle.rpy,
+            body_rates_radps: self.vehicle.rates,
+            tether_length_m: length,
+            tether_tension_n: tension,
+            ..VehicleState::default()
+        })
     }
 
     fn on_app(&mut self, datagram: &[u8]) {
@@ -287,41 +421,35 @@ impl Bridge {
                 | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
                 | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE,
         ) && !mask.contains(T::POSITION_TARGET_TYPEMASK_FORCE_SET);
-        let fresh = self
-            .vehicle
-            .p
-            .filter(|(_, _, at)| at.elapsed() <= self.cfg.max_state_age);
-        let answer = fresh.and_then(|(p, v, _)| {
+        let answer = self.state().and_then(|state| {
             let f = &self.cfg.frames;
             let p_sp = pos.then(|| f.position_to_leash([sp.x, sp.y, sp.z].map(f64::from)));
             let v_sp = vel.then(|| vector_to_leash([sp.vx, sp.vy, sp.vz].map(f64::from)));
             let a_sp = acc.then(|| vector_to_leash([sp.afx, sp.afy, sp.afz].map(f64::from)));
-            let u = self.cfg.outer.accel((p, v), p_sp, v_sp, a_sp);
-            let state = VehicleState {
-                position_m: p,
-                velocity_mps: v,
-                attitude_rad: self.vehicle.rpy,
-                body_rates_radps: self.vehicle.rates,
-                tether_length_m: self.vehicle.length,
-                tether_tension_n: self.vehicle.tension,
-                ..VehicleState::default()
-            };
+            let u = self
+                .cfg
+                .outer
+                .accel((state.position_m, state.velocity_mps), p_sp, v_sp, a_sp);
             let nominal = NominalCommand {
                 accel_mps2: u,
                 yaw_rad: self.vehicle.rpy[2],
                 ..NominalCommand::default()
             };
-            self.client.filter(&state, &nominal, self.cfg.deadline).ok()
+            self.client
+                .filter(&state, &nominal, self.cfg.deadline)
+                .ok()
+                .filter(|cmd| cmd.accel_mps2.iter().all(|a| a.is_finite()))
+                .ok_or(NoAnswer::Daemon)
         });
         let out = match answer {
-            Some(cmd) if cmd.accel_mps2.iter().all(|a| a.is_finite()) => {
+            Ok(cmd) => {
                 self.counters.filtered += 1;
                 accel_setpoint(sp, vector_to_ned(cmd.accel_mps2))
             }
-            _ => {
+            Err(why) => {
                 self.counters.failsafe += 1;
-                self.statustext(header);
-                let v = self.vehicle.p.map_or([0.0; 3], |(_, v, _)| v);
+                self.statustext(header, why);
+                let v = self.vehicle.fix.map_or([0.0; 3], |f| f.v);
                 match self.cfg.failsafe {
                     Failsafe::Brake => {
                         let brake = self
@@ -340,7 +468,7 @@ impl Bridge {
         );
     }
 
-    fn statustext(&mut self, header: MavHeader) {
+    fn statustext(&mut self, header: MavHeader, why: NoAnswer) {
         if self
             .last_statustext
             .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
@@ -351,7 +479,7 @@ impl Bridge {
         if let Some(app) = self.app_peer {
             let text = STATUSTEXT_DATA {
                 severity: MavSeverity::MAV_SEVERITY_WARNING,
-                text: "leash: no filtered answer, failsafe setpoint sent".into(),
+                text: why.text().into(),
             };
             let from = MavHeader {
                 system_id: u32::from(self.cfg.target.0),

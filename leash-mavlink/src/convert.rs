@@ -14,6 +14,45 @@
 //! Neither autopilot models the tether, so the drift Leash accounts for (tension, drag) is, for
 //! the autopilot, a disturbance its velocity loop does not see in an acceleration setpoint.
 
+use mavlink::dialects::common::{MavFrame, ODOMETRY_DATA};
+
+/// What an `ODOMETRY` message says, in the autopilot's local NED frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Odometry {
+    /// Position, NED, m.
+    pub position: [f64; 3],
+    /// Velocity, NED, m/s.
+    pub velocity: [f64; 3],
+    /// Roll, pitch, yaw of the body FRD in NED, rad.
+    pub euler: [f64; 3],
+    /// Body rates, rad/s.
+    pub rates: [f64; 3],
+}
+
+/// An `ODOMETRY` whose pose is in `MAV_FRAME_LOCAL_NED` and whose velocity is in
+/// `MAV_FRAME_LOCAL_NED` or `MAV_FRAME_BODY_FRD` (PX4 sends the latter), in NED; `None` for
+/// other frames or a quaternion far from unit length.
+pub fn odometry_to_ned(m: &ODOMETRY_DATA) -> Option<Odometry> {
+    let body = match (m.frame_id, m.child_frame_id) {
+        (MavFrame::MAV_FRAME_LOCAL_NED, MavFrame::MAV_FRAME_LOCAL_NED) => false,
+        (MavFrame::MAV_FRAME_LOCAL_NED, MavFrame::MAV_FRAME_BODY_FRD) => true,
+        _ => return None,
+    };
+    let q = m.q.map(f64::from);
+    let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if !(norm.is_finite() && (norm - 1.0).abs() < 0.1) {
+        return None;
+    }
+    let q = q.map(|x| x / norm);
+    let v = [m.vx, m.vy, m.vz].map(f64::from);
+    Some(Odometry {
+        position: [m.x, m.y, m.z].map(f64::from),
+        velocity: if body { rotate(q, v) } else { v },
+        euler: quaternion_to_euler(q),
+        rates: [m.rollspeed, m.pitchspeed, m.yawspeed].map(f64::from),
+    })
+}
+
 /// Where the winch drum sits in the autopilot's local NED frame, m.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Frames {
@@ -49,6 +88,47 @@ pub fn vector_to_ned(v: [f64; 3]) -> [f64; 3] {
 /// Roll, pitch, yaw of FRD in NED, as Leash's FLU-in-NWU angles (rates the same way).
 pub fn euler_to_leash(rpy: [f64; 3]) -> [f64; 3] {
     [rpy[0], -rpy[1], -rpy[2]]
+}
+
+/// A body-frame vector in the earth frame, for the attitude quaternion `q = [w, x, y, z]`
+/// (MAVLink's convention: the rotation from the body FRD frame to NED), normalised.
+pub fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    // v' = v + 2w(u × v) + 2u × (u × v), u = (x, y, z).
+    let u = [x, y, z];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let t = cross(u, v);
+    let t2 = cross(u, t);
+    [0, 1, 2].map(|i| v[i] + 2.0 * w * t[i] + 2.0 * t2[i])
+}
+
+/// Roll, pitch, yaw (Z-Y-X Euler angles) of the normalised quaternion `q = [w, x, y, z]`.
+pub fn quaternion_to_euler(q: [f64; 4]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    [roll, pitch, yaw]
+}
+
+/// The normalised quaternion `[w, x, y, z]` of roll, pitch, yaw (Z-Y-X), the inverse of
+/// [`quaternion_to_euler`].
+pub fn euler_to_quaternion([roll, pitch, yaw]: [f64; 3]) -> [f64; 4] {
+    let (sr, cr) = (roll / 2.0).sin_cos();
+    let (sp, cp) = (pitch / 2.0).sin_cos();
+    let (sy, cy) = (yaw / 2.0).sin_cos();
+    [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
 }
 
 /// The documented outer loop that turns a position or velocity setpoint into an acceleration:
@@ -121,6 +201,58 @@ mod tests {
         // Yaw 90° (facing east in NED) is facing −y (west is +y): yaw −90° in NWU.
         let e = euler_to_leash([0.1, 0.2, std::f64::consts::FRAC_PI_2]);
         assert_eq!(e, [0.1, -0.2, -std::f64::consts::FRAC_PI_2]);
+    }
+
+    #[test]
+    fn quaternions_rotate_body_vectors_and_give_back_their_angles() {
+        let close = |a: [f64; 3], b: [f64; 3]| a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-12);
+        // Yawed 90° (nose east): body forward is east in NED.
+        let q = euler_to_quaternion([0.0, 0.0, std::f64::consts::FRAC_PI_2]);
+        assert!(close(rotate(q, [1.0, 0.0, 0.0]), [0.0, 1.0, 0.0]));
+        // Pitched up 90°: body forward points up, which is −down.
+        let q = euler_to_quaternion([0.0, std::f64::consts::FRAC_PI_2, 0.0]);
+        assert!(close(rotate(q, [1.0, 0.0, 0.0]), [0.0, 0.0, -1.0]));
+        // Rolled right 90°: body right (FRD y) points down.
+        let q = euler_to_quaternion([std::f64::consts::FRAC_PI_2, 0.0, 0.0]);
+        assert!(close(rotate(q, [0.0, 1.0, 0.0]), [0.0, 0.0, 1.0]));
+        let rpy = [0.1, -0.2, 2.5];
+        assert!(close(quaternion_to_euler(euler_to_quaternion(rpy)), rpy));
+    }
+
+    #[test]
+    fn odometry_velocity_in_the_body_frame_is_rotated_into_ned() {
+        let yawed_east = euler_to_quaternion([0.0, 0.0, std::f64::consts::FRAC_PI_2]);
+        let m = ODOMETRY_DATA {
+            x: 12.0,
+            z: -2.0,
+            q: yawed_east.map(|x| x as f32),
+            vx: 0.0,
+            vy: -1.0, // body left, which is north when the nose points east
+            frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            ..ODOMETRY_DATA::default()
+        };
+        let o = odometry_to_ned(&m).unwrap();
+        assert_eq!(o.position, [12.0, 0.0, -2.0]);
+        assert!((o.velocity[0] - 1.0).abs() < 1e-6 && o.velocity[1].abs() < 1e-6);
+        assert!((o.euler[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-6);
+        // The same numbers with the velocity declared in NED are taken as they are.
+        let ned = ODOMETRY_DATA {
+            child_frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..m.clone()
+        };
+        assert_eq!(odometry_to_ned(&ned).unwrap().velocity, [0.0, -1.0, 0.0]);
+        // A pose in another frame, or a broken quaternion, is refused.
+        let frd = ODOMETRY_DATA {
+            frame_id: MavFrame::MAV_FRAME_LOCAL_FRD,
+            ..m.clone()
+        };
+        assert_eq!(odometry_to_ned(&frd), None);
+        let broken = ODOMETRY_DATA {
+            q: [0.0; 4],
+            ..m.clone()
+        };
+        assert_eq!(odometry_to_ned(&broken), None);
     }
 
     #[test]

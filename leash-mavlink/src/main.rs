@@ -1,7 +1,7 @@
 //! `leash-mavlink`: the bridge binary. Prints its counters to stderr once a second.
 
 use clap::Parser;
-use leash_mavlink::bridge::{Bridge, BridgeConfig, Failsafe};
+use leash_mavlink::bridge::{Bridge, BridgeConfig, Failsafe, TetherSource};
 use leash_mavlink::convert::{Frames, OuterLoop};
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -31,12 +31,21 @@ struct Cli {
         allow_hyphen_values = true
     )]
     winch_ned: Vec<f64>,
-    /// NAMED_VALUE_FLOAT name of the paid-out tether length.
+    /// Which messages carry the tether station's paid-out length and tension.
+    #[arg(long, value_enum, default_value_t = TetherMessages::NamedValueFloat)]
+    tether_source: TetherMessages,
+    /// NAMED_VALUE_FLOAT name of the paid-out tether length, m.
     #[arg(long, default_value = "TETH_LEN")]
     length_name: String,
-    /// NAMED_VALUE_FLOAT name of the tether tension.
+    /// NAMED_VALUE_FLOAT name of the tether tension, N.
     #[arg(long, default_value = "TETH_TEN")]
     tension_name: String,
+    /// DEBUG_VECT name whose x is the paid-out length (m) and y the tension (N).
+    #[arg(long, default_value = "TETHER")]
+    debug_vect_name: String,
+    /// Oldest tether length and tension filtered with, ms.
+    #[arg(long, default_value_t = 500)]
+    max_tether_age_ms: u64,
     /// The autopilot's system id.
     #[arg(long, default_value_t = 1)]
     target_system: u8,
@@ -60,6 +69,15 @@ struct Cli {
     duration_s: Option<f64>,
 }
 
+/// See [`TetherSource`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum TetherMessages {
+    /// Two NAMED_VALUE_FLOATs (--length-name, --tension-name).
+    NamedValueFloat,
+    /// One DEBUG_VECT (--debug-vect-name).
+    DebugVect,
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let cfg = BridgeConfig {
@@ -69,8 +87,16 @@ fn main() -> anyhow::Result<()> {
         frames: Frames {
             winch_ned: [cli.winch_ned[0], cli.winch_ned[1], cli.winch_ned[2]],
         },
-        length_name: cli.length_name,
-        tension_name: cli.tension_name,
+        tether: match cli.tether_source {
+            TetherMessages::NamedValueFloat => TetherSource::NamedValueFloat {
+                length: cli.length_name,
+                tension: cli.tension_name,
+            },
+            TetherMessages::DebugVect => TetherSource::DebugVect {
+                name: cli.debug_vect_name,
+            },
+        },
+        max_tether_age: Duration::from_millis(cli.max_tether_age_ms),
         target: (cli.target_system, cli.target_component),
         outer: OuterLoop::default(),
         failsafe: cli.failsafe,

@@ -90,15 +90,105 @@ fn state_frames(n_m: f32, vn: f32) -> Vec<u8> {
             ..LOCAL_POSITION_NED_DATA::default()
         }),
     );
-    d.extend(encode(
-        AP,
-        &MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
-            name: "TETH_LEN".into(),
-            value: n_m + 0.5,
-            ..NAMED_VALUE_FLOAT_DATA::default()
-        }),
-    ));
+    d.extend(tether_frames(n_m + 0.5, 3.0));
     d
+}
+
+fn tether_frames(length_m: f32, tension_n: f32) -> Vec<u8> {
+    let mut d = Vec::new();
+    for (name, value) in [("TETH_LEN", length_m), ("TETH_TEN", tension_n)] {
+        d.extend(encode(
+            AP,
+            &MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+                name: name.into(),
+                value,
+                ..NAMED_VALUE_FLOAT_DATA::default()
+            }),
+        ));
+    }
+    d
+}
+
+fn first_setpoint(datagrams: &[Vec<u8>]) -> Option<SET_POSITION_TARGET_LOCAL_NED_DATA> {
+    messages(datagrams).into_iter().find_map(|m| match m {
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => Some(s),
+        _ => None,
+    })
+}
+
+/// A daemon serving a fresh vehicle, and a bridge in front of it (with `extra` arguments)
+/// between two sockets of the test, already introduced to it.
+struct Rig {
+    daemon: Kill,
+    _bridge: Kill,
+    app: UdpSocket,
+    ap: UdpSocket,
+    log: PathBuf,
+}
+
+impl Rig {
+    fn start(tag: &str, extra: &[&str]) -> Self {
+        let vehicle = format!("mav{tag}{}", std::process::id());
+        let dir = std::env::temp_dir().join(format!("leash-mavlink-{tag}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let config = dir.join("daemon.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "[daemon]\nvehicles = [\"{vehicle}\"]\n[filter.solver]\ntime-limit-us = 1000000\n"
+            ),
+        )
+        .unwrap();
+        let daemon = Kill(
+            Command::new(daemon_binary())
+                .args(["run", "--config"])
+                .arg(&config)
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+        let probe = client_sdk::Client::builder()
+            .vehicle(&vehicle)
+            .create()
+            .unwrap();
+        assert!(probe.wait_connected(Duration::from_secs(20)));
+        drop(probe);
+        // The bridge starts after the probe is gone: each topic admits one writer.
+        let (app_port, ap_port) = (free_port(), free_port());
+        let log = dir.join("bridge.log");
+        let bridge = Kill(
+            Command::new(env!("CARGO_BIN_EXE_leash-mavlink"))
+                .args(["--vehicle", &vehicle, "--duration-s", "30"])
+                .args(["--app-listen", &format!("127.0.0.1:{app_port}")])
+                .args(["--autopilot-listen", &format!("127.0.0.1:{ap_port}")])
+                .args(extra)
+                .stderr(std::fs::File::create(&log).unwrap())
+                .spawn()
+                .unwrap(),
+        );
+        std::thread::sleep(Duration::from_millis(300)); // the bridge binds
+        let app = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
+        for s in [&app, &ap] {
+            s.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
+        }
+        app.connect(("127.0.0.1", app_port)).unwrap();
+        ap.connect(("127.0.0.1", ap_port)).unwrap();
+        Self {
+            daemon,
+            _bridge: bridge,
+            app,
+            ap,
+            log,
+        }
+    }
+
+    /// The counters line the bridge printed last (it prints once a second).
+    fn counters(&self) -> String {
+        std::thread::sleep(Duration::from_millis(1100));
+        let log = std::fs::read_to_string(&self.log).unwrap();
+        log.lines().last().unwrap_or_default().to_owned()
+    }
 }
 
 fn outward_setpoint(target: u8) -> Vec<u8> {
@@ -124,49 +214,8 @@ fn outward_setpoint(target: u8) -> Vec<u8> {
 
 #[test]
 fn the_bridge_filters_setpoints_and_passes_everything_else() {
-    let vehicle = format!("mav{}", std::process::id());
-    let dir = std::env::temp_dir().join(format!("leash-mavlink-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("daemon.toml");
-    std::fs::write(
-        &config,
-        format!("[daemon]\nvehicles = [\"{vehicle}\"]\n[filter.solver]\ntime-limit-us = 1000000\n"),
-    )
-    .unwrap();
-    let mut daemon = Kill(
-        Command::new(daemon_binary())
-            .args(["run", "--config"])
-            .arg(&config)
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let probe = client_sdk::Client::builder()
-        .vehicle(&vehicle)
-        .create()
-        .unwrap();
-    assert!(probe.wait_connected(Duration::from_secs(20)));
-    drop(probe);
-    // The bridge starts after the probe is gone: each topic admits one writer.
-    let (app_port, ap_port) = (free_port(), free_port());
-    let bridge_log = dir.join("bridge.log");
-    let _bridge = Kill(
-        Command::new(env!("CARGO_BIN_EXE_leash-mavlink"))
-            .args(["--vehicle", &vehicle, "--duration-s", "30"])
-            .args(["--app-listen", &format!("127.0.0.1:{app_port}")])
-            .args(["--autopilot-listen", &format!("127.0.0.1:{ap_port}")])
-            .stderr(std::fs::File::create(&bridge_log).unwrap())
-            .spawn()
-            .unwrap(),
-    );
-    std::thread::sleep(Duration::from_millis(300)); // the bridge binds
-    let app = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
-    for s in [&app, &ap] {
-        s.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
-    }
-    app.connect(("127.0.0.1", app_port)).unwrap();
-    ap.connect(("127.0.0.1", ap_port)).unwrap();
+    let mut rig = Rig::start("main", &[]);
+    let (app, ap) = (&rig.app, &rig.ap);
 
     // Both sides introduce themselves; the autopilot's heartbeat and state reach the app as sent.
     let hb = encode(AP, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
@@ -180,7 +229,7 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
     // 12 m north of the winch, 2 m up, 1 m/s outward: close to the 13 m tether limit.
     let state = state_frames(12.0, 1.0);
     ap.send(&state).unwrap();
-    let got = recv_all(&app, Duration::from_millis(200));
+    let got = recv_all(app, Duration::from_millis(200));
     assert!(got.contains(&hb), "the heartbeat reaches the app unchanged");
     let joined: Vec<u8> = got.concat();
     assert!(
@@ -190,14 +239,14 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
     // The app's heartbeat reaches the autopilot now that the bridge knows where it is.
     let app_hb = encode(APP, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
     app.send(&app_hb).unwrap();
-    assert!(recv_all(&ap, Duration::from_millis(200)).contains(&app_hb));
+    assert!(recv_all(ap, Duration::from_millis(200)).contains(&app_hb));
 
     // An outward acceleration setpoint comes out as a braking one, acceleration only. (The
     // autopilot streams its state; the bridge filters only with a state under 100 ms old.)
     ap.send(&state_frames(12.0, 1.0)).unwrap();
     std::thread::sleep(Duration::from_millis(10));
     app.send(&outward_setpoint(1)).unwrap();
-    let out = messages(&recv_all(&ap, Duration::from_millis(300)));
+    let out = messages(&recv_all(ap, Duration::from_millis(300)));
     let sp = out
         .iter()
         .find_map(|m| match m {
@@ -223,7 +272,7 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
         }),
     );
     app.send(&params).unwrap();
-    assert!(recv_all(&ap, Duration::from_millis(200)).contains(&params));
+    assert!(recv_all(ap, Duration::from_millis(200)).contains(&params));
 
     // Malformed input of each kind is dropped: garbage, a bad checksum, a cut frame, and a
     // setpoint for another system.
@@ -235,18 +284,18 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
     app.send(&params[..params.len() - 3]).unwrap();
     app.send(&outward_setpoint(7)).unwrap();
     assert!(
-        recv_all(&ap, Duration::from_millis(300)).is_empty(),
+        recv_all(ap, Duration::from_millis(300)).is_empty(),
         "nothing bad is forwarded"
     );
 
     // Without the daemon: the failsafe brake reaches the autopilot, a STATUSTEXT the app.
-    let _ = daemon.0.kill();
-    let _ = daemon.0.wait();
+    let _ = rig.daemon.0.kill();
+    let _ = rig.daemon.0.wait();
     ap.send(&state_frames(12.0, 1.0)).unwrap();
     std::thread::sleep(Duration::from_millis(20));
-    let _ = recv_all(&app, Duration::from_millis(50));
+    let _ = recv_all(app, Duration::from_millis(50));
     app.send(&outward_setpoint(1)).unwrap();
-    let out = messages(&recv_all(&ap, Duration::from_millis(400)));
+    let out = messages(&recv_all(ap, Duration::from_millis(400)));
     let sp = out
         .iter()
         .find_map(|m| match m {
@@ -255,15 +304,13 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
         })
         .expect("the failsafe reaches the autopilot");
     assert!(sp.afx < 0.0, "a brake against the outward velocity: {sp:?}");
-    let told = messages(&recv_all(&app, Duration::from_millis(300)));
+    let told = messages(&recv_all(app, Duration::from_millis(300)));
     assert!(
         told.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(_))),
         "{told:?}"
     );
 
-    std::thread::sleep(Duration::from_millis(1100));
-    let log = std::fs::read_to_string(&bridge_log).unwrap();
-    let counters = log.lines().last().unwrap_or_default();
+    let counters = rig.counters();
     for want in [
         "filtered=1",
         "failsafe=1",
@@ -273,4 +320,111 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
     ] {
         assert!(counters.contains(want), "{want} in {counters}");
     }
+}
+
+fn counter(line: &str, name: &str) -> u64 {
+    line.split_whitespace()
+        .find_map(|kv| kv.strip_prefix(&format!("{name}=")))
+        .unwrap_or_else(|| panic!("{name} in {line}"))
+        .parse()
+        .unwrap()
+}
+
+fn odometry(frame_id: MavFrame) -> Vec<u8> {
+    // 12 m north of the winch, 2 m up, nose east, 1 m/s to the body's left: north, outward.
+    let (s, c) = (std::f32::consts::FRAC_PI_4).sin_cos();
+    encode(
+        AP,
+        &MavMessage::ODOMETRY(ODOMETRY_DATA {
+            x: 12.0,
+            z: -2.0,
+            q: [c, 0.0, 0.0, s],
+            vy: -1.0,
+            frame_id,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            ..ODOMETRY_DATA::default()
+        }),
+    )
+}
+
+fn debug_vect(length_m: f32, tension_n: f32) -> Vec<u8> {
+    encode(
+        AP,
+        &MavMessage::DEBUG_VECT(DEBUG_VECT_DATA {
+            name: "TETHER".into(),
+            x: length_m,
+            y: tension_n,
+            ..DEBUG_VECT_DATA::default()
+        }),
+    )
+}
+
+#[test]
+fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_floods_are_cut() {
+    let rig = Rig::start(
+        "odom",
+        &["--tether-source", "debug-vect", "--max-rate-hz", "200"],
+    );
+    let (app, ap) = (&rig.app, &rig.ap);
+    let hb = |h| encode(h, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+    app.send(&hb(APP)).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    ap.send(&hb(AP)).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let _ = recv_all(app, Duration::from_millis(50));
+
+    // ODOMETRY with a body-frame velocity and the tether as a DEBUG_VECT: filtered.
+    let mut state = odometry(MavFrame::MAV_FRAME_LOCAL_NED);
+    state.extend(debug_vect(12.5, 3.0));
+    ap.send(&state).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&outward_setpoint(1)).unwrap();
+    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("a setpoint");
+    assert!(sp.afx < 0.0, "filtered into a brake: {sp:?}");
+
+    // The tether station falls silent for longer than --max-tether-age-ms (500): a fresh
+    // vehicle state alone is not enough, and the app is told why.
+    std::thread::sleep(Duration::from_millis(600));
+    let _ = recv_all(app, Duration::from_millis(20));
+    ap.send(&odometry(MavFrame::MAV_FRAME_LOCAL_NED)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&outward_setpoint(1)).unwrap();
+    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("the failsafe");
+    assert!(
+        sp.afx < 0.0,
+        "the brake against the outward velocity: {sp:?}"
+    );
+    let told = messages(&recv_all(app, Duration::from_millis(300)));
+    assert!(
+        told.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(t)
+            if t.text.to_str().unwrap_or("").contains("tether data stale"))),
+        "{told:?}"
+    );
+
+    // An ODOMETRY pose in a frame the bridge cannot place is refused and counted.
+    ap.send(&odometry(MavFrame::MAV_FRAME_LOCAL_FRD)).unwrap();
+
+    // A flood from the app: 600 datagrams in well under a second against a limit of 200 per
+    // second. Most are dropped and counted; what passes stays within the limit.
+    let before = rig.counters();
+    for _ in 0..600 {
+        app.send(&hb(APP)).unwrap();
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let passed = recv_all(ap, Duration::from_millis(200)).len() as u64;
+    let after = rig.counters();
+    let flood = counter(&after, "flood") - counter(&before, "flood");
+    assert!(passed <= 400, "{passed} passed a 200/s limit within 1 s");
+    assert!(flood >= 200, "{flood} counted as flood: {after}");
+    assert_eq!(
+        counter(&after, "to_autopilot") - counter(&before, "to_autopilot"),
+        passed
+    );
+    // The bridge is still serving after the flood.
+    app.send(&hb(APP)).unwrap();
+    assert!(recv_all(ap, Duration::from_millis(200)).contains(&hb(APP)));
+    let last = rig.counters();
+    assert_eq!(counter(&last, "filtered"), 1, "{last}");
+    assert_eq!(counter(&last, "failsafe"), 1, "{last}");
+    assert_eq!(counter(&last, "unusable_state"), 1, "{last}");
 }
