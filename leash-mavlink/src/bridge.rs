@@ -6,7 +6,7 @@
 use crate::convert::{
     Frames, OuterLoop, euler_to_leash, odometry_to_ned, vector_to_leash, vector_to_ned,
 };
-use crate::frame::{Frame, FrameError, encode, split};
+use crate::frame::{Frame, FrameError, encode, position_and_velocity_ignored, split};
 use client_sdk::prelude::*;
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
@@ -501,13 +501,7 @@ fn accel_setpoint(
     let yaw = sp.type_mask
         & (T::POSITION_TARGET_TYPEMASK_YAW_IGNORE | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE);
     SET_POSITION_TARGET_LOCAL_NED_DATA {
-        type_mask: T::POSITION_TARGET_TYPEMASK_X_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-            | yaw,
+        type_mask: position_and_velocity_ignored() | yaw,
         afx: a_ned[0] as f32,
         afy: a_ned[1] as f32,
         afz: a_ned[2] as f32,

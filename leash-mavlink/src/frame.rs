@@ -104,3 +104,15 @@ pub fn encode(header: MavHeader, message: &MavMessage) -> Vec<u8> {
     let _ = mavlink::write_v2_msg(&mut out, header, message);
     out
 }
+
+/// The type-mask bits that ignore a setpoint's position and velocity: with the acceleration
+/// bits and FORCE clear, an acceleration-only setpoint (yaw bits are the caller's).
+pub fn position_and_velocity_ignored() -> mavlink::dialects::common::PositionTargetTypemask {
+    use mavlink::dialects::common::PositionTargetTypemask as T;
+    T::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+}

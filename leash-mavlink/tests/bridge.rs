@@ -4,7 +4,7 @@
 //! as a braking acceleration setpoint, malformed input is dropped and counted, and without
 //! the daemon the autopilot gets the failsafe and the application a STATUSTEXT.
 
-use leash_mavlink::frame::{encode, split};
+use leash_mavlink::frame::{encode, position_and_velocity_ignored, split};
 use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 use std::net::UdpSocket;
@@ -199,12 +199,7 @@ fn outward_setpoint(target: u8) -> Vec<u8> {
             target_system: target,
             target_component: 1,
             coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            type_mask: T::POSITION_TARGET_TYPEMASK_X_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+            type_mask: position_and_velocity_ignored()
                 | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
             afx: 4.0, // 4 m/s² north, outward
             ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()

@@ -15,11 +15,32 @@ pub fn start_for_scenario(
     vehicle: &str,
     dir: &Path,
 ) -> anyhow::Result<DaemonProcess> {
+    // Lockstep runs faster than real time: state age is judged by the simulator's own stamps.
+    start(binary, scenario, vehicle, dir, DaemonClock::Stamps)
+}
+
+/// [`start_for_scenario`] on the daemon's own monotonic clock, for a vehicle flying in real
+/// time (`plant-sim mavlink` behind the MAVLink bridge).
+pub fn start_on_wall_clock(
+    binary: &Path,
+    scenario: &Scenario,
+    vehicle: &str,
+    dir: &Path,
+) -> anyhow::Result<DaemonProcess> {
+    start(binary, scenario, vehicle, dir, DaemonClock::Monotonic)
+}
+
+fn start(
+    binary: &Path,
+    scenario: &Scenario,
+    vehicle: &str,
+    dir: &Path,
+    clock: DaemonClock,
+) -> anyhow::Result<DaemonProcess> {
     let mut cfg = DaemonConfig::default();
     cfg.daemon.vehicles = vec![vehicle.to_owned()];
     cfg.filter = filter_config(scenario);
-    // Lockstep runs faster than real time: state age is judged by the simulator's own stamps.
-    cfg.daemon.clock = DaemonClock::Stamps;
+    cfg.daemon.clock = clock;
     DaemonLaunch::new(
         binary,
         cfg,

@@ -11,4 +11,5 @@ pub mod palette;
 pub mod plant;
 pub mod scenario;
 pub mod sim;
+pub mod sitl;
 pub mod sweep;

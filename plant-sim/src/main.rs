@@ -5,7 +5,7 @@ use anyhow::bail;
 use clap::{Parser, Subcommand, ValueEnum};
 use client_sdk::prelude::*;
 use filter_daemon::SafetyFilter;
-use plant_sim::daemon_process::{daemon_binary, start_for_scenario};
+use plant_sim::daemon_process::{daemon_binary, start_for_scenario, start_on_wall_clock};
 use plant_sim::output;
 use plant_sim::scenario::Scenario;
 use plant_sim::sim::{
@@ -86,6 +86,55 @@ enum Cmd {
         #[arg(long)]
         dir: Option<PathBuf>,
     },
+    /// The scenario's vehicle behind a MAVLink link over UDP, as PX4 SITL would be: heartbeats,
+    /// LOCAL_POSITION_NED (or ODOMETRY), ATTITUDE and the tether station's NAMED_VALUE_FLOATs
+    /// out; offboard setpoints, commands and parameters in (plant-sim/src/sitl.rs lists what is
+    /// emulated). Flies in real time for --duration-s and prints (and writes) the ground truth.
+    Mavlink {
+        /// Scenario file: the vehicle, its disturbances and L_max (its reference is not used).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Where the vehicle receives MAVLink (PX4 SITL: 14580).
+        #[arg(long, default_value = "127.0.0.1:14580")]
+        listen: std::net::SocketAddr,
+        /// Where it sends until someone talks to it, then to the last sender (PX4 SITL: 14540).
+        #[arg(long, default_value = "127.0.0.1:14540")]
+        remote: std::net::SocketAddr,
+        /// Rate of the state and tether messages, Hz.
+        #[arg(long, default_value_t = 50.0)]
+        telemetry_hz: f64,
+        /// Send ODOMETRY instead of LOCAL_POSITION_NED.
+        #[arg(long)]
+        odometry: bool,
+        /// The winch drum in the local NED frame, m: N,E,D.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "0,0,0",
+            num_args = 3,
+            allow_hyphen_values = true
+        )]
+        winch_ned: Vec<f64>,
+        /// Wall-clock time to fly, s.
+        #[arg(long, default_value_t = 60.0)]
+        duration_s: f64,
+        /// Write the ground-truth summary here (JSON).
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        /// Also start a filter-daemon serving --vehicle with the scenario's filter, on its own
+        /// clock, for the MAVLink bridge to use; its config and log go to --out.
+        #[arg(long)]
+        spawn_daemon: bool,
+        /// Vehicle id of the spawned daemon.
+        #[arg(long, default_value = "sim")]
+        vehicle: String,
+        /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
+        #[arg(long)]
+        daemon: Option<PathBuf>,
+        /// Directory for the spawned daemon's config and log.
+        #[arg(long, default_value = "out/mavlink")]
+        out: PathBuf,
+    },
     /// Run every shipped scenario through a spawned filter-daemon and write everything to --out.
     Demo {
         /// Output directory.
@@ -165,6 +214,22 @@ fn write_outputs(
     Ok(md)
 }
 
+/// Set by SIGINT or SIGTERM: `plant-sim mavlink` then ends its flight and writes its summary.
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn request_stop(_: libc::c_int) {
+    STOP.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+fn install_stop_handler() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+        unsafe {
+            libc::signal(sig, request_stop as *const () as libc::sighandler_t);
+        }
+    }
+}
+
 fn main() -> anyhow::Result<()> {
     filter_daemon::logging::init("warn");
     match Cli::parse().command {
@@ -211,6 +276,58 @@ fn main() -> anyhow::Result<()> {
                     s.ground_violation_ticks
                 );
             }
+        }
+        Cmd::Mavlink {
+            scenario,
+            listen,
+            remote,
+            telemetry_hz,
+            odometry,
+            winch_ned,
+            duration_s,
+            summary,
+            spawn_daemon,
+            vehicle,
+            daemon,
+            out,
+        } => {
+            let sc = Scenario::from_file(&scenario)?;
+            if !(telemetry_hz.is_finite() && (1.0..=1000.0).contains(&telemetry_hz)) {
+                bail!("--telemetry-hz {telemetry_hz} must be in [1, 1000]");
+            }
+            if !(duration_s.is_finite() && duration_s > 0.0) {
+                bail!("--duration-s {duration_s} must be > 0");
+            }
+            let child = if spawn_daemon {
+                std::fs::create_dir_all(&out)?;
+                let binary = daemon_binary(daemon.as_deref())?;
+                Some(start_on_wall_clock(&binary, &sc, &vehicle, &out)?)
+            } else {
+                None
+            };
+            let cfg = plant_sim::sitl::SitlConfig {
+                listen,
+                remote,
+                telemetry_hz,
+                odometry,
+                winch_ned: [winch_ned[0], winch_ned[1], winch_ned[2]],
+                duration_s,
+            };
+            eprintln!(
+                "plant-sim: {} behind MAVLink on {listen}, sending to {remote}, for {duration_s} s",
+                sc.name
+            );
+            install_stop_handler();
+            let result = plant_sim::sitl::run(&sc, &cfg, &STOP);
+            if let Some(c) = child {
+                c.stop()?;
+            }
+            let s = result?;
+            let json = serde_json::to_string_pretty(&s)?;
+            if let Some(path) = summary {
+                std::fs::write(&path, &json)?;
+            }
+            println!("{json}");
         }
         Cmd::Scenarios { dir } => {
             let (dir, files) = plant_sim::data::scenario_files(dir.as_deref())?;

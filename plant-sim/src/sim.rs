@@ -85,6 +85,15 @@ pub fn filter_config(scenario: &Scenario) -> FilterConfig {
     cfg
 }
 
+/// The plant as it really is: the scenario's model vehicle with its mass error applied (the
+/// autopilot and the filter know only the model).
+pub fn true_plant(scenario: &Scenario) -> PlantParams {
+    PlantParams {
+        mass_kg: scenario.vehicle.mass_kg * (1.0 + scenario.disturbance.mass_mismatch),
+        ..scenario.vehicle.clone()
+    }
+}
+
 /// One telemetry row.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Sample {
@@ -286,10 +295,7 @@ pub fn run_recorded(
 ) -> anyhow::Result<(RunSummary, Vec<Sample>, Vec<TickSample>)> {
     let dt = scenario.dt_s;
     let model = scenario.vehicle.clone();
-    let plant = PlantParams {
-        mass_kg: model.mass_kg * (1.0 + scenario.disturbance.mass_mismatch),
-        ..model.clone()
-    };
+    let plant = true_plant(scenario);
     let gains = ControllerGains::default();
     let limits = filter_config(scenario);
     let control_steps = scenario.control_steps();
