@@ -87,7 +87,9 @@ pub struct Counters {
     pub malformed: u64,
     /// Datagrams refused for a bad checksum or payload.
     pub bad_crc: u64,
-    /// Setpoints for another system or component, or in an unsupported frame.
+    /// Setpoints for another system or component, or in an unsupported frame; state messages
+    /// (`LOCAL_POSITION_NED`, `ODOMETRY`, `ATTITUDE`) from another system or component than
+    /// the autopilot's, which are forwarded but not used.
     pub wrong_target: u64,
     /// Datagrams over the rate limit.
     pub flood: u64,
@@ -284,7 +286,23 @@ impl Bridge {
             return;
         };
         for f in &frames {
+            let (sys, comp) = self.cfg.target;
+            let from_autopilot =
+                f.header.system_id == u32::from(sys) && f.header.component_id == comp;
+            let state_message = matches!(
+                f.message,
+                Some(
+                    MavMessage::LOCAL_POSITION_NED(_)
+                        | MavMessage::ODOMETRY(_)
+                        | MavMessage::ATTITUDE(_)
+                )
+            );
+            if state_message && !from_autopilot {
+                // Another vehicle's or component's estimate: forwarded, never flown with.
+                self.counters.wrong_target += 1;
+            }
             match &f.message {
+                _ if state_message && !from_autopilot => {}
                 Some(MavMessage::LOCAL_POSITION_NED(m)) => {
                     let p = [m.x, m.y, m.z].map(f64::from);
                     let v = [m.vx, m.vy, m.vz].map(f64::from);
