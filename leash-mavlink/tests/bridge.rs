@@ -400,10 +400,7 @@ fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_flo
     ap.send(&odometry(MavFrame::MAV_FRAME_LOCAL_FRD)).unwrap();
     // Another system's estimate on the link (a second vehicle, say) is forwarded, never used:
     // it would put this vehicle at the winch, where an outward push would pass unchanged.
-    let foreign = MavHeader {
-        system_id: 2,
-        ..AP
-    };
+    let foreign = MavHeader { system_id: 2, ..AP };
     let mut other = encode(
         foreign,
         &MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
@@ -416,7 +413,10 @@ fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_flo
     std::thread::sleep(Duration::from_millis(10));
     app.send(&outward_setpoint(1)).unwrap();
     let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("a setpoint");
-    assert!(sp.afx < 0.0, "still the failsafe brake, from the last own state: {sp:?}");
+    assert!(
+        sp.afx < 0.0,
+        "still the failsafe brake, from the last own state: {sp:?}"
+    );
 
     // A flood from the app: 600 datagrams in well under a second against a limit of 200 per
     // second. Most are dropped and counted; what passes stays within the limit.
