@@ -51,21 +51,33 @@ pub fn stamped(
     )
 }
 
-/// Allocations per tick of the daemon's whole serving loop in event mode (WaitSet wake-up,
+/// Allocations per tick of the daemon's whole serving loop in `mode` (wake-up or spin,
 /// receive, filter, publish, notify, histograms), in steady state: a daemon embedded on a
-/// thread of this process, only that thread counted. Measured once, then cached.
-pub fn daemon_tick_allocs() -> Option<f64> {
-    static CACHE: OnceLock<Option<f64>> = OnceLock::new();
-    *CACHE.get_or_init(|| {
-        let vehicle = format!("benchalloc{}", std::process::id());
+/// thread of this process, only that thread counted; the hybrid client ticks at 1 kHz so that
+/// the daemon's hybrid wait spins. Measured once per mode, then cached.
+pub fn daemon_tick_allocs(mode: crate::roundtrip::Mode) -> Option<f64> {
+    use crate::roundtrip::Mode;
+    static CACHE: [OnceLock<Option<f64>>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
+    let slot = match mode {
+        Mode::Event => 0,
+        Mode::Hybrid => 1,
+        Mode::Spin => 2,
+    };
+    *CACHE[slot].get_or_init(|| {
+        let vehicle = format!("benchalloc{}{}", std::process::id(), mode.as_str());
         let mut config = DaemonConfig::default();
         config.daemon.vehicles = vec![vehicle.clone()];
+        config.daemon.wait.mode = mode.daemon_wait();
         // Housekeeping and summaries are periodic work, not tick work: keep them out.
         config.daemon.housekeeping_period_ms = 30_000.0;
         config.daemon.summary_period_s = 600.0;
         let options = RunOptions {
             vehicles: vec![VehicleId::new(&vehicle).ok()?],
-            mode: LoopMode::Event,
+            mode: if mode == Mode::Spin {
+                LoopMode::Spin
+            } else {
+                LoopMode::Event
+            },
             histogram_log: None,
             handle_signals: false,
         };
@@ -73,8 +85,11 @@ pub fn daemon_tick_allocs() -> Option<f64> {
         let mut client = Client::builder()
             .vehicle(&vehicle)
             .deadline(Duration::from_secs(1))
+            .wait(mode.client_wait())
             .create()
             .ok()?;
+        let period = (mode == Mode::Hybrid).then(|| Duration::from_millis(1));
+        let mut next = std::time::Instant::now();
         let inputs = crate::roundtrip::envelope_inputs(1000);
         let mut before = 0;
         let mut answered = true;
@@ -82,6 +97,7 @@ pub fn daemon_tick_allocs() -> Option<f64> {
             if pass == 1000 {
                 before = watched_allocations();
             }
+            crate::roundtrip::pace(&mut next, period);
             answered &= client.filter(s, n, Duration::from_secs(1)).is_ok();
         }
         let allocs = watched_allocations() - before;

@@ -6,6 +6,7 @@
 mod alloc_count;
 mod clients;
 mod load;
+mod raw;
 mod report;
 mod roundtrip;
 mod soak;
@@ -39,6 +40,15 @@ enum Command {
     /// Real-time closed loop of daemon and simulator on 2 cores under load; writes soak.json,
     /// exits non-zero on a violation, a non-finite command, RSS growth or a leaked descriptor.
     Soak(soak::Args),
+    /// The raw iceoryx2 echo peer of the floor rows (started by `all`).
+    RawEcho {
+        /// Service tag.
+        #[arg(long)]
+        tag: String,
+        /// Busy-poll or event.
+        #[arg(long, value_enum)]
+        mode: raw::RawMode,
+    },
     /// The UDP loopback sidecar peer (started by `all`).
     UdpServe {
         /// Address to bind.
@@ -68,6 +78,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Roundtrip(args) => roundtrip::run(&args),
         Command::UdpServe { addr } => udp::serve(&addr),
+        Command::RawEcho { tag, mode } => raw::echo(&tag, mode),
         Command::All(args) => all(&args),
         Command::Soak(args) => {
             let report = soak::run_soak(&args)?;
@@ -165,9 +176,10 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
     let setups = [
         ("event", Mode::Event, 0.0, 1, false),
         ("event+load", Mode::Event, 0.0, 1, true),
+        ("hybrid", Mode::Hybrid, 0.0, 1, false),
+        ("hybrid+load", Mode::Hybrid, 0.0, 1, true),
         ("spin", Mode::Spin, 0.0, 1, false),
         ("spin+load", Mode::Spin, 0.0, 1, true),
-        ("event-1kHz+load", Mode::Event, 1000.0, 1, true),
         ("event-4kHz+load", Mode::Event, 4000.0, 1, true),
         ("event-4-vehicles+load", Mode::Event, 0.0, 4, true),
         ("event-16-vehicles+load", Mode::Event, 0.0, 16, true),
@@ -185,6 +197,56 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
         };
         let r = roundtrip::measure_daemon(&setup, &flight, &daemon, name)?;
         push(&mut rows, r);
+    }
+    // The rates autopilots run at, in every wait mode, with and without load. Each row lasts a
+    // few seconds of wall-clock time (at least 1000 ticks in a full run, for the p99.9).
+    let rates = [50.0, 100.0, 250.0, 500.0, 1000.0];
+    for load in [false, true] {
+        for rate_hz in rates {
+            for mode in [Mode::Event, Mode::Hybrid, Mode::Spin] {
+                let seconds: f64 = match (args.quick, rate_hz as u64) {
+                    (true, _) => 1.5,
+                    (false, 50) => 20.0,
+                    (false, 100) => 12.0,
+                    (false, 250) => 6.0,
+                    (false, _) => 5.0,
+                };
+                let setup = Setup {
+                    mode,
+                    rate_hz,
+                    vehicles: 1,
+                    load,
+                    rt,
+                    ticks: (seconds * rate_hz) as usize,
+                };
+                let name = format!(
+                    "{}{}{}",
+                    mode.as_str(),
+                    raw::rate_label(rate_hz),
+                    if load { "+load" } else { "" }
+                );
+                let r = roundtrip::measure_daemon(&setup, &flight, &daemon, &name)?;
+                push(&mut rows, r);
+            }
+        }
+    }
+    // The floor: raw iceoryx2 round trips with the same payloads, nothing else.
+    for (mode, rate_hz, load) in [
+        (raw::RawMode::Spin, 0.0, false),
+        (raw::RawMode::Event, 0.0, false),
+        (raw::RawMode::Spin, 0.0, true),
+        (raw::RawMode::Event, 0.0, true),
+        (raw::RawMode::Spin, 100.0, false),
+        (raw::RawMode::Event, 100.0, false),
+        (raw::RawMode::Spin, 1000.0, false),
+        (raw::RawMode::Event, 1000.0, false),
+    ] {
+        let ticks = if rate_hz > 0.0 {
+            ((if args.quick { 1.5 } else { 5.0 }) * rate_hz) as usize
+        } else {
+            free
+        };
+        push(&mut rows, raw::measure(mode, rate_hz, ticks, load)?);
     }
     // Flood: vehicle A's round trip while vehicle B of the same daemon gets ≥ 20 kHz of commands (25 kHz asked),
     // against A alone (the "event" row above, same daemon settings, no load).
@@ -226,6 +288,7 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&rows)?;
     std::fs::write(args.out.join("report.json"), json)?;
     report::percentile_plot(&args.out.join("latency-percentiles.svg"), &hists)?;
+    report::rate_plot(&args.out.join("rates.svg"), &rows)?;
     report::interval_log(&args.out.join("roundtrip.hlog"), &hists)?;
 
     let find = |n: &str| rows.iter().find(|r| r.name == n);
@@ -332,8 +395,11 @@ with nominal commands up to 30 m/s² (every QP path; the observer at its worst-c
             ));
         }
     }
-    md.push_str("\n\nRound trip against the tick rate (event, load): ");
-    for n in ["event+load", "event-1kHz+load", "event-4kHz+load"] {
+    md.push_str("\n\n## Fixed rates: event, hybrid, spin\n\n");
+    md.push_str(&report::rate_table(&rows));
+    md.push_str("\nFigure: `rates.svg` (p99 and daemon CPU against rate, each mode, without and with load).\n");
+    md.push_str("\nRound trip against the tick rate (event, load): ");
+    for n in ["event+load", "event-1000Hz+load", "event-4kHz+load"] {
         if let Some(r) = find(n) {
             let rate = if r.rate_hz > 0.0 {
                 format!("{} Hz", r.rate_hz)
@@ -376,12 +442,14 @@ with nominal commands up to 30 m/s² (every QP path; the observer at its worst-c
         "µs",
     ));
     md.push_str(&floor(
-        "event-1kHz+load",
+        "event-1000Hz+load",
         "daemon CPU at 1 kHz, event mode",
-        find("event-1kHz+load").and_then(|r| r.cpu_percent),
+        find("event-1000Hz+load").and_then(|r| r.cpu_percent),
         10.0,
         "% of a core",
     ));
+    md.push_str("\n## Floors of the wait modes (without load, same run)\n\n");
+    md.push_str(&report::wait_floors(&rows));
     if let (Some(py), Some(ip)) = (find("python-cvxpy"), find("in-process")) {
         let x = py.p50_us / ip.p50_us;
         md.push_str(&format!(
@@ -390,15 +458,24 @@ with nominal commands up to 30 m/s² (every QP path; the observer at its worst-c
         ));
     }
     let filter_allocs = find("in-process").and_then(|r| r.allocs_per_tick);
-    let loop_allocs = alloc_count::daemon_tick_allocs();
+    let loop_allocs = [Mode::Event, Mode::Hybrid, Mode::Spin]
+        .map(|m| (m.as_str(), alloc_count::daemon_tick_allocs(m)));
+    let all_zero = filter_allocs == Some(0.0) && loop_allocs.iter().all(|(_, a)| *a == Some(0.0));
+    let measured = filter_allocs.is_some() && loop_allocs.iter().all(|(_, a)| a.is_some());
     md.push_str(&format!(
-        "- allocations per tick: {} in the filter, {} in the daemon's serving loop (event mode) against 0: {}\n",
+        "- allocations per tick: {} in the filter; in the daemon's serving loop {} against 0: {}\n",
         filter_allocs.map_or("–".into(), |a| format!("{a:.2}")),
-        loop_allocs.map_or("–".into(), |a| format!("{a:.2}")),
-        match (filter_allocs, loop_allocs) {
-            (Some(f), Some(l)) if f == 0.0 && l == 0.0 => "met",
-            (Some(_), Some(_)) => "MISSED",
-            _ => "not measured",
+        loop_allocs
+            .iter()
+            .map(|(m, a)| format!("{} ({m})", a.map_or("–".into(), |a| format!("{a:.2}"))))
+            .collect::<Vec<_>>()
+            .join(", "),
+        if all_zero {
+            "met"
+        } else if measured {
+            "MISSED"
+        } else {
+            "not measured"
         }
     ));
     md.push_str(&format!("\nFigures: `latency-percentiles.svg`; HdrHistogram interval log: `roundtrip.hlog`. Took {:.0} s.\n", started.elapsed().as_secs_f64()));

@@ -17,9 +17,11 @@ use std::time::{Duration, Instant};
 /// Loop mode of the daemon and the client.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
-    /// WaitSet / event wake-ups on both sides.
+    /// Event wake-ups on both sides (daemon `wait.mode = "event"`, client `WaitMode::Event`).
     Event,
-    /// Busy polling on both sides.
+    /// The defaults: the daemon's hybrid wait and the client's hybrid wait.
+    Hybrid,
+    /// Busy polling on both sides (`run --spin`, `WaitMode::Spin`).
     Spin,
 }
 
@@ -28,7 +30,25 @@ impl Mode {
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Event => "event",
+            Self::Hybrid => "hybrid",
             Self::Spin => "spin",
+        }
+    }
+
+    /// The client's wait in this mode.
+    pub fn client_wait(self) -> WaitMode {
+        match self {
+            Self::Event => WaitMode::Event,
+            Self::Hybrid => WaitMode::default(),
+            Self::Spin => WaitMode::Spin,
+        }
+    }
+
+    /// The daemon's `[daemon.wait]` mode (spin is the `--spin` loop instead).
+    pub fn daemon_wait(self) -> filter_daemon::daemon::WaitMode {
+        match self {
+            Self::Event => filter_daemon::daemon::WaitMode::Event,
+            Self::Hybrid | Self::Spin => filter_daemon::daemon::WaitMode::Hybrid,
         }
     }
 }
@@ -123,9 +143,20 @@ pub fn launch_daemon(
     vehicles: &[String],
     extra: &[&str],
 ) -> anyhow::Result<DaemonProcess> {
+    launch_daemon_waiting(daemon, vehicles, extra, Mode::Hybrid)
+}
+
+/// [`launch_daemon`] with the daemon's wait mode of `mode`.
+pub fn launch_daemon_waiting(
+    daemon: &Path,
+    vehicles: &[String],
+    extra: &[&str],
+    mode: Mode,
+) -> anyhow::Result<DaemonProcess> {
     let mut cfg = DaemonConfig::default();
     cfg.daemon.vehicles = vehicles.to_vec();
     cfg.daemon.clock = DaemonClock::Stamps;
+    cfg.daemon.wait.mode = mode.daemon_wait();
     let path = std::env::temp_dir().join(format!("leash-bench-{}.toml", vehicles.join("-")));
     let mut launch = DaemonLaunch::new(daemon, cfg, path).ready_within(Duration::from_secs(15));
     for a in extra {
@@ -161,7 +192,20 @@ pub fn histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("static bounds")
 }
 
-fn pace(next: &mut Instant, period: Option<Duration>) {
+/// CPU time of the calling thread, s.
+pub fn thread_cpu_seconds() -> Option<f64> {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec to write to.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (rc == 0).then_some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
+}
+
+/// Waits for the next tick of `period` (none: returns at once) as an autopilot does: asleep
+/// until just before it, then spinning to it.
+pub fn pace(next: &mut Instant, period: Option<Duration>) {
     if let Some(p) = period {
         // Sleep to just before the tick, then spin to it: an autopilot sleeps between ticks.
         *next += p;
@@ -181,7 +225,7 @@ pub fn measure_daemon(
     name: &str,
 ) -> anyhow::Result<(Row, Histogram<u64>)> {
     // Counted in this process before any load thread allocates.
-    let tick_allocs = crate::alloc_count::daemon_tick_allocs();
+    let tick_allocs = crate::alloc_count::daemon_tick_allocs(setup.mode);
     let vehicles: Vec<String> = (0..setup.vehicles)
         .map(|i| format!("bench{}v{i}", std::process::id()))
         .collect();
@@ -195,7 +239,7 @@ pub fn measure_daemon(
     if setup.rt {
         extra.push("--rt");
     }
-    let child = launch_daemon(daemon, &vehicles, &extra)?;
+    let child = launch_daemon_waiting(daemon, &vehicles, &extra, setup.mode)?;
     let pid = child.pid();
     let mut clients = Vec::new();
     for v in &vehicles {
@@ -203,7 +247,7 @@ pub fn measure_daemon(
             Client::builder()
                 .vehicle(v)
                 .deadline(Duration::from_millis(50))
-                .spin(setup.mode == Mode::Spin)
+                .wait(setup.mode.client_wait())
                 .create()?,
         );
     }
@@ -217,7 +261,7 @@ pub fn measure_daemon(
     let period = (setup.rate_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / setup.rate_hz));
     // At a fixed rate the client is an autopilot: real-time, one step below the daemon, asleep
     // between ticks. (Free-running or spinning at RT priority would be throttled by the kernel.)
-    let _client_rt = (setup.rt && period.is_some() && setup.mode == Mode::Event).then(|| {
+    let _client_rt = (setup.rt && period.is_some() && setup.mode != Mode::Spin).then(|| {
         filter_daemon::daemon::realtime::apply(&filter_daemon::daemon::realtime::RealtimeOptions {
             rt: true,
             no_fifo: false,
@@ -230,6 +274,7 @@ pub fn measure_daemon(
     let mut next = Instant::now();
     let warmup = 2000.min(setup.ticks);
     let (mut cpu0, mut wall0) = (None, Instant::now());
+    let mut own_cpu = 0.0;
     for i in 0..setup.ticks + warmup {
         if i == warmup {
             cpu0 = cpu_seconds(pid);
@@ -239,9 +284,16 @@ pub fn measure_daemon(
         pace(&mut next, period);
         let n_clients = clients.len();
         let client = &mut clients[i % n_clients];
+        // The client's CPU is counted inside the round trip only, not in the pacing.
+        let cpu_in = thread_cpu_seconds();
         let t = Instant::now();
         let answer = client.filter(&s, &n, Duration::from_millis(50));
         let ns = t.elapsed().as_nanos() as u64;
+        if let (Some(a), Some(b)) = (cpu_in, thread_cpu_seconds())
+            && i >= warmup
+        {
+            own_cpu += b - a;
+        }
         if answer.is_err() {
             unanswered += 1;
         }
@@ -259,22 +311,22 @@ pub fn measure_daemon(
     let cpu = cpu0
         .zip(cpu_seconds(pid))
         .map(|(a, b)| 100.0 * (b - a) / wall);
+    let own = Some(100.0 * own_cpu / wall);
     if unanswered > 0 {
         eprintln!("leash-bench: {name}: {unanswered} ticks unanswered within 50 ms");
     }
-    Ok((
-        Row::from_histogram(
-            name,
-            setup.mode.as_str(),
-            setup.load,
-            setup.vehicles,
-            setup.rate_hz,
-            &hist,
-            cpu,
-            tick_allocs,
-        ),
-        hist,
-    ))
+    let mut row = Row::from_histogram(
+        name,
+        setup.mode.as_str(),
+        setup.load,
+        setup.vehicles,
+        setup.rate_hz,
+        &hist,
+        cpu,
+        tick_allocs,
+    );
+    row.client_cpu_percent = own;
+    Ok((row, hist))
 }
 
 /// The in-process lower bound: the library call on the same inputs. With `restamp`, the inputs
@@ -466,6 +518,7 @@ pub fn measure_python(
         p9999_us: get("p9999_us"),
         max_us: get("max_us"),
         cpu_percent: None,
+        client_cpu_percent: None,
         allocs_per_tick: None,
         note: format!("max |u_py − u_leash| = {} m/s²", r["max_abs_diff_mps2"]),
     }))

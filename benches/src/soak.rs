@@ -94,9 +94,20 @@ fn rss_kib(pid: u32) -> u64 {
         .unwrap_or(0)
 }
 
+/// The daemon's open descriptors: the least of ten counts 20 ms apart. The housekeeper thread
+/// opens descriptors for a moment (the iceoryx2 node directory it walks, sd_notify's socket),
+/// and one count can catch one of those; a leaked descriptor is in every count.
 fn fds(pid: u32) -> u64 {
-    std::fs::read_dir(format!("/proc/{pid}/fd"))
-        .map(|d| d.count() as u64)
+    (0..10)
+        .map(|i| {
+            if i > 0 {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            std::fs::read_dir(format!("/proc/{pid}/fd"))
+                .map(|d| d.count() as u64)
+                .unwrap_or(0)
+        })
+        .min()
         .unwrap_or(0)
 }
 

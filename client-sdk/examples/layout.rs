@@ -88,6 +88,7 @@ fn main() {
         layout!(Diagnostics {
             contract_version,
             daemon_state,
+            wait_mode,
             reserved,
             seq,
             stamp_ns,
@@ -107,6 +108,13 @@ fn main() {
             command_period_s,
             margin_m,
             disturbance_mps2,
+            learned_period_s,
+            arrival_jitter_s,
+            spin_hits,
+            spin_misses,
+            spin_preempted,
+            wait_degradations,
+            spin_ns,
         }),
     ];
     println!("{{{}}}", structs.join(", "));

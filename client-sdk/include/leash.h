@@ -179,6 +179,61 @@ typedef uint8_t LeashFallbackReason;
 #endif // __cplusplus
 
 /*
+ How `leash_client_filter` waits for the answer (see `leash_client_set_wait`).
+ */
+typedef enum {
+  /*
+   Sleep on the answer's event.
+   */
+  LEASH_WAIT_MODE_EVENT = 0,
+  /*
+   Busy-poll up to `spin_us`, then sleep on the event (the default, 50 µs).
+   */
+  LEASH_WAIT_MODE_HYBRID = 1,
+  /*
+   Busy-poll until the answer or the timeout.
+   */
+  LEASH_WAIT_MODE_SPIN = 2,
+} LeashWaitMode;
+
+/*
+ How the daemon waits for one vehicle's commands ([`Diagnostics::wait_mode`]).
+ */
+enum LeashWaitInForce
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint8_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /*
+   Asleep on the command's event.
+   */
+  LEASH_WAIT_IN_FORCE_EVENT = 0,
+  /*
+   Spinning shortly before each expected command, asleep otherwise.
+   */
+  LEASH_WAIT_IN_FORCE_HYBRID = 1,
+  /*
+   Configured hybrid, in event mode for now: spins missed or lost their CPU.
+   */
+  LEASH_WAIT_IN_FORCE_HYBRID_DEGRADED = 2,
+  /*
+   Hybrid configured, but the commands are not periodic (yet): event waits.
+   */
+  LEASH_WAIT_IN_FORCE_HYBRID_LEARNING = 3,
+  /*
+   The whole loop busy-polls (`run --spin`).
+   */
+  LEASH_WAIT_IN_FORCE_SPIN = 4,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum LeashWaitInForce LeashWaitInForce;
+#else
+typedef uint8_t LeashWaitInForce;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/*
  An opaque client: create with `leash_client_create`, free with `leash_client_destroy`.
  One client per thread at a time (it is not synchronised).
  */
@@ -410,9 +465,13 @@ typedef struct {
    */
   uint8_t daemon_state;
   /*
+   [`WaitInForce`] as u8: how the daemon waits for this vehicle's commands now.
+   */
+  uint8_t wait_mode;
+  /*
    Reserved, zero.
    */
-  uint8_t reserved[3];
+  uint8_t reserved[2];
   /*
    Sequence number of this diagnostics sample.
    */
@@ -485,6 +544,34 @@ typedef struct {
    The current disturbance estimate, m/s².
    */
   double disturbance_mps2[3];
+  /*
+   The vehicle's command period as the hybrid wait learned it (0: not periodic), s.
+   */
+  double learned_period_s;
+  /*
+   The arrival jitter it learned (mean absolute deviation from the period), s.
+   */
+  double arrival_jitter_s;
+  /*
+   Hybrid spins that caught the command.
+   */
+  uint64_t spin_hits;
+  /*
+   Hybrid spins that ended without it (answered on the event instead).
+   */
+  uint64_t spin_misses;
+  /*
+   Hybrid spins during which the daemon's thread lost its CPU (CPU pressure).
+   */
+  uint64_t spin_preempted;
+  /*
+   Times the hybrid wait fell back to event mode for a while (misses or CPU pressure).
+   */
+  uint64_t wait_degradations;
+  /*
+   Time spent spinning for this vehicle, ns.
+   */
+  uint64_t spin_ns;
 } LeashDiagnostics;
 
 #ifdef __cplusplus
@@ -514,6 +601,17 @@ LeashStatus leash_client_filter(LeashClient *client,
                                 const LeashNominalCommand *nominal,
                                 LeashFilteredCommand *out,
                                 uint64_t timeout_us);
+
+/*
+ Sets how the client waits for answers: `mode` is a `LeashWaitMode` value (an integer, so
+ that a wrong one is an error and not undefined behaviour); `spin_us` is used by
+ `LEASH_WAIT_MODE_HYBRID` only. Returns `LEASH_STATUS_OK`, or
+ `LEASH_STATUS_INVALID_ARGUMENT` for a NULL client or an unknown mode.
+
+ # Safety
+ `client` is NULL or from `leash_client_create` and not destroyed.
+ */
+LeashStatus leash_client_set_wait(LeashClient *client, int32_t mode, uint64_t spin_us);
 
 /*
  True (1) while the daemon's answers arrive, 0 once it is gone or for a NULL client.

@@ -16,7 +16,7 @@
 //! leash_client_destroy(c);
 //! ```
 
-use crate::client::{Client, ClientError};
+use crate::client::{Client, ClientError, WaitMode};
 use crate::contract::{FilteredCommand, NominalCommand, VehicleState};
 use std::cell::RefCell;
 use std::ffi::{CStr, CString, c_char};
@@ -182,6 +182,53 @@ pub unsafe extern "C" fn leash_client_filter(
             }
             Err(e) => status_of(&e),
         }
+    })
+}
+
+/// How `leash_client_filter` waits for the answer (see `leash_client_set_wait`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LeashWaitMode {
+    /// Sleep on the answer's event.
+    Event = 0,
+    /// Busy-poll up to `spin_us`, then sleep on the event (the default, 50 µs).
+    Hybrid = 1,
+    /// Busy-poll until the answer or the timeout.
+    Spin = 2,
+}
+
+/// Sets how the client waits for answers: `mode` is a `LeashWaitMode` value (an integer, so
+/// that a wrong one is an error and not undefined behaviour); `spin_us` is used by
+/// `LEASH_WAIT_MODE_HYBRID` only. Returns `LEASH_STATUS_OK`, or
+/// `LEASH_STATUS_INVALID_ARGUMENT` for a NULL client or an unknown mode.
+///
+/// # Safety
+/// `client` is NULL or from `leash_client_create` and not destroyed.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn leash_client_set_wait(
+    client: *mut LeashClient,
+    mode: i32,
+    spin_us: u64,
+) -> LeashStatus {
+    guarded(LeashStatus::Internal, || {
+        // SAFETY: NULL or valid by the caller's contract; the client is used by one thread.
+        let Some(c) = (unsafe { client.as_mut() }) else {
+            set_error("leash_client_set_wait: client is NULL");
+            return LeashStatus::InvalidArgument;
+        };
+        let wait = match mode {
+            m if m == LeashWaitMode::Event as i32 => WaitMode::Event,
+            m if m == LeashWaitMode::Hybrid as i32 => {
+                WaitMode::Hybrid(Duration::from_micros(spin_us))
+            }
+            m if m == LeashWaitMode::Spin as i32 => WaitMode::Spin,
+            other => {
+                set_error(format!("leash_client_set_wait: unknown mode {other}"));
+                return LeashStatus::InvalidArgument;
+            }
+        };
+        c.inner.set_wait(wait);
+        LeashStatus::Ok
     })
 }
 

@@ -39,12 +39,37 @@ pub enum ClientError {
     Transport(#[from] TransportError),
 }
 
+/// How a [`Client`] waits for the daemon's answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitMode {
+    /// Sleep on the answer's event notification: no CPU while waiting, one wake-up of this
+    /// thread (tens of µs on a VM) per round trip.
+    Event,
+    /// Busy-poll for the answer for up to this long, then sleep on the event. The default,
+    /// with [`WaitMode::DEFAULT_SPIN`]: a daemon that answers within it costs no wake-up.
+    Hybrid(Duration),
+    /// Busy-poll until the answer or the deadline: for a thread with a core of its own.
+    Spin,
+}
+
+impl WaitMode {
+    /// The default hybrid spin: longer than a hybrid or spinning daemon's answer (a few µs)
+    /// with room for its tail, at most 5 % of a 1 kHz tick.
+    pub const DEFAULT_SPIN: Duration = Duration::from_micros(50);
+}
+
+impl Default for WaitMode {
+    fn default() -> Self {
+        Self::Hybrid(Self::DEFAULT_SPIN)
+    }
+}
+
 /// Builds a [`Client`].
 #[derive(Debug, Clone)]
 pub struct ClientBuilder {
     vehicle: Option<String>,
     deadline: Duration,
-    spin: bool,
+    wait: WaitMode,
     raw: bool,
 }
 
@@ -62,9 +87,20 @@ impl ClientBuilder {
         self
     }
 
-    /// Busy-poll for the answer instead of sleeping on the event (for a dedicated core).
+    /// How to wait for the answer (default [`WaitMode::Hybrid`] with
+    /// [`WaitMode::DEFAULT_SPIN`]).
+    pub fn wait(mut self, wait: WaitMode) -> Self {
+        self.wait = wait;
+        self
+    }
+
+    /// `true`: [`WaitMode::Spin`]; `false`: the default hybrid wait.
     pub fn spin(mut self, spin: bool) -> Self {
-        self.spin = spin;
+        self.wait = if spin {
+            WaitMode::Spin
+        } else {
+            WaitMode::default()
+        };
         self
     }
 
@@ -132,7 +168,7 @@ impl ClientBuilder {
             services,
             node,
             deadline: self.deadline,
-            spin: self.spin,
+            wait: self.wait,
             raw: self.raw,
             state_seq: 0,
             nominal_seq: 0,
@@ -174,7 +210,7 @@ pub struct Client {
     services: VehicleServices,
     node: Node<ipc::Service>,
     deadline: Duration,
-    spin: bool,
+    wait: WaitMode,
     raw: bool,
     state_seq: u64,
     nominal_seq: u64,
@@ -185,6 +221,7 @@ impl std::fmt::Debug for Client {
         f.debug_struct("Client")
             .field("vehicle", &self.services.vehicle)
             .field("deadline", &self.deadline)
+            .field("wait", &self.wait)
             .field("state_seq", &self.state_seq)
             .field("nominal_seq", &self.nominal_seq)
             .finish_non_exhaustive()
@@ -197,7 +234,7 @@ impl Client {
         ClientBuilder {
             vehicle: None,
             deadline: Duration::from_millis(20),
-            spin: false,
+            wait: WaitMode::default(),
             raw: false,
         }
     }
@@ -210,6 +247,16 @@ impl Client {
     /// The configured answer deadline.
     pub fn deadline(&self) -> Duration {
         self.deadline
+    }
+
+    /// How this client waits for answers.
+    pub fn wait_mode(&self) -> WaitMode {
+        self.wait
+    }
+
+    /// Changes how this client waits for answers.
+    pub fn set_wait(&mut self, wait: WaitMode) {
+        self.wait = wait;
     }
 
     /// True while a daemon publishes filtered commands for this vehicle.
@@ -237,6 +284,17 @@ impl Client {
     /// Publishes a state sample, zero-copy. The client assigns `seq` (strictly increasing), the
     /// contract version, and `stamp_ns` when it is 0. Returns the sequence number used.
     pub fn publish_state(&mut self, state: &VehicleState) -> Result<u64, ClientError> {
+        self.publish_state_notifying(state, true)
+    }
+
+    /// [`Client::publish_state`], with the state's event notification or without it. The
+    /// daemon wakes on nominal commands only and takes the freshest state when one arrives, so
+    /// a round trip ([`Client::filter`]) skips the state's notification: one syscall less.
+    fn publish_state_notifying(
+        &mut self,
+        state: &VehicleState,
+        notify: bool,
+    ) -> Result<u64, ClientError> {
         self.state_seq += 1;
         let mut s = *state;
         if !self.raw {
@@ -255,9 +313,11 @@ impl Client {
             .write_payload(s)
             .send()
             .map_err(|e| TransportError::new(name, e))?;
-        self.state_notifier
-            .notify()
-            .map_err(|e| TransportError::new(name, e))?;
+        if notify {
+            self.state_notifier
+                .notify()
+                .map_err(|e| TransportError::new(name, e))?;
+        }
         Ok(s.seq)
     }
 
@@ -301,7 +361,7 @@ impl Client {
         nominal: &NominalCommand,
         timeout: Duration,
     ) -> Result<FilteredCommand, ClientError> {
-        self.publish_state(state)?;
+        self.publish_state_notifying(state, false)?;
         let seq = self.publish_nominal(nominal)?;
         let wanted = if self.raw { nominal.seq } else { seq };
         self.wait_for(timeout, |cmd| cmd.nominal_seq == wanted)
@@ -314,6 +374,11 @@ impl Client {
     ) -> Result<FilteredCommand, ClientError> {
         let start = Instant::now();
         let name = &self.services.names.filtered;
+        let spin_for = match self.wait {
+            WaitMode::Event => Duration::ZERO,
+            WaitMode::Hybrid(d) => d,
+            WaitMode::Spin => Duration::MAX,
+        };
         loop {
             let mut found = None;
             while let Some(sample) = self
@@ -332,12 +397,18 @@ impl Client {
             if waited >= timeout {
                 return Err(ClientError::DaemonUnavailable { waited });
             }
-            if !self.spin {
+            if waited < spin_for {
+                std::hint::spin_loop();
+                continue;
+            }
+            // Sleep on the event. Notifications of answers already taken while spinning are
+            // consumed first, then the subscriber is checked once more, so that neither a stale
+            // wake-up nor an answer that raced the drain is missed.
+            self.filtered_listener
+                .try_wait(|_| {})
+                .map_err(|e| TransportError::new(name, e))?;
+            if !self.filtered_sub.has_samples().unwrap_or(true) {
                 wait_readable(&self.filtered_listener, timeout - waited)
-                    .map_err(|e| TransportError::new(name, e))?;
-                // Consume the wake-up notifications without blocking.
-                self.filtered_listener
-                    .try_wait(|_| {})
                     .map_err(|e| TransportError::new(name, e))?;
             }
         }

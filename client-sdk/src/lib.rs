@@ -13,7 +13,7 @@ pub mod client;
 pub mod clock;
 pub mod transport;
 
-pub use client::{Client, ClientBuilder, ClientError};
+pub use client::{Client, ClientBuilder, ClientError, WaitMode};
 pub use clock::monotonic_ns;
 pub use leash_contract::contract;
 pub use leash_contract::contract::*;
@@ -22,7 +22,7 @@ pub use leash_contract::service_names::{ServiceNames, VehicleId, VehicleIdError}
 
 /// The common surface in one import.
 pub mod prelude {
-    pub use crate::client::{Client, ClientBuilder, ClientError};
+    pub use crate::client::{Client, ClientBuilder, ClientError, WaitMode};
     pub use crate::clock::monotonic_ns;
     pub use leash_contract::prelude::*;
 }

@@ -56,7 +56,11 @@ fn filtered_command_layout() {
 #[test]
 fn diagnostics_layout() {
     assert_eq!(size_of::<LatencySummary>(), 40);
-    assert_eq!(size_of::<Diagnostics>(), 384);
+    // v3: the wait mode in the old padding byte, the hybrid wait's figures appended.
+    assert_eq!(size_of::<Diagnostics>(), 440);
+    assert_eq!(offset_of!(Diagnostics, wait_mode), 5);
+    assert_eq!(offset_of!(Diagnostics, learned_period_s), 384);
+    assert_eq!(offset_of!(Diagnostics, spin_ns), 432);
     assert_eq!(offset_of!(Diagnostics, bound_exceeded), 328);
     assert_eq!(offset_of!(Diagnostics, margin_m), 352);
     assert_eq!(offset_of!(Diagnostics, disturbance_mps2), 360);

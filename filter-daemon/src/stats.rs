@@ -3,7 +3,7 @@
 
 use client_sdk::transport::PubSub;
 use client_sdk::{
-    DaemonState, Diagnostics, FallbackReason, LatencySummary, ServiceNames, VehicleId,
+    DaemonState, Diagnostics, FallbackReason, LatencySummary, ServiceNames, VehicleId, WaitInForce,
 };
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -73,6 +73,23 @@ pub struct VehicleStats {
     pub disturbance_mps2: [f64; 3],
     /// `solve`, `tick` and `end_to_end` latency.
     pub latency: BTreeMap<String, Percentiles>,
+    /// How the daemon waits for this vehicle now: `event`, `hybrid`, `hybrid-learning`,
+    /// `hybrid-degraded` (spins missed or lost their CPU: event mode for a while) or `spin`.
+    pub wait_mode: String,
+    /// The command period the hybrid wait learned (0: not periodic), ms.
+    pub learned_period_ms: f64,
+    /// The arrival jitter it learned, µs.
+    pub arrival_jitter_us: f64,
+    /// Hybrid spins that caught the command.
+    pub spin_hits: u64,
+    /// Hybrid spins that did not (answered on the event).
+    pub spin_misses: u64,
+    /// Hybrid spins that lost their CPU.
+    pub spin_preempted: u64,
+    /// Times the hybrid wait fell back to event mode for a while.
+    pub wait_degradations: u64,
+    /// Share of a core spent spinning for this vehicle since start, %.
+    pub spin_cpu_percent: f64,
 }
 
 impl VehicleStats {
@@ -114,6 +131,20 @@ impl VehicleStats {
             margin_m: d.margin_m,
             disturbance_mps2: d.disturbance_mps2,
             latency,
+            wait_mode: WaitInForce::from_u8(d.wait_mode)
+                .map_or("unknown", WaitInForce::as_str)
+                .to_owned(),
+            learned_period_ms: d.learned_period_s * 1e3,
+            arrival_jitter_us: d.arrival_jitter_s * 1e6,
+            spin_hits: d.spin_hits,
+            spin_misses: d.spin_misses,
+            spin_preempted: d.spin_preempted,
+            wait_degradations: d.wait_degradations,
+            spin_cpu_percent: if d.uptime_ns > 0 {
+                100.0 * d.spin_ns as f64 / d.uptime_ns as f64
+            } else {
+                0.0
+            },
         }
     }
 
@@ -140,6 +171,17 @@ impl VehicleStats {
             self.bound_exceeded, self.max_brake, self.command_period_ms, self.margin_m
         );
         s += &format!("  disturbance estimate  ({dx:+.3}, {dy:+.3}, {dz:+.3}) m/s²\n");
+        s += &format!(
+            "  wait {}  learned period {:.3} ms  jitter {:.1} µs  spins hit {} missed {} preempted {}  degraded {}×  spin CPU {:.2} %\n",
+            self.wait_mode,
+            self.learned_period_ms,
+            self.arrival_jitter_us,
+            self.spin_hits,
+            self.spin_misses,
+            self.spin_preempted,
+            self.wait_degradations,
+            self.spin_cpu_percent
+        );
         s += "  latency (µs)   count      p50      p99    p99.9      max\n";
         for name in ["solve", "tick", "end_to_end"] {
             if let Some(p) = self.latency.get(name) {

@@ -3,7 +3,7 @@
 mod common;
 mod loop_alloc;
 
-use filter_daemon::daemon::LoopMode;
+use filter_daemon::daemon::{LoopMode, WaitMode};
 use leash_testkit::CountingAlloc;
 
 #[global_allocator]
@@ -11,5 +11,10 @@ static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[test]
 fn serving_loop_allocates_nothing_in_event_mode() {
-    loop_alloc::serving_loop_allocates_nothing_in_steady_state(LoopMode::Event);
+    let last = loop_alloc::serving_loop_allocates_nothing_in_steady_state(
+        LoopMode::Event,
+        WaitMode::Event,
+        None,
+    );
+    assert_eq!(last.wait_mode, client_sdk::WaitInForce::Event as u8);
 }

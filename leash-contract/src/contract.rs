@@ -410,21 +410,64 @@ pub struct LatencySummary {
     pub max_ns: u64,
 }
 
+/// How the daemon waits for one vehicle's commands ([`Diagnostics::wait_mode`]).
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitInForce {
+    /// Asleep on the command's event.
+    Event = 0,
+    /// Spinning shortly before each expected command, asleep otherwise.
+    Hybrid = 1,
+    /// Configured hybrid, in event mode for now: spins missed or lost their CPU.
+    HybridDegraded = 2,
+    /// Hybrid configured, but the commands are not periodic (yet): event waits.
+    HybridLearning = 3,
+    /// The whole loop busy-polls (`run --spin`).
+    Spin = 4,
+}
+
+impl WaitInForce {
+    /// The wire code back as a mode; `None` for an unknown code.
+    pub fn from_u8(code: u8) -> Option<Self> {
+        Some(match code {
+            0 => Self::Event,
+            1 => Self::Hybrid,
+            2 => Self::HybridDegraded,
+            3 => Self::HybridLearning,
+            4 => Self::Spin,
+            _ => return None,
+        })
+    }
+
+    /// Its name in `stats`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Event => "event",
+            Self::Hybrid => "hybrid",
+            Self::HybridDegraded => "hybrid-degraded",
+            Self::HybridLearning => "hybrid-learning",
+            Self::Spin => "spin",
+        }
+    }
+}
+
 /// Periodic per-vehicle summary published by the daemon.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("leash::Diagnostics::v2")
+    type_name("leash::Diagnostics::v3")
 )]
 pub struct Diagnostics {
     /// Must equal [`CONTRACT_VERSION`].
     pub contract_version: u32,
     /// [`DaemonState`] as u8.
     pub daemon_state: u8,
+    /// [`WaitInForce`] as u8: how the daemon waits for this vehicle's commands now.
+    pub wait_mode: u8,
     /// Reserved, zero.
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 2],
     /// Sequence number of this diagnostics sample.
     pub seq: u64,
     /// Publication time, ns since CLOCK_MONOTONIC.
@@ -461,4 +504,18 @@ pub struct Diagnostics {
     pub margin_m: f64,
     /// The current disturbance estimate, m/s².
     pub disturbance_mps2: [f64; 3],
+    /// The vehicle's command period as the hybrid wait learned it (0: not periodic), s.
+    pub learned_period_s: f64,
+    /// The arrival jitter it learned (mean absolute deviation from the period), s.
+    pub arrival_jitter_s: f64,
+    /// Hybrid spins that caught the command.
+    pub spin_hits: u64,
+    /// Hybrid spins that ended without it (answered on the event instead).
+    pub spin_misses: u64,
+    /// Hybrid spins during which the daemon's thread lost its CPU (CPU pressure).
+    pub spin_preempted: u64,
+    /// Times the hybrid wait fell back to event mode for a while (misses or CPU pressure).
+    pub wait_degradations: u64,
+    /// Time spent spinning for this vehicle, ns.
+    pub spin_ns: u64,
 }

@@ -426,12 +426,12 @@ pub fn latency_plot(path: &Path, runs: &[(String, Vec<f64>)]) -> anyhow::Result<
 /// The summary as a Markdown table.
 pub fn markdown_table(runs: &[RunSummary]) -> String {
     let mut out = String::from(
-        "| scenario | mode | L_max [m] | max ‖p‖ [m] | ticks over L_max | min z [m] | ticks below ground | unused tether [m] | settled error [m] | modified | fallback (max brake) | flagged beyond bounds | control ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | mode | wait | L_max [m] | max ‖p‖ [m] | ticks over L_max | min z [m] | ticks below ground | unused tether [m] | settled error [m] | modified | fallback (max brake) | flagged beyond bounds | control ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         out.push_str(&format!(
-            "| {} | {} | {:.1} | {:.3} | {} | {:.3} | {} | {:.3} | {:.3} | {} | {} ({}) | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
-            r.name, r.mode, r.l_max_m, r.max_radius_m, r.violation_ticks, r.min_altitude_m,
+            "| {} | {} | {} | {:.1} | {:.3} | {} | {:.3} | {} | {:.3} | {:.3} | {} | {} ({}) | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
+            r.name, r.mode, r.wait, r.l_max_m, r.max_radius_m, r.violation_ticks, r.min_altitude_m,
             r.ground_violation_ticks, r.unused_tether_m, r.settled_tracking_error_m,
             r.modified_ticks, r.fallback_ticks, r.max_brake_ticks, r.bound_exceeded_ticks,
             r.control_ticks, r.chatter_mps3, r.latency_us.p50, r.latency_us.p99, r.latency_us.max

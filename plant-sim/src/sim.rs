@@ -151,6 +151,9 @@ pub struct RunSummary {
     pub name: String,
     /// Filter mode.
     pub mode: String,
+    /// How the client waited for the daemon's answers (`hybrid`, `event`, `spin`; `–` without
+    /// a daemon). The demo's daemon runs its default, hybrid, wait.
+    pub wait: String,
     /// Tether reach, m.
     pub l_max_m: f64,
     /// Largest ‖p‖, m.
@@ -321,6 +324,15 @@ pub fn run_recorded(
     let mut summary = RunSummary {
         name: scenario.name.clone(),
         mode: link.mode_name().to_owned(),
+        wait: match link {
+            FilterLink::Daemon { client, .. } => match client.wait_mode() {
+                WaitMode::Event => "event",
+                WaitMode::Hybrid(_) => "hybrid",
+                WaitMode::Spin => "spin",
+            },
+            _ => "–",
+        }
+        .to_owned(),
         l_max_m: l_max,
         max_radius_m: 0.0,
         min_tether_barrier: f64::INFINITY,

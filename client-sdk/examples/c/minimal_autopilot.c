@@ -44,6 +44,12 @@ int main(int argc, char **argv) {
         fprintf(stderr, "leash_client_create: %s\n", leash_last_error());
         return 1;
     }
+    /* The default wait: spin up to 50 us for the answer, then sleep on its event. */
+    if (leash_client_set_wait(client, LEASH_WAIT_MODE_HYBRID, 50) != LEASH_STATUS_OK ||
+        leash_client_set_wait(client, 7, 0) != LEASH_STATUS_INVALID_ARGUMENT) {
+        fprintf(stderr, "leash_client_set_wait: %s\n", leash_last_error());
+        return 1;
+    }
     long counts[3] = {0, 0, 0};
     int rc = 0;
     for (long k = 0; k < ticks; k++) {

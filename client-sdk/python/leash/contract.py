@@ -161,7 +161,8 @@ class Diagnostics(ctypes.Structure):
     _fields_ = [
         ("contract_version", ctypes.c_uint32),
         ("daemon_state", ctypes.c_uint8),
-        ("reserved", ctypes.c_uint8 * 3),
+        ("wait_mode", ctypes.c_uint8),
+        ("reserved", ctypes.c_uint8 * 2),
         ("seq", ctypes.c_uint64),
         ("stamp_ns", ctypes.c_uint64),
         ("uptime_ns", ctypes.c_uint64),
@@ -180,8 +181,15 @@ class Diagnostics(ctypes.Structure):
         ("command_period_s", ctypes.c_double),
         ("margin_m", ctypes.c_double),
         ("disturbance_mps2", _vec3),
+        ("learned_period_s", ctypes.c_double),
+        ("arrival_jitter_s", ctypes.c_double),
+        ("spin_hits", ctypes.c_uint64),
+        ("spin_misses", ctypes.c_uint64),
+        ("spin_preempted", ctypes.c_uint64),
+        ("wait_degradations", ctypes.c_uint64),
+        ("spin_ns", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "leash::Diagnostics::v2"
+        return "leash::Diagnostics::v3"

@@ -17,6 +17,55 @@ pub enum DaemonClock {
     Stamps,
 }
 
+/// How the event loop waits for one vehicle's commands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    /// Asleep on the command's event: no CPU between commands, one wake-up per command.
+    Event,
+    /// Learn the command period and spin shortly before each expected command, within
+    /// `spin-budget` of the period; asleep otherwise, and asleep for a while when spins miss
+    /// or lose their CPU.
+    #[default]
+    Hybrid,
+}
+
+/// `[daemon.wait]`, and each vehicle's override in `[daemon.wait-per-vehicle.<id>]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct WaitParams {
+    /// Event or hybrid.
+    pub mode: WaitMode,
+    /// Largest share of the vehicle's command period the daemon spins for it (0.05: 50 µs
+    /// a tick at 1 kHz, 500 µs at 100 Hz).
+    pub spin_budget: f64,
+    /// Spin from at least this long before the expected command (and as long after), µs,
+    /// or four arrival jitters if that is longer; both capped by the budget.
+    pub spin_lead_us: f64,
+}
+
+impl Default for WaitParams {
+    fn default() -> Self {
+        Self {
+            mode: WaitMode::Hybrid,
+            spin_budget: 0.05,
+            spin_lead_us: 25.0,
+        }
+    }
+}
+
+/// A vehicle's `[daemon.wait-per-vehicle.<id>]`: the keys it sets replace `[daemon.wait]`'s.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct WaitOverride {
+    /// See [`WaitParams::mode`].
+    pub mode: Option<WaitMode>,
+    /// See [`WaitParams::spin_budget`].
+    pub spin_budget: Option<f64>,
+    /// See [`WaitParams::spin_lead_us`].
+    pub spin_lead_us: Option<f64>,
+}
+
 /// Service-loop settings (`[daemon]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
@@ -39,6 +88,23 @@ pub struct DaemonParams {
     pub housekeeping_period_ms: f64,
     /// The clock state ages are judged by.
     pub clock: DaemonClock,
+    /// How the loop waits for commands (every vehicle's default).
+    pub wait: WaitParams,
+    /// Per-vehicle overrides of `wait`.
+    pub wait_per_vehicle: std::collections::BTreeMap<String, WaitOverride>,
+}
+
+impl DaemonParams {
+    /// The wait parameters of `vehicle`: `[daemon.wait]` with its override applied.
+    pub fn wait_for(&self, vehicle: &str) -> WaitParams {
+        let mut w = self.wait;
+        if let Some(o) = self.wait_per_vehicle.get(vehicle) {
+            w.mode = o.mode.unwrap_or(w.mode);
+            w.spin_budget = o.spin_budget.unwrap_or(w.spin_budget);
+            w.spin_lead_us = o.spin_lead_us.unwrap_or(w.spin_lead_us);
+        }
+        w
+    }
 }
 
 impl Default for DaemonParams {
@@ -53,6 +119,8 @@ impl Default for DaemonParams {
             summary_period_s: 5.0,
             housekeeping_period_ms: 100.0,
             clock: DaemonClock::Monotonic,
+            wait: WaitParams::default(),
+            wait_per_vehicle: std::collections::BTreeMap::new(),
         }
     }
 }
@@ -153,6 +221,28 @@ impl DaemonConfig {
             60_000.0,
             "ms",
         )?;
+        let check_wait = |prefix: &str, w: &WaitParams| -> Result<(), ConfigError> {
+            positive(
+                &format!("{prefix}.spin-budget"),
+                w.spin_budget,
+                0.5,
+                "of the period",
+            )?;
+            if !(w.spin_lead_us.is_finite() && (0.0..=10_000.0).contains(&w.spin_lead_us)) {
+                return Err(range(
+                    &format!("{prefix}.spin-lead-us"),
+                    w.spin_lead_us,
+                    "0 ..= 10000 µs",
+                ));
+            }
+            Ok(())
+        };
+        check_wait("daemon.wait", &d.wait)?;
+        for id in d.wait_per_vehicle.keys() {
+            let prefix = format!("daemon.wait-per-vehicle.{id}");
+            VehicleId::new(id).map_err(|e| range(&prefix, format!("{id:?}"), &e.to_string()))?;
+            check_wait(&prefix, &d.wait_for(id))?;
+        }
         self.filter.validate().map_err(|e| match e {
             ConfigError::OutOfRange {
                 key,
@@ -171,6 +261,19 @@ impl DaemonConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_vehicle_override_replaces_only_the_keys_it_sets() {
+        let cfg = DaemonConfig::from_toml_str(
+            "[daemon]\nvehicles = [\"a\", \"b\"]\n[daemon.wait]\nspin-budget = 0.1\n\
+             [daemon.wait-per-vehicle.b]\nmode = \"event\"\n",
+        )
+        .unwrap();
+        let a = cfg.daemon.wait_for("a");
+        let b = cfg.daemon.wait_for("b");
+        assert_eq!((a.mode, a.spin_budget), (WaitMode::Hybrid, 0.1));
+        assert_eq!((b.mode, b.spin_budget), (WaitMode::Event, 0.1));
+    }
 
     #[test]
     fn the_shipped_config_is_valid() {
@@ -199,12 +302,21 @@ mod tests {
             ("tick-budget-us", "0"),
             ("summary-period-s", "1e9"),
             ("housekeeping-period-ms", "-5.0"),
+            ("wait.spin-budget", "0.9"),
+            ("wait.spin-lead-us", "-1.0"),
         ] {
-            let text = format!("[daemon]\n{key} = {value}\n");
+            let text = match key.split_once('.') {
+                Some((table, k)) => format!("[daemon.{table}]\n{k} = {value}\n"),
+                None => format!("[daemon]\n{key} = {value}\n"),
+            };
             let err = DaemonConfig::from_toml_str(&text).expect_err(&text);
             let named = err.key().unwrap_or_default();
             assert!(named.starts_with(&format!("daemon.{key}")), "{text}: {err}");
         }
+        let err =
+            DaemonConfig::from_toml_str("[daemon.wait-per-vehicle.uav2]\nspin-budget = 0.0\n")
+                .unwrap_err();
+        assert_eq!(err.key(), Some("daemon.wait-per-vehicle.uav2.spin-budget"));
         let err =
             DaemonConfig::from_toml_str("[filter.limits]\nmax-tilt-deg = 99.0\n").unwrap_err();
         assert_eq!(err.key(), Some("filter.limits.max-tilt-deg"));

@@ -39,7 +39,9 @@ struct PeerTracker {
 }
 
 impl PeerTracker {
-    fn track(&mut self) {
+    /// Logs the changes; true if any port came or went.
+    fn track(&mut self) -> bool {
+        let mut changed = false;
         let now = [
             port_ids(&self.services.state),
             port_ids(&self.services.nominal),
@@ -53,13 +55,16 @@ impl PeerTracker {
             ] {
                 for id in after.difference(before) {
                     tracing::info!(vehicle = %vehicle, topic = %topic, port = id, "{kind} came");
+                    changed = true;
                 }
                 for id in before.difference(after) {
                     tracing::info!(vehicle = %vehicle, topic = %topic, port = id, "{kind} left");
+                    changed = true;
                 }
             }
             *slot = current;
         }
+        changed
     }
 }
 
@@ -111,17 +116,37 @@ fn run(vehicles: Vec<VehicleId>, period: Duration, stop: &AtomicBool) {
             }
         })
         .collect();
+    // Dead-node cleanup walks and parses every node's files: ~1 ms, and much more with
+    // leftovers it cannot remove (7 of them cost 4 % of a core at every 100 ms here). It runs
+    // every period while it finds something or a peer comes or goes, and backs off to every
+    // 2 s while there is nothing to reclaim. (A restarted client reclaims a crashed one's slot
+    // itself, when it is created.)
+    let backoff_max = period.max(Duration::from_secs(2));
+    let mut cleanup_every = period;
+    let mut since_cleanup = cleanup_every;
     while !stop.load(Ordering::Relaxed) {
-        let cleaned = node.try_cleanup_dead_nodes();
-        if cleaned.cleanups > 0 {
-            tracing::warn!(
-                cleaned = cleaned.cleanups,
-                "removed resources of dead iceoryx2 nodes"
-            );
+        if since_cleanup >= cleanup_every {
+            since_cleanup = Duration::ZERO;
+            let cleaned = node.try_cleanup_dead_nodes();
+            if cleaned.cleanups > 0 {
+                tracing::warn!(
+                    cleaned = cleaned.cleanups,
+                    "removed resources of dead iceoryx2 nodes"
+                );
+                cleanup_every = period;
+            } else {
+                cleanup_every = (cleanup_every * 2).min(backoff_max);
+            }
         }
+        let mut changed = false;
         for t in &mut trackers {
-            t.track();
+            changed |= t.track();
         }
+        if changed {
+            cleanup_every = period;
+            since_cleanup = cleanup_every;
+        }
+        since_cleanup += period;
         // Sleep in short steps so that shutdown is prompt.
         let mut slept = Duration::ZERO;
         while slept < period && !stop.load(Ordering::Relaxed) {

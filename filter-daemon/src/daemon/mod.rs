@@ -13,7 +13,8 @@ pub mod latency;
 pub mod realtime;
 pub mod runner;
 pub mod vehicle;
+pub mod wait;
 
-pub use config::{DaemonClock, DaemonConfig, DaemonParams};
+pub use config::{DaemonClock, DaemonConfig, DaemonParams, WaitMode, WaitParams};
 pub use runner::{Daemon, LoopMode, RunOptions, RunningDaemon, StopHandle, spawn};
 pub use vehicle::VehicleWorker;

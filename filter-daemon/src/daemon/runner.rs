@@ -3,6 +3,7 @@
 use super::config::DaemonConfig;
 use super::housekeeping::Housekeeper;
 use super::vehicle::VehicleWorker;
+use super::wait::{PREEMPTION_GAP_NS, SpinOutcome, Window};
 use client_sdk::{DaemonState, VehicleId, monotonic_ns};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -210,7 +211,43 @@ impl Daemon {
             let mut nominal_ready = vec![false; n];
             let mut housekeeping_due = false;
             let mut watchdog_due = false;
+            // The hybrid wait's precise sleeps: ppoll on every vehicle's nominal listener (the
+            // WaitSet's epoll timeout rounds up to whole milliseconds).
+            let mut pfds: Vec<libc::pollfd> = listeners
+                .iter()
+                .map(|l| libc::pollfd {
+                    // SAFETY: the descriptor stays open as long as the listener, which
+                    // outlives this loop.
+                    fd: unsafe { l.nominal.file_descriptor().native_handle() },
+                    events: libc::POLLIN,
+                    revents: 0,
+                })
+                .collect();
+            let mut timers = HybridTimers {
+                wake_late_ns: 0.0,
+                last_fallback_ns: monotonic_ns(),
+                last_signal_check_ns: monotonic_ns(),
+                fallback_ns: fallback_period.as_nanos() as u64,
+                housekeeping_ns: housekeeping.as_nanos() as u64,
+            };
             loop {
+                // Hybrid: sleep precisely until the soonest vehicle's spin window, then spin in
+                // it; the WaitSet sleeps only while no window is planned.
+                if let Some((i, window)) = next_window(&workers, monotonic_ns()) {
+                    let hybrid = self.hybrid_step(
+                        &mut workers,
+                        &listeners,
+                        &mut pfds,
+                        &mut timers,
+                        i,
+                        window,
+                    );
+                    match hybrid {
+                        Ok(true) => continue,
+                        Ok(false) => break Ok(()),
+                        Err(e) => break Err(e),
+                    }
+                }
                 let outcome = waitset.wait_and_process_once(|id| {
                     if id.has_event_from(&fallback_tick) {
                         watchdog_due = true;
@@ -273,8 +310,69 @@ impl Daemon {
         result
     }
 
+    /// One step of the hybrid wait for vehicle `i`'s `window`: before it, sleep precisely
+    /// (serving any command that comes meanwhile); in it, spin for the command while serving
+    /// every vehicle. Runs the fallback and housekeeping timers by the clock, as the WaitSet
+    /// would. Returns false when the daemon must stop.
+    fn hybrid_step(
+        &mut self,
+        workers: &mut [VehicleWorker],
+        listeners: &[super::vehicle::VehicleListeners],
+        pfds: &mut [libc::pollfd],
+        timers: &mut HybridTimers,
+        i: usize,
+        window: Window,
+    ) -> anyhow::Result<bool> {
+        let now = monotonic_ns();
+        let wake_at = window.start_ns.saturating_sub(timers.wake_late_ns as u64);
+        if now < wake_at {
+            let ready = precise_wait(pfds, wake_at - now)?;
+            let woke = monotonic_ns();
+            if ready == 0 {
+                // Learn how late a timed sleep wakes, to start the next one that much earlier.
+                let late = woke.saturating_sub(wake_at).min(200_000) as f64;
+                timers.wake_late_ns += (late - timers.wake_late_ns) / 8.0;
+            }
+            for ((w, l), p) in workers.iter_mut().zip(listeners).zip(pfds.iter()) {
+                if p.revents != 0 {
+                    VehicleWorker::drain_events(&l.nominal, w.id());
+                    w.process_nominals();
+                }
+            }
+        } else {
+            spin_window(workers, i, &window, &self.stop);
+        }
+        let now = monotonic_ns();
+        if now.saturating_sub(timers.last_fallback_ns) >= timers.fallback_ns {
+            timers.last_fallback_ns = now;
+            for w in workers.iter_mut() {
+                w.process_nominals();
+                w.watchdog(now);
+            }
+        }
+        if now.saturating_sub(self.last_housekeeping_ns) >= timers.housekeeping_ns {
+            for (w, l) in workers.iter().zip(listeners) {
+                VehicleWorker::drain_events(&l.state, w.id());
+            }
+            self.housekeeping(workers, now);
+        }
+        if self.stop_requested() {
+            return Ok(false);
+        }
+        if now.saturating_sub(timers.last_signal_check_ns) >= 1_000_000 {
+            timers.last_signal_check_ns = now;
+            if self.node.wait(Duration::ZERO).is_err() {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    }
+
     fn run_spin(&mut self) -> anyhow::Result<()> {
         let mut workers = std::mem::take(&mut self.workers);
+        for w in workers.iter_mut() {
+            w.spin_loop = true;
+        }
         let housekeeping_ns = (self.config.daemon.housekeeping_period_ms * 1e6) as u64;
         let mut last_signal_check = monotonic_ns();
         loop {
@@ -351,6 +449,88 @@ impl Daemon {
     }
 }
 
+/// The hybrid path's clocks: how late timed sleeps wake, and when the timers last ran.
+#[derive(Debug)]
+struct HybridTimers {
+    wake_late_ns: f64,
+    last_fallback_ns: u64,
+    last_signal_check_ns: u64,
+    fallback_ns: u64,
+    housekeeping_ns: u64,
+}
+
+/// The soonest spin window among the vehicles, with the vehicle's index.
+fn next_window(workers: &[VehicleWorker], now_ns: u64) -> Option<(usize, Window)> {
+    workers
+        .iter()
+        .enumerate()
+        .filter_map(|(i, w)| w.wait.window(now_ns).map(|win| (i, win)))
+        .min_by_key(|(_, w)| w.start_ns)
+}
+
+/// Sleeps on the nominal listeners for at most `timeout_ns` on the high-resolution timer;
+/// returns how many became readable (0 on timeout or a signal).
+fn precise_wait(pfds: &mut [libc::pollfd], timeout_ns: u64) -> std::io::Result<usize> {
+    let ts = libc::timespec {
+        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+    };
+    for p in pfds.iter_mut() {
+        p.revents = 0;
+    }
+    // SAFETY: a valid array of pollfds and a valid timespec, no signal mask change.
+    let rc = unsafe {
+        libc::ppoll(
+            pfds.as_mut_ptr(),
+            pfds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
+        )
+    };
+    if rc < 0 {
+        let e = std::io::Error::last_os_error();
+        if e.kind() == std::io::ErrorKind::Interrupted {
+            return Ok(0);
+        }
+        return Err(e);
+    }
+    Ok(rc as usize)
+}
+
+/// Spins for vehicle `i`'s command until it comes or the window ends, serving every vehicle
+/// meanwhile; reports the spin to the vehicle's hybrid wait. No allocation, no syscall but the
+/// vDSO clock.
+fn spin_window(workers: &mut [VehicleWorker], i: usize, window: &Window, stop: &AtomicBool) {
+    let start = monotonic_ns();
+    let mut last = start;
+    let mut preempted = false;
+    let mut outcome = SpinOutcome::Miss;
+    loop {
+        let mut hit = false;
+        let mut served = false;
+        for (j, w) in workers.iter_mut().enumerate() {
+            let n = w.process_nominals();
+            served |= n > 0;
+            hit |= j == i && n > 0;
+        }
+        let t = monotonic_ns();
+        // A long iteration that served nothing: the thread was descheduled.
+        preempted |= !served && t.saturating_sub(last) > PREEMPTION_GAP_NS;
+        last = t;
+        if hit {
+            outcome = SpinOutcome::Hit;
+            break;
+        }
+        if t >= window.end_ns || stop.load(Ordering::Relaxed) {
+            break;
+        }
+        std::hint::spin_loop();
+    }
+    workers[i]
+        .wait
+        .spun(window, outcome, preempted, last.saturating_sub(start), last);
+}
+
 fn us(ns: u64) -> f64 {
     ns as f64 / 1000.0
 }
@@ -372,6 +552,11 @@ fn log_summary(w: &VehicleWorker, what: &str) {
         tick_p999_us = us(d.tick.p999_ns),
         tick_max_us = us(d.tick.max_ns),
         e2e_p99_us = us(d.end_to_end.p99_ns),
+        wait = client_sdk::WaitInForce::from_u8(d.wait_mode).map_or("unknown", |m| m.as_str()),
+        spin_hits = d.spin_hits,
+        spin_misses = d.spin_misses,
+        spin_preempted = d.spin_preempted,
+        wait_degradations = d.wait_degradations,
         "{what}"
     );
 }

@@ -97,6 +97,10 @@ pub struct VehicleWorker {
     pub counters: Counters,
     /// Histograms since start.
     pub latency: LatencyStats,
+    /// The hybrid wait's cadence and counters (used by the event loop).
+    pub wait: super::wait::Hybrid,
+    /// The whole loop spins (`run --spin`): reported as such.
+    pub spin_loop: bool,
 }
 
 impl std::fmt::Debug for VehicleWorker {
@@ -121,6 +125,8 @@ impl VehicleWorker {
         params: &DaemonParams,
     ) -> anyhow::Result<Self> {
         let services = VehicleServices::open_or_create(node, &id)?;
+        let id_str = id.to_string();
+        let id_str = id_str.as_str();
         let n = &services.names;
         let filter = SafetyFilter::new(filter_config.clone())?;
         let state_sub = services
@@ -174,6 +180,8 @@ impl VehicleWorker {
             diagnostics_seq: 0,
             started_ns: monotonic_ns(),
             counters: Counters::default(),
+            wait: super::wait::Hybrid::new(params.wait_for(id_str)),
+            spin_loop: false,
         })
     }
 
@@ -244,6 +252,16 @@ impl VehicleWorker {
             self.drain_states();
             self.last_nominal_rx_ns = received_ns;
             self.inputs_seen = true;
+            // The cadence is learned from publication times: the client's stamp when it is
+            // on this clock and plausible (published within the last 2 ms), else the receipt.
+            let published_ns = if (received_ns.saturating_sub(2_000_000)..=received_ns)
+                .contains(&nominal.stamp_ns)
+            {
+                nominal.stamp_ns
+            } else {
+                received_ns
+            };
+            self.wait.observe(published_ns);
             let refused = if nominal.contract_version != CONTRACT_VERSION {
                 Some(FallbackReason::ContractMismatch)
             } else if !self.nominal_seq.accept(origin, nominal.seq) {
@@ -398,6 +416,18 @@ impl VehicleWorker {
             command_period_s: self.filter.measured_period_s(),
             margin_m: self.filter.margin_m(),
             disturbance_mps2: self.filter.observer().estimate().into(),
+            wait_mode: if self.spin_loop {
+                client_sdk::WaitInForce::Spin
+            } else {
+                self.wait.in_force(now)
+            } as u8,
+            learned_period_s: self.wait.cadence().period_ns().unwrap_or(0.0) * 1e-9,
+            arrival_jitter_s: self.wait.cadence().jitter_ns() * 1e-9,
+            spin_hits: self.wait.counters.hits,
+            spin_misses: self.wait.counters.misses,
+            spin_preempted: self.wait.counters.preempted,
+            wait_degradations: self.wait.counters.degradations,
+            spin_ns: self.wait.counters.spin_ns,
             ..Diagnostics::default()
         }
     }

@@ -9,8 +9,9 @@
 
 use crate::common::{Rng, envelope_state, nominal_command};
 use client_sdk::prelude::*;
-use filter_daemon::daemon::{DaemonConfig, LoopMode, RunOptions, spawn};
+use filter_daemon::daemon::{DaemonConfig, LoopMode, RunOptions, WaitMode, spawn};
 use filter_daemon::{FilterConfig, SafetyFilter};
+use iceoryx2::prelude::{NodeBuilder, SignalHandlingMode, ipc};
 use leash_testkit::{watch_this_thread, watched_allocations};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -52,7 +53,14 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for CountDaemonEvents 
 
 const TIMEOUT: Duration = Duration::from_secs(1);
 
-pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
+/// `wait` is the daemon's `[daemon.wait]` mode (the event loop's); `pace` a fixed tick period
+/// of the client (an autopilot at a fixed rate, which gives the hybrid wait a cadence to learn).
+/// Returns the daemon's last diagnostics sample.
+pub fn serving_loop_allocates_nothing_in_steady_state(
+    mode: LoopMode,
+    wait: WaitMode,
+    pace: Option<Duration>,
+) -> Diagnostics {
     tracing_subscriber::registry()
         .with(CountDaemonEvents)
         .with(tracing_subscriber::filter::LevelFilter::TRACE)
@@ -63,6 +71,7 @@ pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
     // No housekeeping or summary inside the measured windows: those are periodic, not per tick.
     config.daemon.housekeeping_period_ms = 30_000.0;
     config.daemon.summary_period_s = 600.0;
+    config.daemon.wait.mode = wait;
     let options = RunOptions {
         vehicles: vec![VehicleId::new(&vehicle).unwrap()],
         mode,
@@ -92,7 +101,16 @@ pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
         .collect();
     let round_trips = |client: &mut Client| {
         let mut modified = 0;
+        let mut next = std::time::Instant::now();
         for (s, n) in &inputs {
+            if let Some(p) = pace {
+                next += p;
+                let early = next.checked_sub(Duration::from_micros(100)).unwrap_or(next);
+                std::thread::sleep(early.saturating_duration_since(std::time::Instant::now()));
+                while std::time::Instant::now() < next {
+                    std::hint::spin_loop();
+                }
+            }
             let cmd = client.filter(s, n, TIMEOUT).expect("the daemon answers");
             assert!(cmd.accel_mps2.iter().all(|a| a.is_finite()));
             modified += (cmd.status() == Some(CommandStatus::Modified)) as u32;
@@ -136,7 +154,16 @@ pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
     round_trips(&mut client);
     let with_watchdog = watched_allocations() - before;
 
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let reader = filter_daemon::stats::DiagnosticsReader::open(&node, client.vehicle()).unwrap();
     daemon.stop().expect("the daemon stops cleanly");
+    let last = reader
+        .latest()
+        .unwrap()
+        .expect("the daemon publishes diagnostics when it stops");
 
     assert!(modified > 100, "the QP path must be exercised ({modified})");
     assert!(
@@ -163,4 +190,5 @@ pub fn serving_loop_allocates_nothing_in_steady_state(mode: LoopMode) {
         with_watchdog, 0,
         "{with_watchdog} allocations on the serving thread across a watchdog episode"
     );
+    last
 }
