@@ -40,6 +40,18 @@ enum Command {
     /// Real-time closed loop of daemon and simulator on 2 cores under load; writes soak.json,
     /// exits non-zero on a violation, a non-finite command, RSS growth or a leaked descriptor.
     Soak(soak::Args),
+    /// The floor alone: raw iceoryx2 round trips against a `raw-echo` child.
+    Raw {
+        /// Busy-poll or event.
+        #[arg(long, value_enum, default_value_t = raw::RawMode::Spin)]
+        mode: raw::RawMode,
+        /// Fixed rate, Hz (0: free-running).
+        #[arg(long, default_value_t = 0.0)]
+        rate_hz: f64,
+        /// Measured round trips.
+        #[arg(long, default_value_t = 100_000)]
+        ticks: usize,
+    },
     /// The raw iceoryx2 echo peer of the floor rows (started by `all`).
     RawEcho {
         /// Service tag.
@@ -79,6 +91,15 @@ fn main() -> anyhow::Result<()> {
         Command::Roundtrip(args) => roundtrip::run(&args),
         Command::UdpServe { addr } => udp::serve(&addr),
         Command::RawEcho { tag, mode } => raw::echo(&tag, mode),
+        Command::Raw {
+            mode,
+            rate_hz,
+            ticks,
+        } => {
+            let (row, _) = raw::measure(mode, rate_hz, ticks, false)?;
+            println!("{}", report::markdown(&[row]));
+            Ok(())
+        }
         Command::All(args) => all(&args),
         Command::Soak(args) => {
             let report = soak::run_soak(&args)?;

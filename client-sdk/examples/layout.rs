@@ -46,7 +46,7 @@ fn main() {
         }),
         layout!(NominalCommand {
             contract_version,
-            reserved,
+            flags,
             seq,
             stamp_ns,
             accel_mps2,

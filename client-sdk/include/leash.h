@@ -303,9 +303,9 @@ typedef struct {
    */
   uint32_t contract_version;
   /*
-   Reserved, zero.
+   Bits of [`nominal_flags`] (0 unless the publisher says otherwise).
    */
-  uint32_t reserved;
+  uint32_t flags;
   /*
    Sequence number assigned by the publisher, strictly increasing.
    */

@@ -329,6 +329,9 @@ impl Client {
         if !self.raw {
             n.seq = self.nominal_seq;
             n.contract_version = CONTRACT_VERSION;
+            if self.wait == WaitMode::Spin {
+                n.flags |= crate::contract::nominal_flags::CLIENT_POLLS;
+            }
             if n.stamp_ns == 0 {
                 n.stamp_ns = monotonic_ns();
             }
@@ -379,6 +382,7 @@ impl Client {
             WaitMode::Hybrid(d) => d,
             WaitMode::Spin => Duration::MAX,
         };
+        let mut polls = 0u32;
         loop {
             let mut found = None;
             while let Some(sample) = self
@@ -392,6 +396,13 @@ impl Client {
             }
             if let Some(cmd) = found {
                 return Ok(cmd);
+            }
+            // While spinning, the clock is read every 16th poll: a clock read costs as much as
+            // a poll and delays seeing the answer.
+            polls = polls.wrapping_add(1);
+            if spin_for > Duration::ZERO && !polls.is_multiple_of(16) {
+                std::hint::spin_loop();
+                continue;
             }
             let waited = start.elapsed();
             if waited >= timeout {

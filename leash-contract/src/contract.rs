@@ -98,8 +98,8 @@ impl Default for VehicleState {
 pub struct NominalCommand {
     /// Must equal [`CONTRACT_VERSION`].
     pub contract_version: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Bits of [`nominal_flags`] (0 unless the publisher says otherwise).
+    pub flags: u32,
     /// Sequence number assigned by the publisher, strictly increasing.
     pub seq: u64,
     /// Time the command was computed, ns since CLOCK_MONOTONIC.
@@ -116,7 +116,7 @@ impl Default for NominalCommand {
     fn default() -> Self {
         Self {
             contract_version: CONTRACT_VERSION,
-            reserved: 0,
+            flags: 0,
             seq: 0,
             stamp_ns: 0,
             accel_mps2: [0.0; 3],
@@ -308,6 +308,13 @@ pub struct FilteredCommand {
     pub observer_error_mps2: f64,
     /// Command period the filter measured (smoothed peak), s; 0 before two commands.
     pub command_period_s: f64,
+}
+
+/// Bits of [`NominalCommand::flags`].
+pub mod nominal_flags {
+    /// The publisher busy-polls for the answer to this command: the daemon need not notify
+    /// its event (one syscall less per tick). A client that may sleep leaves it clear.
+    pub const CLIENT_POLLS: u32 = 1 << 0;
 }
 
 /// Bits of [`FilteredCommand::flags`].

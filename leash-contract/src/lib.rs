@@ -21,7 +21,8 @@ pub use service_names::{ServiceNames, VehicleId, VehicleIdError};
 pub mod prelude {
     pub use crate::contract::{
         CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
-        LatencySummary, NominalCommand, VehicleState, command_flags, constraint_bit, state_flags,
+        LatencySummary, NominalCommand, VehicleState, command_flags, constraint_bit, nominal_flags,
+        state_flags,
     };
     pub use crate::service_names::{ServiceNames, VehicleId};
 }

@@ -84,7 +84,7 @@ class NominalCommand(ctypes.Structure):
 
     _fields_ = [
         ("contract_version", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("flags", ctypes.c_uint32),
         ("seq", ctypes.c_uint64),
         ("stamp_ns", ctypes.c_uint64),
         ("accel_mps2", _vec3),

@@ -375,9 +375,18 @@ impl Daemon {
         }
         let housekeeping_ns = (self.config.daemon.housekeeping_period_ms * 1e6) as u64;
         let mut last_signal_check = monotonic_ns();
+        let mut polls = 0u32;
         loop {
+            let mut served = 0;
             for w in workers.iter_mut() {
-                w.process_nominals();
+                served += w.process_nominals();
+            }
+            // The clock and the timers every 64th idle poll: a clock read costs as much as a
+            // poll, and each one delays the next command's receipt.
+            polls = polls.wrapping_add(1);
+            if served == 0 && !polls.is_multiple_of(64) {
+                std::hint::spin_loop();
+                continue;
             }
             let now = monotonic_ns();
             for w in workers.iter_mut() {

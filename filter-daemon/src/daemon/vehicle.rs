@@ -278,7 +278,8 @@ impl VehicleWorker {
                 super::config::DaemonClock::Stamps => nominal.stamp_ns,
             };
             let cmd = self.compute(&nominal, refused, now_ns);
-            if let Some(published_ns) = self.publish(cmd) {
+            let notify = nominal.flags & client_sdk::nominal_flags::CLIENT_POLLS == 0;
+            if let Some(published_ns) = self.publish(cmd, notify) {
                 self.counters.ticks += 1;
                 self.latency.record(
                     cmd.solve_ns,
@@ -327,7 +328,7 @@ impl VehicleWorker {
 
     /// Stamps, publishes and notifies. Returns the publication time, or `None` if iceoryx2
     /// refused the loan (counted as a solver-independent failure in the log summary).
-    fn publish(&mut self, mut cmd: FilteredCommand) -> Option<u64> {
+    fn publish(&mut self, mut cmd: FilteredCommand, notify: bool) -> Option<u64> {
         self.filtered_seq += 1;
         cmd.seq = self.filtered_seq;
         self.counters.bound_exceeded += u64::from(cmd.bound_exceeded());
@@ -349,7 +350,9 @@ impl VehicleWorker {
         let sample = self.filtered_pub.loan_uninit().ok()?;
         cmd.stamp_ns = monotonic_ns();
         sample.write_payload(cmd).send().ok()?;
-        let _ = self.filtered_notifier.notify();
+        if notify {
+            let _ = self.filtered_notifier.notify();
+        }
         Some(monotonic_ns())
     }
 
@@ -382,7 +385,7 @@ impl VehicleWorker {
             .filter
             .fallback(&state, &nominal, FallbackReason::Watchdog);
         self.filter.note_applied(&cmd);
-        self.publish(cmd).is_some()
+        self.publish(cmd, true).is_some()
     }
 
     /// True while the watchdog holds the vehicle (inputs seen, then missing).
