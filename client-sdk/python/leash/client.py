@@ -61,13 +61,18 @@ def _service_name(name: str):
 class Client:
     """An autopilot's connection to filter-daemon for one vehicle."""
 
-    def __init__(self, vehicle: str, deadline_s: float = 0.020):
+    def __init__(self, vehicle: str, deadline_s: float = 0.020, spin_s: float = 50e-6):
+        """`spin_s`: how long `filter` polls for the answer before it sleeps on the event (the
+        Rust client's hybrid wait; 0 sleeps at once, like `WaitMode::Event`)."""
         if not vehicle or len(vehicle) > 64 or not all(c.isalnum() or c in "-_" for c in vehicle):
             raise ValueError(f"invalid vehicle id {vehicle!r}: 1-64 of [A-Za-z0-9_-]")
         if not deadline_s > 0:
             raise ValueError("deadline_s must be positive")
+        if not 0 <= spin_s <= deadline_s:
+            raise ValueError("spin_s must be in [0, deadline_s]")
         self.vehicle = vehicle
         self.deadline_s = deadline_s
+        self.spin_s = spin_s
         self._state_seq = 0
         self._nominal_seq = 0
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
@@ -174,6 +179,8 @@ class Client:
             waited = time.monotonic() - start
             if waited >= timeout_s:
                 raise DaemonUnavailable(waited)
+            if waited < self.spin_s:
+                continue  # hybrid: poll a little before sleeping
             self._waitset.wait_and_process_with_timeout(
                 iox2.Duration.from_secs_f64(timeout_s - waited)
             )

@@ -153,3 +153,16 @@ def test_no_daemon_at_all_is_daemon_unavailable(vehicle):
     with Client(vehicle + "-none", deadline_s=0.01) as c:
         with pytest.raises(DaemonUnavailable):
             c.filter(hover(), NominalCommand())
+
+
+def test_the_event_wait_and_the_hybrid_spin_both_answer(daemon, vehicle):
+    # spin_s = 0 sleeps on the event at once (the Rust WaitMode::Event); the default polls for
+    # 50 µs first. Both get every answer; a spin longer than the deadline is refused.
+    for spin_s in (0.0, 50e-6):
+        with Client(vehicle, deadline_s=0.05, spin_s=spin_s) as c:
+            assert c.wait_connected(10.0)
+            for _ in range(50):
+                cmd = c.filter(hover(), NominalCommand())
+                assert cmd.status == CommandStatus.PASSTHROUGH
+    with pytest.raises(ValueError):
+        Client(vehicle, deadline_s=0.01, spin_s=0.02)

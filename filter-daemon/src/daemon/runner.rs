@@ -510,6 +510,7 @@ fn precise_wait(pfds: &mut [libc::pollfd], timeout_ns: u64) -> std::io::Result<u
 /// meanwhile; reports the spin to the vehicle's hybrid wait. No allocation, no syscall but the
 /// vDSO clock.
 fn spin_window(workers: &mut [VehicleWorker], i: usize, window: &Window, stop: &AtomicBool) {
+    workers[i].warm();
     let start = monotonic_ns();
     let mut last = start;
     let mut preempted = false;

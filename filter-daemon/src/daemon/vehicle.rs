@@ -83,6 +83,11 @@ pub struct VehicleWorker {
     filter: SafetyFilter,
     params: DaemonParams,
     last_state: Option<VehicleState>,
+    /// The last nominal command answered (for [`VehicleWorker::warm`]).
+    last_nominal: Option<NominalCommand>,
+    /// A second filter of the same configuration that [`VehicleWorker::warm`] runs, so that
+    /// warming never touches the real filter's state.
+    shadow: SafetyFilter,
     /// Why the newest state sample was refused, until an acceptable one arrives.
     state_refused: Option<FallbackReason>,
     state_seq: SeqTracker,
@@ -129,6 +134,7 @@ impl VehicleWorker {
         let id_str = id_str.as_str();
         let n = &services.names;
         let filter = SafetyFilter::new(filter_config.clone())?;
+        let shadow = SafetyFilter::new(filter_config.clone())?;
         let state_sub = services
             .state
             .subscriber_builder()
@@ -170,6 +176,8 @@ impl VehicleWorker {
             filter,
             params: params.clone(),
             last_state: None,
+            last_nominal: None,
+            shadow,
             state_refused: None,
             state_seq: SeqTracker::default(),
             nominal_seq: SeqTracker::default(),
@@ -278,6 +286,7 @@ impl VehicleWorker {
                 super::config::DaemonClock::Stamps => nominal.stamp_ns,
             };
             let cmd = self.compute(&nominal, refused, now_ns);
+            self.last_nominal = Some(nominal);
             let notify = nominal.flags & client_sdk::nominal_flags::CLIENT_POLLS == 0;
             if let Some(published_ns) = self.publish(cmd, notify) {
                 self.counters.ticks += 1;
@@ -290,6 +299,17 @@ impl VehicleWorker {
             answered += 1;
         }
         answered
+    }
+
+    /// Runs the last tick's inputs through the shadow filter (no side effect on the real one,
+    /// nothing published), so that the code and the solver's paths are in cache when the
+    /// expected command comes. The hybrid wait calls it as its window opens: after a sleep of
+    /// 10 ms the daemon's tick took 22 µs at the median against 6 µs at 1 kHz, cold caches on
+    /// a shared host.
+    pub fn warm(&mut self) {
+        if let (Some(s), Some(n)) = (self.last_state, self.last_nominal) {
+            std::hint::black_box(self.shadow.filter(&s, &n));
+        }
     }
 
     /// The freshest state if it is inside the age window at `now_ns`.
