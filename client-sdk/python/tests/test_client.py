@@ -35,14 +35,20 @@ def test_round_trip_passthrough_and_modified(client):
     assert cmd.status == CommandStatus.PASSTHROUGH
     assert cmd.nominal_seq == 1 and cmd.state_seq == 1
     # 0.8 m inside the enforced sphere, drifting outward, asked to speed up outward: modified.
+    # The vehicle cannot jump 12 m between two ticks: a state that does, tens of µs after the
+    # last, reads to the disturbance observer as an acceleration of thousands of m/s² (flagged
+    # beyond the bounds, answered with the maximum brake). A pause longer than the observer's
+    # gap limit (0.1 s) starts it afresh, as after a restarted estimator.
+    time.sleep(0.15)
     s = VehicleState(tether_length_m=12.5)
     s.position_m[0], s.position_m[2] = 12.0, 2.0
     s.velocity_mps[0] = 1.0
     n = NominalCommand()
     n.accel_mps2[0] = 4.0
     cmd = client.filter(s, n)
-    assert cmd.status == CommandStatus.MODIFIED
+    assert cmd.status == CommandStatus.MODIFIED, cmd.reason_name()
     assert cmd.accel_mps2[0] < 0.0
+    time.sleep(0.15)  # and back to the hover point: another jump
     for _ in range(200):
         cmd = client.filter(hover(), NominalCommand())
         assert cmd.status == CommandStatus.PASSTHROUGH
@@ -163,6 +169,6 @@ def test_the_event_wait_and_the_hybrid_spin_both_answer(daemon, vehicle):
             assert c.wait_connected(10.0)
             for _ in range(50):
                 cmd = c.filter(hover(), NominalCommand())
-                assert cmd.status == CommandStatus.PASSTHROUGH
+                assert cmd.status == CommandStatus.PASSTHROUGH, (spin_s, cmd.reason_name())
     with pytest.raises(ValueError):
         Client(vehicle, deadline_s=0.01, spin_s=0.02)
