@@ -326,9 +326,12 @@ impl Daemon {
         let now = monotonic_ns();
         let wake_at = window.start_ns.saturating_sub(timers.wake_late_ns as u64);
         if now < wake_at {
-            let ready = precise_wait(pfds, wake_at - now)?;
+            // At most one fallback period at a time, so that the watchdog and housekeeping
+            // timers below run on time however long the vehicle's period is.
+            let full = wake_at - now <= timers.fallback_ns;
+            let ready = precise_wait(pfds, (wake_at - now).min(timers.fallback_ns))?;
             let woke = monotonic_ns();
-            if ready == 0 {
+            if ready == 0 && full {
                 // Learn how late a timed sleep wakes, to start the next one that much earlier.
                 let late = woke.saturating_sub(wake_at).min(200_000) as f64;
                 timers.wake_late_ns += (late - timers.wake_late_ns) / 8.0;

@@ -85,9 +85,6 @@ pub struct VehicleWorker {
     last_state: Option<VehicleState>,
     /// The last nominal command answered (for [`VehicleWorker::warm`]).
     last_nominal: Option<NominalCommand>,
-    /// A second filter of the same configuration that [`VehicleWorker::warm`] runs, so that
-    /// warming never touches the real filter's state.
-    shadow: SafetyFilter,
     /// Why the newest state sample was refused, until an acceptable one arrives.
     state_refused: Option<FallbackReason>,
     state_seq: SeqTracker,
@@ -134,7 +131,6 @@ impl VehicleWorker {
         let id_str = id_str.as_str();
         let n = &services.names;
         let filter = SafetyFilter::new(filter_config.clone())?;
-        let shadow = SafetyFilter::new(filter_config.clone())?;
         let state_sub = services
             .state
             .subscriber_builder()
@@ -177,7 +173,6 @@ impl VehicleWorker {
             params: params.clone(),
             last_state: None,
             last_nominal: None,
-            shadow,
             state_refused: None,
             state_seq: SeqTracker::default(),
             nominal_seq: SeqTracker::default(),
@@ -301,14 +296,20 @@ impl VehicleWorker {
         answered
     }
 
-    /// Runs the last tick's inputs through the shadow filter (no side effect on the real one,
-    /// nothing published), so that the code and the solver's paths are in cache when the
-    /// expected command comes. The hybrid wait calls it as its window opens: after a sleep of
-    /// 10 ms the daemon's tick took 22 µs at the median against 6 µs at 1 kHz, cold caches on
-    /// a shared host.
-    pub fn warm(&mut self) {
+    /// Builds the last tick's rows and solves them on the exact path, reading the real
+    /// filter's data and writing nothing (no observer update, nothing published, no
+    /// allocation), so that the code and data of a tick are in cache when the expected command
+    /// comes. The hybrid wait calls it as its window opens: after 10 ms asleep the daemon's
+    /// tick took 22 µs at the median against 6 µs at 1 kHz, cold caches on a shared host.
+    pub fn warm(&self) {
         if let (Some(s), Some(n)) = (self.last_state, self.last_nominal) {
-            std::hint::black_box(self.shadow.filter(&s, &n));
+            let p = self.filter.problem(&s, &n);
+            let w = self.filter.weights();
+            std::hint::black_box(leash_filter::exact::solve_exact(
+                &p,
+                &w,
+                self.filter.cones(),
+            ));
         }
     }
 
