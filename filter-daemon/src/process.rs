@@ -166,17 +166,6 @@ impl DaemonLaunch {
             .envs(self.env.iter().map(|(k, v)| (k, v)))
             .stdout(Stdio::null())
             .stderr(stderr);
-        // The daemon is stopped when its parent dies, however it dies: a killed benchmark or
-        // simulator must not leave a spinning daemon behind.
-        // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
-        unsafe {
-            std::os::unix::process::CommandExt::pre_exec(&mut command, || {
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            });
-        }
         let child = command
             .spawn()
             .with_context(|| format!("cannot start {}", self.binary.display()))?;
