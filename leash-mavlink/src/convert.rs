@@ -75,6 +75,30 @@ impl Frames {
     }
 }
 
+/// `--winch-ned N,E,D`: where the winch drum sits in the local NED frame, m (the bridge's and
+/// the simulated vehicle's command lines share it).
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct WinchArg {
+    /// The winch drum in the autopilot's local NED frame, m: N,E,D.
+    #[arg(
+        long = "winch-ned",
+        value_delimiter = ',',
+        default_value = "0,0,0",
+        num_args = 3,
+        allow_hyphen_values = true
+    )]
+    pub winch_ned: Vec<f64>,
+}
+
+impl WinchArg {
+    /// The frames it gives (clap guarantees three values).
+    pub fn frames(&self) -> Frames {
+        Frames {
+            winch_ned: [self.winch_ned[0], self.winch_ned[1], self.winch_ned[2]],
+        }
+    }
+}
+
 /// A velocity or acceleration, NED to Leash (NWU).
 pub fn vector_to_leash(v: [f64; 3]) -> [f64; 3] {
     [v[0], -v[1], -v[2]]

@@ -2,7 +2,7 @@
 
 use clap::Parser;
 use leash_mavlink::bridge::{Bridge, BridgeConfig, Failsafe, TetherSource};
-use leash_mavlink::convert::{Frames, OuterLoop};
+use leash_mavlink::convert::{OuterLoop, WinchArg};
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
@@ -22,15 +22,8 @@ struct Cli {
     /// Vehicle id the daemon serves.
     #[arg(long, default_value = "uav1")]
     vehicle: String,
-    /// The winch drum in the autopilot's local NED frame, m: N,E,D.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "0,0,0",
-        num_args = 3,
-        allow_hyphen_values = true
-    )]
-    winch_ned: Vec<f64>,
+    #[command(flatten)]
+    winch: WinchArg,
     /// Which messages carry the tether station's paid-out length and tension.
     #[arg(long, value_enum, default_value_t = TetherMessages::NamedValueFloat)]
     tether_source: TetherMessages,
@@ -84,9 +77,7 @@ fn main() -> anyhow::Result<()> {
         app_listen: cli.app_listen,
         autopilot_listen: cli.autopilot_listen,
         vehicle: cli.vehicle,
-        frames: Frames {
-            winch_ned: [cli.winch_ned[0], cli.winch_ned[1], cli.winch_ned[2]],
-        },
+        frames: cli.winch.frames(),
         tether: match cli.tether_source {
             TetherMessages::NamedValueFloat => TetherSource::NamedValueFloat {
                 length: cli.length_name,

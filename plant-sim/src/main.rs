@@ -38,6 +38,22 @@ enum Mode {
     Off,
 }
 
+/// The daemon a run talks to (`run` in lockstep or realtime mode, `mavlink`).
+#[derive(clap::Args, Debug)]
+struct DaemonArgs {
+    /// Start a filter-daemon with the scenario's filter as a child process for this run, its
+    /// config and log in --out (`run`: lockstep and realtime modes; `mavlink`: on the daemon's
+    /// own clock, for the MAVLink bridge).
+    #[arg(long)]
+    spawn_daemon: bool,
+    /// Vehicle id served by the daemon.
+    #[arg(long, default_value = "sim")]
+    vehicle: String,
+    /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
+    #[arg(long)]
+    daemon: Option<PathBuf>,
+}
+
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Run one scenario.
@@ -51,15 +67,8 @@ enum Cmd {
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
-        /// Start filter-daemon as a child process for this run (lockstep and realtime modes).
-        #[arg(long)]
-        spawn_daemon: bool,
-        /// Vehicle id served by the daemon.
-        #[arg(long, default_value = "sim")]
-        vehicle: String,
-        /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
-        #[arg(long)]
-        daemon: Option<PathBuf>,
+        #[command(flatten)]
+        link: DaemonArgs,
         /// Control ticks per telemetry row; default: about 100 rows per simulated second.
         /// 1 keeps every tick, and `filter-daemon replay --check` then reproduces the run.
         #[arg(long)]
@@ -106,31 +115,16 @@ enum Cmd {
         /// Send ODOMETRY instead of LOCAL_POSITION_NED.
         #[arg(long)]
         odometry: bool,
-        /// The winch drum in the local NED frame, m: N,E,D.
-        #[arg(
-            long,
-            value_delimiter = ',',
-            default_value = "0,0,0",
-            num_args = 3,
-            allow_hyphen_values = true
-        )]
-        winch_ned: Vec<f64>,
+        #[command(flatten)]
+        winch: leash_mavlink::convert::WinchArg,
         /// Wall-clock time to fly, s.
         #[arg(long, default_value_t = 60.0)]
         duration_s: f64,
         /// Write the ground-truth summary here (JSON).
         #[arg(long)]
         summary: Option<PathBuf>,
-        /// Also start a filter-daemon serving --vehicle with the scenario's filter, on its own
-        /// clock, for the MAVLink bridge to use; its config and log go to --out.
-        #[arg(long)]
-        spawn_daemon: bool,
-        /// Vehicle id of the spawned daemon.
-        #[arg(long, default_value = "sim")]
-        vehicle: String,
-        /// The filter-daemon binary; default: next to this binary, built on demand under cargo.
-        #[arg(long)]
-        daemon: Option<PathBuf>,
+        #[command(flatten)]
+        link: DaemonArgs,
         /// Directory for the spawned daemon's config and log.
         #[arg(long, default_value = "out/mavlink")]
         out: PathBuf,
@@ -237,9 +231,12 @@ fn main() -> anyhow::Result<()> {
             scenario,
             mode,
             out,
-            spawn_daemon,
-            vehicle,
-            daemon,
+            link:
+                DaemonArgs {
+                    spawn_daemon,
+                    vehicle,
+                    daemon,
+                },
             telemetry_every,
         } => {
             let sc = Scenario::from_file(&scenario)?;
@@ -283,12 +280,15 @@ fn main() -> anyhow::Result<()> {
             remote,
             telemetry_hz,
             odometry,
-            winch_ned,
+            winch,
             duration_s,
             summary,
-            spawn_daemon,
-            vehicle,
-            daemon,
+            link:
+                DaemonArgs {
+                    spawn_daemon,
+                    vehicle,
+                    daemon,
+                },
             out,
         } => {
             let sc = Scenario::from_file(&scenario)?;
@@ -310,7 +310,7 @@ fn main() -> anyhow::Result<()> {
                 remote,
                 telemetry_hz,
                 odometry,
-                winch_ned: [winch_ned[0], winch_ned[1], winch_ned[2]],
+                winch_ned: winch.frames().winch_ned,
                 duration_s,
             };
             eprintln!(
