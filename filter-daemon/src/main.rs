@@ -369,7 +369,8 @@ fn stats(
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
-    let ids = if vehicles.is_empty() {
+    let discovered = vehicles.is_empty();
+    let ids = if discovered {
         let found = discover_vehicles(&node);
         if found.is_empty() {
             anyhow::bail!("no vehicle is served on this host (no leash/*/diagnostics service)");
@@ -381,10 +382,18 @@ fn stats(
             .map(|v| VehicleId::new(v).with_context(|| format!("--vehicle {v:?}")))
             .collect::<anyhow::Result<_>>()?
     };
-    let readers = ids
-        .iter()
-        .map(|id| DiagnosticsReader::open(&node, id))
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut readers = Vec::with_capacity(ids.len());
+    for id in &ids {
+        match DiagnosticsReader::open(&node, id) {
+            Ok(r) => readers.push(r),
+            // Discovered, then gone before it could be opened: its daemon has just stopped.
+            Err(e) if discovered => eprintln!("leash: vehicle {id} left out: {e:#}"),
+            Err(e) => return Err(e),
+        }
+    }
+    if readers.is_empty() {
+        anyhow::bail!("no vehicle is served on this host any more");
+    }
     // The first sample of every vehicle, within the timeout (diagnostics keep one in history).
     let start = Instant::now();
     let mut latest: Vec<Option<client_sdk::Diagnostics>> = vec![None; readers.len()];
@@ -394,13 +403,30 @@ fn stats(
                 *slot = Some(d);
             }
         }
-        if let Some(i) = latest.iter().position(Option::is_none)
-            && start.elapsed() >= timeout
-        {
-            anyhow::bail!(
-                "no diagnostics from vehicle {} within {timeout:?}",
-                readers[i].vehicle
+        if latest.iter().any(Option::is_none) && start.elapsed() >= timeout {
+            let silent: Vec<&str> = latest
+                .iter()
+                .zip(&readers)
+                .filter(|(d, _)| d.is_none())
+                .map(|(_, r)| r.vehicle.as_str())
+                .collect();
+            // A vehicle asked for by name must answer. One found by discovery may be a
+            // daemon that is stopping or has died, leaving its service behind: say so and
+            // report the others, unless none answered.
+            if !discovered || silent.len() == readers.len() {
+                anyhow::bail!(
+                    "no diagnostics from vehicle {} within {timeout:?}",
+                    silent.join(", ")
+                );
+            }
+            eprintln!(
+                "leash: no diagnostics from vehicle {} within {timeout:?}; left out",
+                silent.join(", ")
             );
+            let kept: Vec<bool> = latest.iter().map(Option::is_some).collect();
+            let mut keep = kept.iter();
+            readers.retain(|_| *keep.next().unwrap_or(&false));
+            latest.retain(Option::is_some);
         }
         if node.wait(Duration::from_millis(20)).is_err() {
             return Ok(());

@@ -631,22 +631,54 @@ fn stats_json_round_trips_and_watch_refreshes() {
     let original: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(again, original);
 
-    // Without --vehicle it finds the vehicle; --watch prints one line per vehicle per refresh.
+    // A vehicle whose diagnostics service exists but says nothing, as a daemon that is
+    // stopping or has died leaves it (or another test's daemon on this host, mid-shutdown).
+    let silent = vehicle("statssilent");
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let names =
+        client_sdk::ServiceNames::for_vehicle(&client_sdk::VehicleId::new(&silent).unwrap());
+    let _silent_service = node
+        .service_builder(&ServiceName::new(&names.diagnostics).unwrap())
+        .publish_subscribe::<client_sdk::Diagnostics>()
+        .open_or_create()
+        .unwrap();
+    // Asked for by name, the silent vehicle is an error that names it.
     let out = Command::new(DAEMON)
-        .args(["stats", "--watch", "--period-s", "0.2", "--count", "3"])
+        .args(["stats", "--vehicle", &silent, "--timeout-ms", "300"])
         .output()
         .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        err.contains("no diagnostics from vehicle") && err.contains(&silent),
+        "{err}"
     );
+
+    // Without --vehicle it finds the vehicles, leaves the silent one out with a note on
+    // stderr, and --watch prints one line per answering vehicle per refresh.
+    let out = Command::new(DAEMON)
+        .args([
+            "stats",
+            "--watch",
+            "--period-s",
+            "0.2",
+            "--count",
+            "3",
+            "--timeout-ms",
+            "1000",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains(&silent) && err.contains("left out"), "{err}");
     let text = String::from_utf8_lossy(&out.stdout);
     assert_eq!(text.matches("ticks/s").count(), 3, "{text}");
     assert!(
         text.lines().filter(|l| l.starts_with(&v)).count() >= 3,
         "{text}"
     );
+    assert!(!text.contains(&silent), "{text}");
 }
 
 #[test]
