@@ -51,16 +51,8 @@ fn build_c(root: &Path) -> anyhow::Result<PathBuf> {
         .arg(root.join("client-sdk/include"))
         .arg(root.join("client-sdk/examples/c/bench_roundtrip.c"))
         .arg(target.join("release/libclient_sdk.a"))
-        .args([
-            "-lgcc_s",
-            "-lutil",
-            "-lrt",
-            "-lpthread",
-            "-lm",
-            "-ldl",
-            "-lc",
-            "-o",
-        ])
+        .args(client_sdk::capi::NATIVE_STATIC_LIBS)
+        .arg("-o")
         .arg(&bin)
         .status()
         .context("cc")?;

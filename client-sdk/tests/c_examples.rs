@@ -56,15 +56,7 @@ fn build(compiler: &str, std: &str, source: &str, out: &Path) {
         .arg(Path::new(CRATE).join("include"))
         .arg(Path::new(CRATE).join(source))
         .arg(static_lib())
-        .args([
-            "-lgcc_s",
-            "-lutil",
-            "-lrt",
-            "-lpthread",
-            "-lm",
-            "-ldl",
-            "-lc",
-        ])
+        .args(client_sdk::capi::NATIVE_STATIC_LIBS)
         .arg("-o")
         .arg(out)
         .status()
