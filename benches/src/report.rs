@@ -197,14 +197,14 @@ fn rate_rows<'a>(rows: &'a [Row], mode: &'a str, load: bool) -> impl Iterator<It
 /// CPU per mode and rate.
 pub fn rate_table(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| load | rate | mode | ticks | p50 µs | p99 µs | p99.9 µs | max µs | daemon CPU % | client CPU % |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| load | rate | mode | ticks | p50 µs | p99 µs | p99.9 µs | max µs | daemon CPU % | client CPU % | hybrid wait |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for load in [false, true] {
         for rate in [50.0, 100.0, 250.0, 500.0, 1000.0] {
             for mode in RATE_MODES {
                 if let Some(r) = rate_rows(rows, mode, load).find(|r| r.rate_hz == rate) {
                     s.push_str(&format!(
-                        "| {} | {rate} Hz | {mode} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+                        "| {} | {rate} Hz | {mode} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} |\n",
                         if load { "on" } else { "off" },
                         r.ticks,
                         r.p50_us,
@@ -212,7 +212,8 @@ pub fn rate_table(rows: &[Row]) -> String {
                         r.p999_us,
                         r.max_us,
                         opt(r.cpu_percent, 1),
-                        opt(r.client_cpu_percent, 1)
+                        opt(r.client_cpu_percent, 1),
+                        r.note
                     ));
                 }
             }

@@ -7,6 +7,7 @@ use anyhow::bail;
 use client_sdk::prelude::*;
 use filter_daemon::daemon::{DaemonClock, DaemonConfig};
 use filter_daemon::process::{DaemonLaunch, DaemonProcess, daemon_binary};
+use filter_daemon::stats::DiagnosticsReader;
 use hdrhistogram::Histogram;
 use leash_filter::envelope::{Rng, envelope_state, nominal_command};
 use leash_filter::{FilterConfig, SafetyFilter};
@@ -157,6 +158,8 @@ pub fn launch_daemon_waiting(
     cfg.daemon.vehicles = vehicles.to_vec();
     cfg.daemon.clock = DaemonClock::Stamps;
     cfg.daemon.wait.mode = mode.daemon_wait();
+    // Diagnostics every second, so that a row can read the daemon's wait counters.
+    cfg.daemon.summary_period_s = 1.0;
     let path = std::env::temp_dir().join(format!("leash-bench-{}.toml", vehicles.join("-")));
     let mut launch = DaemonLaunch::new(daemon, cfg, path).ready_within(Duration::from_secs(15));
     for a in extra {
@@ -211,8 +214,16 @@ pub fn pace(next: &mut Instant, period: Option<Duration>) {
         *next += p;
         let early = next.checked_sub(Duration::from_micros(80)).unwrap_or(*next);
         std::thread::sleep(early.saturating_duration_since(Instant::now()));
+        // Spinning gives way as the client's and daemon's spins do (client_sdk::spin): on a
+        // VM this thread may be woken onto the daemon's CPU, behind its spin.
+        let spin_start = Instant::now();
+        let mut courtesy = client_sdk::spin::Courtesy::new(0);
         while Instant::now() < *next {
-            std::hint::spin_loop();
+            if courtesy.due(spin_start.elapsed().as_nanos() as u64) {
+                client_sdk::spin::give_way();
+            } else {
+                std::hint::spin_loop();
+            }
         }
     }
 }
@@ -257,6 +268,12 @@ pub fn measure_daemon(
             bail!("filter-daemon did not come up");
         }
     }
+    let node = iceoryx2::prelude::NodeBuilder::new().create::<iceoryx2::prelude::ipc::Service>()?;
+    let diagnostics = vehicles
+        .iter()
+        .map(|v| DiagnosticsReader::open(&node, &VehicleId::new(v)?))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut wait0 = Vec::new();
     let _load = setup.load.then(|| Load::start(2));
     let period = (setup.rate_hz > 0.0).then(|| Duration::from_secs_f64(1.0 / setup.rate_hz));
     // At a fixed rate the client is an autopilot: real-time, one step below the daemon, asleep
@@ -279,6 +296,11 @@ pub fn measure_daemon(
         if i == warmup {
             cpu0 = cpu_seconds(pid);
             wall0 = Instant::now();
+            // The newest diagnostics so far (at most a second old): the counters' baseline.
+            wait0 = diagnostics
+                .iter()
+                .map(|r| r.latest().ok().flatten().map(|d| WaitCounts::of(&d)))
+                .collect();
         }
         let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], true);
         pace(&mut next, period);
@@ -312,6 +334,7 @@ pub fn measure_daemon(
         .zip(cpu_seconds(pid))
         .map(|(a, b)| 100.0 * (b - a) / wall);
     let own = Some(100.0 * own_cpu / wall);
+    let wait = wait_counts_since(&diagnostics, &wait0);
     if unanswered > 0 {
         eprintln!("leash-bench: {name}: {unanswered} ticks unanswered within 50 ms");
     }
@@ -326,7 +349,75 @@ pub fn measure_daemon(
         tick_allocs,
     );
     row.client_cpu_percent = own;
+    if let Some(w) = wait.filter(|w| w.hits + w.misses > 0) {
+        row.note = w.describe();
+    }
     Ok((row, hist))
+}
+
+/// The daemon's hybrid-wait counters summed over vehicles (see [`client_sdk::Diagnostics`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WaitCounts {
+    /// Commands that arrived while the daemon spun for them.
+    pub hits: u64,
+    /// Spin windows that ended without the command (it came while the daemon slept).
+    pub misses: u64,
+    /// Spins that lost the CPU.
+    pub preempted: u64,
+    /// Falls back to event mode.
+    pub degradations: u64,
+}
+
+impl WaitCounts {
+    fn of(d: &client_sdk::Diagnostics) -> Self {
+        Self {
+            hits: d.spin_hits,
+            misses: d.spin_misses,
+            preempted: d.spin_preempted,
+            degradations: d.wait_degradations,
+        }
+    }
+
+    /// One line for the report's notes.
+    pub fn describe(&self) -> String {
+        let spins = self.hits + self.misses;
+        format!(
+            "daemon spins: {} hit, {} missed ({:.1} %), {} preempted, {} degradations",
+            self.hits,
+            self.misses,
+            100.0 * self.misses as f64 / spins.max(1) as f64,
+            self.preempted,
+            self.degradations
+        )
+    }
+}
+
+/// The counters' growth since `before`, from a diagnostics sample newer than the measurement
+/// (waits up to 2.5 s for it); `None` when a vehicle gave none.
+fn wait_counts_since(
+    readers: &[DiagnosticsReader],
+    before: &[Option<WaitCounts>],
+) -> Option<WaitCounts> {
+    let deadline = Instant::now() + Duration::from_millis(2500);
+    let mut sum = WaitCounts::default();
+    for (r, b) in readers.iter().zip(before) {
+        let _ = r.latest(); // published during the measurement: too early
+        let after = loop {
+            if let Some(d) = r.latest().ok().flatten() {
+                break WaitCounts::of(&d);
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let b = b.unwrap_or_default();
+        sum.hits += after.hits.saturating_sub(b.hits);
+        sum.misses += after.misses.saturating_sub(b.misses);
+        sum.preempted += after.preempted.saturating_sub(b.preempted);
+        sum.degradations += after.degradations.saturating_sub(b.degradations);
+    }
+    Some(sum)
 }
 
 /// The in-process lower bound: the library call on the same inputs. With `restamp`, the inputs
@@ -546,7 +637,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     env.name = "in-process, envelope samples".into();
     let (mut ip, _) = measure_in_process(&flight, args.ticks.min(100_000), args.load, true);
     ip.name = "in-process, flight".into();
+    let note = row.note.clone();
     println!("{}", crate::report::markdown(&[ip, env, row]));
+    if !note.is_empty() {
+        println!("{note}");
+    }
     Ok(())
 }
 

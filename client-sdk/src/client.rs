@@ -383,6 +383,7 @@ impl Client {
             WaitMode::Spin => Duration::MAX,
         };
         let mut polls = 0u32;
+        let mut courtesy = crate::spin::Courtesy::new(0);
         loop {
             let mut found = None;
             while let Some(sample) = self
@@ -409,7 +410,12 @@ impl Client {
                 return Err(ClientError::DaemonUnavailable { waited });
             }
             if waited < spin_for {
-                std::hint::spin_loop();
+                // Give way now and then: the daemon may be queued behind this spin on its CPU.
+                if courtesy.due(waited.as_nanos() as u64) {
+                    crate::spin::give_way();
+                } else {
+                    std::hint::spin_loop();
+                }
                 continue;
             }
             // Sleep on the event. Notifications of answers already taken while spinning are

@@ -3,18 +3,16 @@
 
 mod common;
 use client_sdk::prelude::*;
-use common::{Rng, envelope_state, nominal_command};
+use common::{DEADLINE, Rng, client, envelope_state, hover_state, nominal_command};
 use filter_daemon::process::DaemonLaunch;
 use filter_daemon::{FilterConfig, SafetyFilter};
 use iceoryx2::prelude::*;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const DAEMON: &str = env!("CARGO_BIN_EXE_filter-daemon");
-/// Answer deadline of the test clients; generous, the machine may be loaded.
-const DEADLINE: Duration = Duration::from_millis(200);
 
 fn vehicle(test: &str) -> String {
     format!("t{}-{test}", std::process::id())
@@ -69,22 +67,6 @@ impl DaemonProcess {
             Ok(status) => status,
             Err(e) => panic!("{e}; log: {}", self.log_text()),
         }
-    }
-}
-
-fn client(vehicle: &str) -> Client {
-    Client::builder()
-        .vehicle(vehicle)
-        .deadline(DEADLINE)
-        .create()
-        .unwrap()
-}
-
-fn hover_state() -> VehicleState {
-    VehicleState {
-        position_m: [2.0, 1.0, 5.0],
-        tether_length_m: 6.0,
-        ..VehicleState::default()
     }
 }
 
@@ -960,4 +942,40 @@ fn a_new_state_publisher_resets_the_observer() {
         after.observer_error_mps2 > last.observer_error_mps2 + 1.0,
         "{after:?}"
     );
+}
+
+#[test]
+fn a_hybrid_daemon_sleeps_with_exact_timer_slack() {
+    // A normal thread's timed sleeps may end up to 50 µs late (its timer slack); the hybrid
+    // wait's precise sleeps ask for none. Some thread of the daemon (the serving one) has 1 ns,
+    // and an event-mode daemon leaves the default alone.
+    let slacks = |pid: u32| -> Vec<u64> {
+        std::fs::read_dir(format!("/proc/{pid}/task"))
+            .unwrap()
+            .filter_map(|t| {
+                // /proc/<tid> serves any thread, though only /proc/<pid>/task lists them.
+                let tid = t.ok()?.file_name();
+                let path = Path::new("/proc").join(tid).join("timerslack_ns");
+                std::fs::read_to_string(path).ok()?.trim().parse().ok()
+            })
+            .collect()
+    };
+    let v = vehicle("slack");
+    let hybrid = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    c.filter(&hover_state(), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    let found = slacks(hybrid.0.pid());
+    assert!(
+        !found.is_empty(),
+        "/proc/<pid>/task/*/timerslack_ns unreadable"
+    );
+    assert!(found.contains(&1), "{found:?}");
+    drop(c);
+    drop(hybrid);
+
+    let v = vehicle("slackevent");
+    let event = DaemonProcess::start_with(&v, &[], "[daemon.wait]\nmode = \"event\"");
+    let found = slacks(event.0.pid());
+    assert!(!found.is_empty() && !found.contains(&1), "{found:?}");
 }

@@ -4,6 +4,7 @@ use super::config::DaemonConfig;
 use super::housekeeping::Housekeeper;
 use super::vehicle::VehicleWorker;
 use super::wait::{PREEMPTION_GAP_NS, SpinOutcome, Window};
+use client_sdk::spin::{Courtesy, give_way};
 use client_sdk::{DaemonState, VehicleId, monotonic_ns};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -230,6 +231,12 @@ impl Daemon {
                 fallback_ns: fallback_period.as_nanos() as u64,
                 housekeeping_ns: housekeeping.as_nanos() as u64,
             };
+            if workers
+                .iter()
+                .any(|w| w.wait.params().mode == super::config::WaitMode::Hybrid)
+            {
+                exact_timer_slack();
+            }
             loop {
                 // Hybrid: sleep precisely until the soonest vehicle's spin window, then spin in
                 // it; the WaitSet sleeps only while no window is planned.
@@ -379,6 +386,7 @@ impl Daemon {
         let housekeeping_ns = (self.config.daemon.housekeeping_period_ms * 1e6) as u64;
         let mut last_signal_check = monotonic_ns();
         let mut polls = 0u32;
+        let mut courtesy = Courtesy::new(monotonic_ns());
         loop {
             let mut served = 0;
             for w in workers.iter_mut() {
@@ -392,6 +400,9 @@ impl Daemon {
                 continue;
             }
             let now = monotonic_ns();
+            if served == 0 && courtesy.due(now) {
+                give_way(); // to a client queued behind the spin on this CPU
+            }
             for w in workers.iter_mut() {
                 w.watchdog(now);
             }
@@ -480,6 +491,17 @@ fn next_window(workers: &[VehicleWorker], now_ns: u64) -> Option<(usize, Window)
         .min_by_key(|(_, w)| w.start_ns)
 }
 
+/// Timed sleeps of a normal (SCHED_OTHER) thread end anywhere up to its timer slack after
+/// they are due, 50 µs by default; the hybrid wait's precise sleeps want 1 ns, as cyclictest
+/// asks. (SCHED_FIFO threads have no slack.) Applies to the calling thread only.
+fn exact_timer_slack() {
+    // SAFETY: PR_SET_TIMERSLACK takes a plain integer and affects the calling thread only.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+    if rc != 0 {
+        tracing::warn!(error = %std::io::Error::last_os_error(), "PR_SET_TIMERSLACK failed; hybrid sleeps may wake up to 50 µs late");
+    }
+}
+
 /// Sleeps on the nominal listeners for at most `timeout_ns` on the high-resolution timer;
 /// returns how many became readable (0 on timeout or a signal).
 fn precise_wait(pfds: &mut [libc::pollfd], timeout_ns: u64) -> std::io::Result<usize> {
@@ -510,38 +532,55 @@ fn precise_wait(pfds: &mut [libc::pollfd], timeout_ns: u64) -> std::io::Result<u
 }
 
 /// Spins for vehicle `i`'s command until it comes or the window ends, serving every vehicle
-/// meanwhile; reports the spin to the vehicle's hybrid wait. No allocation, no syscall but the
-/// vDSO clock.
+/// meanwhile; reports the spin to the vehicle's hybrid wait. No allocation; no syscall in the
+/// loop but the vDSO clock, and one `getrusage` on each side of it.
 fn spin_window(workers: &mut [VehicleWorker], i: usize, window: &Window, stop: &AtomicBool) {
     workers[i].warm();
+    let switches = involuntary_switches();
     let start = monotonic_ns();
     let mut last = start;
-    let mut preempted = false;
+    let mut longest_gap = 0;
+    let mut courtesy = Courtesy::new(start);
     let mut outcome = SpinOutcome::Miss;
     loop {
         let mut hit = false;
-        let mut served = false;
         for (j, w) in workers.iter_mut().enumerate() {
-            let n = w.process_nominals();
-            served |= n > 0;
-            hit |= j == i && n > 0;
+            hit |= w.process_nominals() > 0 && j == i;
         }
         let t = monotonic_ns();
-        // A long iteration that served nothing: the thread was descheduled.
-        preempted |= !served && t.saturating_sub(last) > PREEMPTION_GAP_NS;
+        longest_gap = longest_gap.max(t.saturating_sub(last));
         last = t;
         if hit {
             outcome = SpinOutcome::Hit;
             break;
         }
-        if t >= window.end_ns || stop.load(Ordering::Relaxed) {
+        if last >= window.end_ns || stop.load(Ordering::Relaxed) {
             break;
         }
-        std::hint::spin_loop();
+        if courtesy.due(last) {
+            give_way(); // to a client queued behind the spin on this CPU
+        } else {
+            std::hint::spin_loop();
+        }
     }
+    // CPU pressure: another thread held the CPU for long (an involuntary switch and a long
+    // gap in the loop). A switch alone is a yield to a client that published and gave way
+    // again; a gap alone is the hypervisor stealing the vCPU, which spinning less would not
+    // cure (counted as pressure once, it degraded a 100 Hz vehicle to event mode most of the
+    // time on this VM).
+    let preempted = involuntary_switches() > switches && longest_gap > PREEMPTION_GAP_NS;
     workers[i]
         .wait
         .spun(window, outcome, preempted, last.saturating_sub(start), last);
+}
+
+/// Involuntary context switches of the calling thread so far.
+fn involuntary_switches() -> i64 {
+    // SAFETY: an all-zero rusage is valid, and getrusage writes only into it.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to a rusage; RUSAGE_THREAD is the calling thread.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
+    if rc == 0 { usage.ru_nivcsw } else { 0 }
 }
 
 fn us(ns: u64) -> f64 {

@@ -14,8 +14,8 @@ const MIN_SAMPLES: u32 = 8;
 /// Intervals outside this range are not a control loop's tick (a pause, a burst): relearn.
 const MIN_INTERVAL_NS: f64 = 20_000.0;
 const MAX_INTERVAL_NS: f64 = 200_000_000.0;
-/// A loop iteration longer than this while spinning means the thread lost its CPU.
-pub const PREEMPTION_GAP_NS: u64 = 20_000;
+/// A spin that lost its CPU to another thread for longer than this was under CPU pressure.
+pub const PREEMPTION_GAP_NS: u64 = 50_000;
 /// Spins judged together for degradation.
 const HISTORY: u32 = 16;
 /// Degrade when this many of the last [`HISTORY`] spins were preempted...

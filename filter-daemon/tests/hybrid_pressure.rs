@@ -1,0 +1,136 @@
+//! Under CPU pressure a hybrid daemon's spins lose their CPU, and it falls back to event mode
+//! for a while and says so in `stats`. A binary of its own: its busy threads would slow the
+//! other process tests down.
+
+mod common;
+
+use client_sdk::prelude::*;
+use common::{DEADLINE, client, hover_state};
+use filter_daemon::process::{DaemonLaunch, DaemonProcess};
+use std::io::Write;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const DAEMON: &str = env!("CARGO_BIN_EXE_filter-daemon");
+
+fn start_daemon(vehicle: &str) -> DaemonProcess {
+    let dir = std::env::temp_dir().join(format!("leash-pressure-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("daemon.toml");
+    let mut f = std::fs::File::create(&config).unwrap();
+    writeln!(
+        f,
+        "[daemon]\nvehicles = [\"{vehicle}\"]\nsummary-period-s = 0.5"
+    )
+    .unwrap();
+    DaemonLaunch::with_config_file(DAEMON, config)
+        .log(dir.join("daemon.log"))
+        .spawn()
+        .expect("filter-daemon starts and serves")
+}
+
+/// Pins the calling thread to `cpu`.
+fn pin_self(cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t is empty; CPU_SET and sched_setaffinity act on it and on the
+    // calling thread only.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// Pins every thread of process `pid` to `cpu`.
+fn pin_process(pid: u32, cpu: usize) {
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let tid: i32 = t.unwrap().file_name().to_string_lossy().parse().unwrap();
+        // SAFETY: as in pin_self, for thread `tid` of our own child.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        }
+    }
+}
+
+fn vehicle_stats(v: &str) -> filter_daemon::stats::VehicleStats {
+    let out = Command::new(DAEMON)
+        .args(["stats", "--vehicle", v, "--format", "json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut all: Vec<filter_daemon::stats::VehicleStats> =
+        serde_json::from_slice(&out.stdout).unwrap();
+    all.remove(0)
+}
+
+#[test]
+fn a_hybrid_daemon_degrades_to_event_mode_under_cpu_pressure_and_says_so() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    if std::thread::available_parallelism().map_or(1, |n| n.get()) < 2 {
+        eprintln!("needs 2 CPUs: the client must tick on one while the other is contended");
+        return;
+    }
+    let v = format!("t{}-pressure", std::process::id());
+    let daemon = start_daemon(&v);
+    // The daemon (no --rt: SCHED_OTHER) shares CPU 0 with two busy threads; the client ticks
+    // at 200 Hz from CPU 1. After 1 s of learning and spinning freely, the hogs start for 1.5 s.
+    pin_process(daemon.pid(), 0);
+    let stop = Arc::new(AtomicBool::new(false));
+    let hogging = Arc::new(AtomicBool::new(false));
+    let hogs: Vec<_> = (0..2)
+        .map(|_| {
+            let (stop, hogging) = (stop.clone(), hogging.clone());
+            std::thread::spawn(move || {
+                pin_self(0);
+                while !stop.load(Ordering::Relaxed) {
+                    if !hogging.load(Ordering::Relaxed) {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    std::hint::spin_loop();
+                }
+            })
+        })
+        .collect();
+    pin_self(1);
+    let mut c = client(&v);
+    let period = Duration::from_millis(5);
+    let mut next = Instant::now();
+    let mut calm = None;
+    for k in 0..500u32 {
+        if k == 200 {
+            // Let a diagnostics sample (every 0.5 s) show the calm phase.
+            std::thread::sleep(Duration::from_millis(1200));
+            calm = Some(vehicle_stats(&v));
+            next = Instant::now();
+            hogging.store(true, Ordering::Relaxed);
+        }
+        next += period;
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        // Answers under pressure may come late or not at all; neither is this test's concern.
+        let _ = c.filter(&hover_state(), &NominalCommand::default(), DEADLINE);
+    }
+    std::thread::sleep(Duration::from_millis(700));
+    let pressed = vehicle_stats(&v);
+    stop.store(true, Ordering::Relaxed);
+    for h in hogs {
+        h.join().unwrap();
+    }
+    let calm = calm.unwrap();
+    // Calm: the wait learned the 5 ms period and spun.
+    assert!(
+        (calm.learned_period_ms - 5.0).abs() < 1.0 && calm.spin_hits > 0,
+        "{calm:?}"
+    );
+    // Under pressure its spins lost the CPU, and it fell back to event mode for a while.
+    assert!(pressed.spin_preempted > calm.spin_preempted, "{pressed:?}");
+    assert!(
+        pressed.wait_degradations > calm.wait_degradations,
+        "{pressed:?}"
+    );
+}
