@@ -214,16 +214,8 @@ pub fn pace(next: &mut Instant, period: Option<Duration>) {
         *next += p;
         let early = next.checked_sub(Duration::from_micros(80)).unwrap_or(*next);
         std::thread::sleep(early.saturating_duration_since(Instant::now()));
-        // Spinning gives way as the client's and daemon's spins do (client_sdk::spin): on a
-        // VM this thread may be woken onto the daemon's CPU, behind its spin.
-        let spin_start = Instant::now();
-        let mut courtesy = client_sdk::spin::Courtesy::new(0);
         while Instant::now() < *next {
-            if courtesy.due(spin_start.elapsed().as_nanos() as u64) {
-                client_sdk::spin::give_way();
-            } else {
-                std::hint::spin_loop();
-            }
+            std::hint::spin_loop();
         }
     }
 }

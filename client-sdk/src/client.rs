@@ -172,6 +172,7 @@ impl ClientBuilder {
             raw: self.raw,
             state_seq: 0,
             nominal_seq: 0,
+            spins: SpinRecord::default(),
         })
     }
 }
@@ -214,6 +215,52 @@ pub struct Client {
     raw: bool,
     state_seq: u64,
     nominal_seq: u64,
+    spins: SpinRecord,
+}
+
+/// How the hybrid wait's recent spins went: when most answers came only after the spin (the
+/// daemon is waking on events, or shares this CPU and waits behind the spin), the client stops
+/// spinning for a while, 2 s doubling to 64 s while it keeps failing, as the daemon does.
+#[derive(Debug, Clone, Copy, Default)]
+struct SpinRecord {
+    /// Bits of the last 16 spins: 1 when the answer came only after the spin ended.
+    missed: u16,
+    recorded: u32,
+    strikes: u32,
+    off_until: Option<Instant>,
+    /// Times spinning was switched off.
+    fallbacks: u64,
+}
+
+impl SpinRecord {
+    const HISTORY: u32 = 16;
+    const MAX_MISSES: u32 = 12;
+    const OFF: Duration = Duration::from_secs(2);
+    const MAX_BACKOFF_SHIFT: u32 = 5;
+
+    /// Whether spinning is off at `now`.
+    fn off(&self, now: Instant) -> bool {
+        self.off_until.is_some_and(|t| now < t)
+    }
+
+    /// Records a spin whose answer came while spinning (`hit`) or after it, at `now`.
+    fn record(&mut self, hit: bool, now: Instant) {
+        self.missed = (self.missed << 1) | u16::from(!hit);
+        self.recorded = (self.recorded + 1).min(Self::HISTORY);
+        if self.recorded < Self::HISTORY {
+            return;
+        }
+        if self.missed.count_ones() >= Self::MAX_MISSES {
+            self.off_until =
+                Some(now + Self::OFF * (1 << self.strikes.min(Self::MAX_BACKOFF_SHIFT)));
+            self.strikes = self.strikes.saturating_add(1);
+            self.fallbacks += 1;
+            self.missed = 0;
+            self.recorded = 0;
+        } else {
+            self.strikes = 0;
+        }
+    }
 }
 
 impl std::fmt::Debug for Client {
@@ -254,9 +301,22 @@ impl Client {
         self.wait
     }
 
-    /// Changes how this client waits for answers.
+    /// Changes how this client waits for answers (and forgets how its spins went).
     pub fn set_wait(&mut self, wait: WaitMode) {
         self.wait = wait;
+        self.spins = SpinRecord::default();
+    }
+
+    /// Times the hybrid wait stopped spinning for a while because 12 of its last 16 answers
+    /// came only after the spin: the daemon was waking on events (its own hybrid wait degraded,
+    /// or event mode), or it shared this CPU and waited behind the spin.
+    pub fn spin_fallbacks(&self) -> u64 {
+        self.spins.fallbacks
+    }
+
+    /// True while the hybrid wait has stopped spinning (see [`Client::spin_fallbacks`]).
+    pub fn spinning_suspended(&self) -> bool {
+        self.spins.off(Instant::now())
     }
 
     /// True while a daemon publishes filtered commands for this vehicle.
@@ -379,11 +439,13 @@ impl Client {
         let name = &self.services.names.filtered;
         let spin_for = match self.wait {
             WaitMode::Event => Duration::ZERO,
+            WaitMode::Hybrid(_) if self.spins.off(start) => Duration::ZERO,
             WaitMode::Hybrid(d) => d,
             WaitMode::Spin => Duration::MAX,
         };
+        let judged = matches!(self.wait, WaitMode::Hybrid(_)) && spin_for > Duration::ZERO;
+        let mut blocked = false;
         let mut polls = 0u32;
-        let mut courtesy = crate::spin::Courtesy::new(0);
         loop {
             let mut found = None;
             while let Some(sample) = self
@@ -396,6 +458,9 @@ impl Client {
                 }
             }
             if let Some(cmd) = found {
+                if judged {
+                    self.spins.record(!blocked, Instant::now());
+                }
                 return Ok(cmd);
             }
             // While spinning, the clock is read every 16th poll: a clock read costs as much as
@@ -410,14 +475,10 @@ impl Client {
                 return Err(ClientError::DaemonUnavailable { waited });
             }
             if waited < spin_for {
-                // Give way now and then: the daemon may be queued behind this spin on its CPU.
-                if courtesy.due(waited.as_nanos() as u64) {
-                    crate::spin::give_way();
-                } else {
-                    std::hint::spin_loop();
-                }
+                std::hint::spin_loop();
                 continue;
             }
+            blocked = true;
             // Sleep on the event. Notifications of answers already taken while spinning are
             // consumed first, then the subscriber is checked once more, so that neither a stale
             // wake-up nor an answer that raced the drain is missed.
@@ -462,4 +523,51 @@ fn wait_readable(listener: &Listener<ipc::Service>, timeout: Duration) -> std::i
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SpinRecord;
+    use std::time::{Duration, Instant};
+
+    fn history(r: &mut SpinRecord, hit: bool, now: Instant) {
+        for _ in 0..SpinRecord::HISTORY {
+            r.record(hit, now);
+        }
+    }
+
+    #[test]
+    fn late_answers_stop_the_spin_for_a_while_and_back_off() {
+        let t0 = Instant::now();
+        let mut r = SpinRecord::default();
+        // 11 late answers of 16: keep spinning.
+        for i in 0..SpinRecord::HISTORY {
+            r.record(i >= 11, t0);
+        }
+        assert!(!r.off(t0) && r.fallbacks == 0);
+        // 16 late: off for 2 s.
+        history(&mut r, false, t0);
+        assert_eq!(r.fallbacks, 1);
+        assert!(r.off(t0 + Duration::from_millis(1999)));
+        assert!(!r.off(t0 + Duration::from_millis(2001)));
+        // Failing again at once: 4 s.
+        let t1 = t0 + Duration::from_secs(3);
+        history(&mut r, false, t1);
+        assert!(
+            r.off(t1 + Duration::from_millis(3999)) && !r.off(t1 + Duration::from_millis(4001))
+        );
+        // A good history resets the back-off: 2 s again after the next failure.
+        let t2 = t1 + Duration::from_secs(5);
+        history(&mut r, true, t2);
+        history(&mut r, false, t2);
+        assert_eq!(r.fallbacks, 3);
+        assert!(!r.off(t2 + Duration::from_millis(2001)));
+        // Capped at 64 s.
+        let mut t = t2;
+        for _ in 0..10 {
+            t += Duration::from_secs(100);
+            history(&mut r, false, t);
+        }
+        assert!(r.off(t + Duration::from_secs(63)) && !r.off(t + Duration::from_secs(65)));
+    }
 }

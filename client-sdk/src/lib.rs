@@ -11,7 +11,6 @@
 pub mod capi;
 pub mod client;
 pub mod clock;
-pub mod spin;
 pub mod transport;
 
 pub use client::{Client, ClientBuilder, ClientError, WaitMode};

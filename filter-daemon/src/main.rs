@@ -387,7 +387,7 @@ fn stats(
         match DiagnosticsReader::open(&node, id) {
             Ok(r) => readers.push(r),
             // Discovered, then gone before it could be opened: its daemon has just stopped.
-            Err(e) if discovered => eprintln!("leash: vehicle {id} left out: {e:#}"),
+            Err(e) if discovered => eprintln!("filter-daemon: vehicle {id} left out: {e:#}"),
             Err(e) => return Err(e),
         }
     }
@@ -420,7 +420,7 @@ fn stats(
                 );
             }
             eprintln!(
-                "leash: no diagnostics from vehicle {} within {timeout:?}; left out",
+                "filter-daemon: no diagnostics from vehicle {} within {timeout:?}; left out",
                 silent.join(", ")
             );
             let kept: Vec<bool> = latest.iter().map(Option::is_some).collect();

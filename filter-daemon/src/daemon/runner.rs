@@ -4,7 +4,6 @@ use super::config::DaemonConfig;
 use super::housekeeping::Housekeeper;
 use super::vehicle::VehicleWorker;
 use super::wait::{PREEMPTION_GAP_NS, SpinOutcome, Window};
-use client_sdk::spin::{Courtesy, give_way};
 use client_sdk::{DaemonState, VehicleId, monotonic_ns};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -386,7 +385,6 @@ impl Daemon {
         let housekeeping_ns = (self.config.daemon.housekeeping_period_ms * 1e6) as u64;
         let mut last_signal_check = monotonic_ns();
         let mut polls = 0u32;
-        let mut courtesy = Courtesy::new(monotonic_ns());
         loop {
             let mut served = 0;
             for w in workers.iter_mut() {
@@ -400,9 +398,6 @@ impl Daemon {
                 continue;
             }
             let now = monotonic_ns();
-            if served == 0 && courtesy.due(now) {
-                give_way(); // to a client queued behind the spin on this CPU
-            }
             for w in workers.iter_mut() {
                 w.watchdog(now);
             }
@@ -540,7 +535,6 @@ fn spin_window(workers: &mut [VehicleWorker], i: usize, window: &Window, stop: &
     let start = monotonic_ns();
     let mut last = start;
     let mut longest_gap = 0;
-    let mut courtesy = Courtesy::new(start);
     let mut outcome = SpinOutcome::Miss;
     loop {
         let mut hit = false;
@@ -557,17 +551,12 @@ fn spin_window(workers: &mut [VehicleWorker], i: usize, window: &Window, stop: &
         if last >= window.end_ns || stop.load(Ordering::Relaxed) {
             break;
         }
-        if courtesy.due(last) {
-            give_way(); // to a client queued behind the spin on this CPU
-        } else {
-            std::hint::spin_loop();
-        }
+        std::hint::spin_loop();
     }
     // CPU pressure: another thread held the CPU for long (an involuntary switch and a long
-    // gap in the loop). A switch alone is a yield to a client that published and gave way
-    // again; a gap alone is the hypervisor stealing the vCPU, which spinning less would not
-    // cure (counted as pressure once, it degraded a 100 Hz vehicle to event mode most of the
-    // time on this VM).
+    // gap in the loop). A short switch is a kernel worker's moment; a gap alone is the
+    // hypervisor stealing the vCPU, which spinning less would not cure (counted as pressure
+    // once, it degraded a 100 Hz vehicle to event mode most of the time on this VM).
     let preempted = involuntary_switches() > switches && longest_gap > PREEMPTION_GAP_NS;
     workers[i]
         .wait

@@ -22,8 +22,11 @@ const HISTORY: u32 = 16;
 const MAX_PREEMPTED: u32 = 4;
 /// ...or this many missed the command.
 const MAX_MISSES: u32 = 12;
-/// How long a degraded vehicle stays in event mode before it tries spinning again, ns.
+/// How long a degraded vehicle stays in event mode before it tries spinning again, ns; doubled
+/// for each further degradation in a row, up to [`MAX_BACKOFF_SHIFT`] doublings (64 s), so
+/// that a machine where spinning never works pays for the retries less and less.
 const DEGRADED_NS: u64 = 2_000_000_000;
+const MAX_BACKOFF_SHIFT: u32 = 5;
 
 /// A learned command cadence: period and jitter from the arrival times.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -109,6 +112,8 @@ pub struct Hybrid {
     preempted: u32,
     recorded: u32,
     degraded_until_ns: u64,
+    /// Degradations in a row, without a full history of good spins between them.
+    strikes: u32,
     /// The counters.
     pub counters: WaitCounters,
 }
@@ -135,6 +140,7 @@ impl Hybrid {
             preempted: 0,
             recorded: 0,
             degraded_until_ns: 0,
+            strikes: 0,
             counters: WaitCounters::default(),
         }
     }
@@ -200,15 +206,18 @@ impl Hybrid {
         self.missed = ((self.missed << 1) | u32::from(miss)) & mask;
         self.preempted = ((self.preempted << 1) | u32::from(preempted)) & mask;
         self.recorded = (self.recorded + 1).min(HISTORY);
-        if self.recorded == HISTORY
-            && (self.preempted.count_ones() >= MAX_PREEMPTED
-                || self.missed.count_ones() >= MAX_MISSES)
-        {
-            self.degraded_until_ns = now_ns + DEGRADED_NS;
+        if self.recorded < HISTORY {
+            return;
+        }
+        if self.preempted.count_ones() >= MAX_PREEMPTED || self.missed.count_ones() >= MAX_MISSES {
+            self.degraded_until_ns = now_ns + (DEGRADED_NS << self.strikes.min(MAX_BACKOFF_SHIFT));
+            self.strikes = self.strikes.saturating_add(1);
             self.counters.degradations += 1;
             self.missed = 0;
             self.preempted = 0;
             self.recorded = 0;
+        } else {
+            self.strikes = 0; // a full history of spins that worked
         }
     }
 
@@ -337,5 +346,70 @@ mod tests {
         }
         assert_eq!(m.counters.degradations, 1);
         assert_eq!(m.counters.misses, u64::from(HISTORY));
+    }
+
+    /// Spins `HISTORY` times from `t` with `outcome`, or until it degrades; returns the time
+    /// after.
+    fn spin_history(h: &mut Hybrid, mut t: u64, outcome: SpinOutcome) -> u64 {
+        for _ in 0..HISTORY {
+            let Some(w) = h.window(t) else { break };
+            h.spun(&w, outcome, false, 50_000, w.end_ns);
+            t += 1_000_000;
+            h.observe(t);
+        }
+        t
+    }
+
+    /// Relearns the cadence after the hold-off ends; returns the time after.
+    fn relearn(h: &mut Hybrid) -> u64 {
+        let mut t = h.degraded_until_ns;
+        for _ in 0..(MIN_SAMPLES + 2) {
+            t += 1_000_000;
+            h.observe(t);
+        }
+        t
+    }
+
+    #[test]
+    fn degradations_in_a_row_back_off_and_a_good_history_resets_it() {
+        let mut h = hybrid();
+        let t = feed(&mut h, 1_000_000_000, 1_000_000, &[0], 20);
+        let t = spin_history(&mut h, t, SpinOutcome::Miss);
+        assert_eq!(h.counters.degradations, 1);
+        // Held 2 s, then 4 s, then 8 s while spinning keeps failing.
+        let mut held = Vec::new();
+        let mut t = t;
+        for _ in 0..2 {
+            held.push(h.degraded_until_ns - t);
+            let t2 = relearn(&mut h);
+            assert!(h.window(t2).is_some());
+            t = spin_history(&mut h, t2, SpinOutcome::Miss);
+        }
+        held.push(h.degraded_until_ns - t);
+        assert_eq!(h.counters.degradations, 3);
+        // (Held from the last spin's end, a window's half-width after `t`.)
+        let near = |a: u64, b: u64| a.abs_diff(b) < 1_000_000;
+        assert!(
+            near(held[0], DEGRADED_NS)
+                && near(held[1], 2 * DEGRADED_NS)
+                && near(held[2], 4 * DEGRADED_NS),
+            "{held:?}"
+        );
+        // A full history of hits clears the strikes: the next failure holds 2 s again.
+        let t2 = relearn(&mut h);
+        let t = spin_history(&mut h, t2, SpinOutcome::Hit);
+        assert_eq!(h.counters.degradations, 3);
+        let t = spin_history(&mut h, t, SpinOutcome::Miss);
+        assert_eq!(h.counters.degradations, 4);
+        assert!(near(h.degraded_until_ns - t, DEGRADED_NS));
+        // The back-off is capped.
+        for _ in 0..10 {
+            let t2 = relearn(&mut h);
+            spin_history(&mut h, t2, SpinOutcome::Miss);
+        }
+        assert!(near(
+            h.degraded_until_ns - h.cadence().last_ns,
+            DEGRADED_NS << MAX_BACKOFF_SHIFT
+        ));
     }
 }
