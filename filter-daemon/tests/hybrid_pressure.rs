@@ -1,6 +1,8 @@
-//! Under CPU pressure a hybrid daemon's spins lose their CPU, and it falls back to event mode
-//! for a while and says so in `stats`. A binary of its own: its busy threads would slow the
-//! other process tests down.
+//! Under CPU pressure a hybrid daemon stops spinning, waits on the event instead, and says so
+//! in `stats`. On this VM it gets there because the commands it answers late lose their
+//! cadence (`hybrid-learning`) before enough spins are preempted to degrade it; the degrade
+//! rule itself is unit-tested in `daemon/wait.rs`. A binary of its own: its busy threads would
+//! slow the other process tests down.
 
 mod common;
 
