@@ -342,9 +342,11 @@ impl SafetyFilter {
     }
 
     /// Records a command the daemon published without [`SafetyFilter::filter`] (a fallback
-    /// for a refused nominal, a watchdog), so that the observer knows what was applied.
-    pub fn note_applied(&mut self, cmd: &FilteredCommand) {
-        self.observer.set_applied(&Vector3::from(cmd.accel_mps2));
+    /// for a refused nominal, a watchdog), applied from `at_ns` on the state stamps' clock, so
+    /// that the observer knows what was applied and since when.
+    pub fn note_applied(&mut self, cmd: &FilteredCommand, at_ns: u64) {
+        self.observer
+            .set_applied_at(&Vector3::from(cmd.accel_mps2), at_ns);
     }
 
     /// Solves `problem` with Clarabel only (no fast path); for cross-checks and benchmarks.
@@ -371,7 +373,11 @@ impl SafetyFilter {
             return self.fallback(state, nominal, reason);
         }
         if let Err(reason) = check_nominal(nominal, &self.config.envelope) {
-            return self.fallback(state, nominal, reason);
+            // The state is valid (not yet seen by the observer): the fallback applies from it.
+            let out = self.fallback(state, nominal, reason);
+            self.observer
+                .set_applied_at(&Vector3::from(out.accel_mps2), state.stamp_ns);
+            return out;
         }
         self.track_period(nominal.stamp_ns);
         let drift = self.drift(state);
@@ -449,7 +455,7 @@ impl SafetyFilter {
                 0,
             );
         }
-        self.observer.set_applied(&u);
+        self.observer.set_applied_at(&u, nominal.stamp_ns);
         out
     }
 
@@ -529,7 +535,8 @@ impl SafetyFilter {
             let mut fb = self.fallback(state, nominal, reason);
             fb.flags = flags;
             fb.iterations = iterations;
-            self.observer.set_applied(&Vector3::from(fb.accel_mps2));
+            self.observer
+                .set_applied_at(&Vector3::from(fb.accel_mps2), nominal.stamp_ns);
             return fb;
         }
         let u = self.input_set.furthest_along(&push);
@@ -545,13 +552,21 @@ impl SafetyFilter {
         if !is_finite_command(&out) {
             return self.fallback(state, nominal, reason);
         }
-        self.observer.set_applied(&u);
+        self.observer.set_applied_at(&u, nominal.stamp_ns);
         out
     }
 
     /// The flagged fallback: the most-braking command inside the guaranteed input ball (so inside
     /// the thrust and tilt cones), holding the current yaw, with the winch torque released to 0.
-    /// Uses the state only where it is finite.
+    /// Uses the state only where it is finite; without a finite velocity it holds.
+    ///
+    /// It brakes (or holds) in the world, not in the model: the modelled drift and the
+    /// observer's disturbance estimate are cancelled first, so that the tether's pull, a heavier
+    /// vehicle, a wind or a tension bias does not carry the vehicle away while the filter cannot
+    /// answer (under `u = 0`, a 10 % heavier vehicle sinks at 1 m/s²). The estimate is the last
+    /// validated state's; the disturbance changes at most at the declared rate since. Where the
+    /// state is not finite, the drift is left out. The sum is scaled back into the ball if it
+    /// leaves it.
     pub fn fallback(
         &self,
         state: &VehicleState,
@@ -567,9 +582,30 @@ impl SafetyFilter {
         } else {
             Vector3::zeros()
         };
+        // What the vehicle would do under u = 0: the modelled drift (tether pull and weight,
+        // drag; no drag without a finite velocity) and the learned rest.
+        let still = VehicleState {
+            velocity_mps: if speed.is_finite() {
+                state.velocity_mps
+            } else {
+                [0.0; 3]
+            },
+            ..*state
+        };
+        let drift = Some(self.drift(&still))
+            .filter(|f| f.iter().all(|x| x.is_finite()))
+            .unwrap_or_else(Vector3::zeros);
+        let mut u = brake - drift - self.observer.estimate();
+        if !u.norm().is_finite() {
+            u = brake;
+        }
+        let ball = self.gains.hover_ball_mps2;
+        if u.norm() > ball {
+            u *= ball / u.norm();
+        }
         out.status = CommandStatus::Fallback as u8;
         out.reason = reason as u8;
-        out.accel_mps2 = [brake.x, brake.y, brake.z];
+        out.accel_mps2 = [u.x, u.y, u.z];
         let yaw = state.attitude_rad[2];
         out.yaw_rad = if yaw.is_finite() && yaw.abs() <= self.config.envelope.max_abs_yaw_rad {
             yaw

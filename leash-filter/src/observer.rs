@@ -51,6 +51,10 @@ pub struct DisturbanceObserver {
     last: Option<LastState>,
     applied_cmd: Vector3<f64>,
     applied_lagged: Vector3<f64>,
+    /// ∫u_a from the last state's stamp to `applied_until_ns`, over the commands applied in
+    /// turn since (a fallback published between two states changes the command mid-interval).
+    applied_integral: Vector3<f64>,
+    applied_until_ns: u64,
     estimate: Vector3<f64>,
     since_reset_s: f64,
     last_dt_s: f64,
@@ -77,6 +81,8 @@ impl DisturbanceObserver {
             last: None,
             applied_cmd: Vector3::zeros(),
             applied_lagged: Vector3::zeros(),
+            applied_integral: Vector3::zeros(),
+            applied_until_ns: 0,
             estimate: Vector3::zeros(),
             since_reset_s: 0.0,
             last_dt_s: 0.0,
@@ -134,11 +140,47 @@ impl DisturbanceObserver {
         self.resets += 1;
     }
 
-    /// Records the command that will be applied until the next state, m/s².
+    /// Records the command that will be applied until the next state, m/s², from the last
+    /// state's stamp (or the last time given to [`set_applied_at`](Self::set_applied_at)).
     pub fn set_applied(&mut self, u: &Vector3<f64>) {
         if u.iter().all(|x| x.is_finite()) {
             self.applied_cmd = *u;
         }
+    }
+
+    /// Records the command applied from `at_ns` (the state stamps' clock) until the next
+    /// state or command: the one before it is integrated up to `at_ns`. A time before the
+    /// last one, or further than the observer's maximum gap past the last state, is not
+    /// trusted: the command then counts from the last known time, as with
+    /// [`set_applied`](Self::set_applied).
+    pub fn set_applied_at(&mut self, u: &Vector3<f64>, at_ns: u64) {
+        if !u.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        if let Some(last) = self.last
+            && at_ns > self.applied_until_ns
+            && (at_ns - last.stamp_ns) as f64 * 1e-9 <= self.max_gap_s
+        {
+            self.advance_applied(at_ns);
+        }
+        self.applied_cmd = *u;
+    }
+
+    /// Runs the lag model with the held command up to `t_ns`, adding to the interval's
+    /// integral.
+    fn advance_applied(&mut self, t_ns: u64) {
+        let dt = t_ns.saturating_sub(self.applied_until_ns) as f64 * 1e-9;
+        let (decay, integral) = if self.lag_s > 0.0 {
+            let decay = (-dt / self.lag_s).exp();
+            let integral = self.applied_cmd * dt
+                + (self.applied_lagged - self.applied_cmd) * (self.lag_s * (1.0 - decay));
+            (decay, integral)
+        } else {
+            (0.0, self.applied_cmd * dt)
+        };
+        self.applied_lagged = self.applied_cmd + (self.applied_lagged - self.applied_cmd) * decay;
+        self.applied_integral += integral;
+        self.applied_until_ns = t_ns;
     }
 
     /// Advances the estimate with a validated state and the known drift at that state.
@@ -160,19 +202,18 @@ impl DisturbanceObserver {
             return ObserverStep::OutOfOrder;
         }
         let dt = (state.stamp_ns - last.stamp_ns) as f64 * 1e-9;
-        if dt <= 0.0 || dt > self.max_gap_s || state.position_m[2] <= self.ground_contact_z_m {
+        // A command recorded after this state's time (clocks that disagree): what was applied
+        // over the interval is not known, so start afresh rather than guess.
+        if dt <= 0.0
+            || dt > self.max_gap_s
+            || state.position_m[2] <= self.ground_contact_z_m
+            || state.stamp_ns < self.applied_until_ns
+        {
             return self.restart(here);
         }
-        // The lag model over the interval: u_a relaxes toward the held command.
-        let (decay, integral) = if self.lag_s > 0.0 {
-            let decay = (-dt / self.lag_s).exp();
-            let integral = self.applied_cmd * dt
-                + (self.applied_lagged - self.applied_cmd) * (self.lag_s * (1.0 - decay));
-            (decay, integral)
-        } else {
-            (0.0, self.applied_cmd * dt)
-        };
-        self.applied_lagged = self.applied_cmd + (self.applied_lagged - self.applied_cmd) * decay;
+        // The lag model over the interval: u_a relaxes toward each held command in turn.
+        self.advance_applied(state.stamp_ns);
+        let integral = std::mem::take(&mut self.applied_integral);
         let measured = match state.measured_accel() {
             Some(a) => {
                 self.used_measured_accel = true;
@@ -202,6 +243,8 @@ impl DisturbanceObserver {
     fn restart(&mut self, here: LastState) -> ObserverStep {
         self.reset();
         self.applied_lagged = self.applied_cmd;
+        self.applied_integral = Vector3::zeros();
+        self.applied_until_ns = here.stamp_ns;
         self.last = Some(here);
         ObserverStep::Reset
     }
@@ -254,6 +297,68 @@ mod tests {
                 p += v * h;
             }
         }
+    }
+
+    /// States every 40 ms; halfway between two, the command changes (a fallback the daemon
+    /// published for a refused state) and is recorded with its time.
+    fn fly_with_a_command_change_between_states(timed: bool) -> Vector3<f64> {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
+        let d = Vector3::new(0.3, 0.1, -1.0);
+        let (mut p, mut v, mut ua) = (
+            Vector3::new(0.0, 0.0, 5.0),
+            Vector3::zeros(),
+            Vector3::zeros(),
+        );
+        let h = 1e-5;
+        for k in 0..100u64 {
+            let t = k as f64 * 0.04;
+            obs.update(&state(k + 1, t, p, v), &Vector3::zeros());
+            for (half, cmd) in [Vector3::new(2.0, -1.0, 0.5), Vector3::new(-1.0, 0.5, 1.5)]
+                .into_iter()
+                .enumerate()
+            {
+                let at_ns = ((t + 0.02 * half as f64) * 1e9).round() as u64;
+                if timed {
+                    obs.set_applied_at(&cmd, at_ns);
+                } else {
+                    obs.set_applied(&cmd);
+                }
+                for _ in 0..2000 {
+                    ua += (cmd - ua) * (h / obs.lag_s);
+                    v += (ua + d) * h;
+                    p += v * h;
+                }
+            }
+        }
+        obs.estimate() - d
+    }
+
+    #[test]
+    fn a_command_changed_between_two_states_is_integrated_in_turn() {
+        let error = fly_with_a_command_change_between_states(true).norm();
+        assert!(error < 0.02, "{error}");
+        // Taking the last command for the whole interval is off by half the change.
+        let untimed = fly_with_a_command_change_between_states(false).norm();
+        assert!(untimed > 1.0, "{untimed}");
+    }
+
+    #[test]
+    fn a_command_time_the_observer_cannot_trust_is_not_integrated() {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
+        let p = Vector3::new(0.0, 0.0, 5.0);
+        obs.update(&state(1, 1.0, p, Vector3::zeros()), &Vector3::zeros());
+        // Far past the maximum gap (another clock) and before the last state: just recorded.
+        obs.set_applied_at(&Vector3::new(1.0, 0.0, 0.0), 50_000_000_000);
+        obs.set_applied_at(&Vector3::new(0.0, 1.0, 0.0), 10);
+        assert_eq!(obs.applied_until_ns, 1_000_000_000);
+        assert_eq!(obs.applied_cmd, Vector3::new(0.0, 1.0, 0.0));
+        // A command recorded after the next state's time: that state restarts the observer.
+        obs.set_applied_at(&Vector3::new(0.0, 0.0, 1.0), 1_030_000_000);
+        let step = obs.update(&state(2, 1.02, p, Vector3::zeros()), &Vector3::zeros());
+        assert_eq!(step, ObserverStep::Reset);
+        assert!(obs.estimate().iter().all(|x| x.is_finite()));
     }
 
     #[test]

@@ -226,9 +226,15 @@ fn fallback_brakes_against_the_velocity_and_holds_yaw() {
     let u = Vector3::from(out.accel_mps2);
     let v = Vector3::from(s.velocity_mps);
     assert!(u.dot(&v) < 0.0, "fallback must decelerate");
+    // Above 0.5 m/s it brakes at the guaranteed ball's radius in the world: the tether's pull
+    // (the modelled drift) is cancelled, and nothing is learned yet.
+    let ball = f.gains().hover_ball_mps2;
+    assert_eq!(f.observer().estimate(), Vector3::zeros());
+    let world = u + f.drift(&s);
+    assert!(u.norm() <= ball + 1e-9, "{u} outside the ball {ball}");
     assert!(
-        (u.norm() - f.gains().hover_ball_mps2).abs() < 1e-9,
-        "full braking above 0.5 m/s"
+        (world + v.normalize() * ball).norm() < 1e-9,
+        "full braking in the world: {world}"
     );
     assert_eq!(out.yaw_rad, s.attitude_rad[2]);
     assert_eq!(out.winch_torque_nm, 0.0);
@@ -260,4 +266,102 @@ fn infeasible_state_gives_a_flagged_braking_command() {
     let best = f.input_set().support(&-t_hat);
     assert!((-t_hat.dot(&u) - best).abs() < 1e-6, "{u} against {best}");
     assert!(best > 1.5 * f.gains().hover_ball_mps2, "{best}");
+}
+
+/// A filter that has watched the vehicle sink at 1 m/s² under hover commands (a heavier
+/// vehicle than configured), at rest 5 m up.
+fn filter_that_learned_a_sinking_vehicle() -> (SafetyFilter, VehicleState) {
+    let mut f = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let mut s = VehicleState {
+        position_m: [2.0, 1.0, 5.0],
+        velocity_mps: [0.0; 3],
+        tether_length_m: 6.0,
+        tether_tension_n: 0.0,
+        flags: state_flags::ACCEL_VALID,
+        accel_mps2: [0.0, 0.0, -1.0],
+        ..VehicleState::default()
+    };
+    let hover = NominalCommand {
+        accel_mps2: [0.0; 3],
+        ..NominalCommand::default()
+    };
+    for k in 1..=200u64 {
+        s.seq = k;
+        s.stamp_ns = k * 20_000_000;
+        let n = NominalCommand {
+            seq: k,
+            stamp_ns: s.stamp_ns,
+            ..hover
+        };
+        let out = f.filter(&s, &n);
+        assert!(
+            matches!(
+                FilterOutcome::of(&out),
+                FilterOutcome::Passthrough | FilterOutcome::Modified
+            ),
+            "{out:?}"
+        );
+    }
+    // What it learned and what it models (the tether's weight) add up to what it saw.
+    let d = f.observer().estimate() + f.drift(&s);
+    assert!(
+        (d - Vector3::new(0.0, 0.0, -1.0)).norm() < 0.05,
+        "learned {d}"
+    );
+    assert!(
+        f.observer().estimate().norm() > 0.5,
+        "{}",
+        f.observer().estimate()
+    );
+    (f, s)
+}
+
+#[test]
+fn fallback_holds_in_the_world_by_cancelling_the_learned_disturbance() {
+    let (mut f, s) = filter_that_learned_a_sinking_vehicle();
+    let ball = f.gains().hover_ball_mps2;
+    // A bad nominal at rest: the fallback holds, which for this vehicle is 1 m/s² up.
+    let bad = NominalCommand {
+        accel_mps2: [f64::NAN, 0.0, 0.0],
+        seq: 1000,
+        stamp_ns: s.stamp_ns + 20_000_000,
+        ..NominalCommand::default()
+    };
+    let out = f.filter(&s, &bad);
+    assert_eq!(
+        FilterOutcome::of(&out),
+        FilterOutcome::Fallback(FallbackReason::NonFiniteNominal)
+    );
+    let u = Vector3::from(out.accel_mps2);
+    assert!(
+        (u - Vector3::new(0.0, 0.0, 1.0)).norm() < 0.05,
+        "hold in the world: {u}"
+    );
+    // Without a velocity (the daemon's stale-state hold) it is the same hold.
+    let held = f.fallback(
+        &VehicleState {
+            velocity_mps: [f64::NAN; 3],
+            ..s
+        },
+        &bad,
+        FallbackReason::StaleState,
+    );
+    assert_eq!(held.accel_mps2, out.accel_mps2);
+    // Falling fast: full braking in the world, scaled into the guaranteed ball.
+    let falling = VehicleState {
+        velocity_mps: [0.0, 0.0, -3.0],
+        ..s
+    };
+    let brake = Vector3::from(
+        f.fallback(&falling, &bad, FallbackReason::StaleState)
+            .accel_mps2,
+    );
+    assert!(
+        (brake.norm() - ball).abs() < 1e-9,
+        "{brake} against the ball {ball}"
+    );
+    assert!(
+        brake.x.abs() < 1e-9 && brake.y.abs() < 1e-9 && brake.z > 0.0,
+        "{brake}"
+    );
 }

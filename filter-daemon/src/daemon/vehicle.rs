@@ -343,7 +343,7 @@ impl VehicleWorker {
                 .fallback(&hold, nominal, FallbackReason::StaleState),
             (None, Some(s)) => return self.filter.filter(&s, nominal),
         };
-        self.filter.note_applied(&cmd);
+        self.filter.note_applied(&cmd, now_ns);
         cmd
     }
 
@@ -405,7 +405,7 @@ impl VehicleWorker {
         let cmd = self
             .filter
             .fallback(&state, &nominal, FallbackReason::Watchdog);
-        self.filter.note_applied(&cmd);
+        self.filter.note_applied(&cmd, now_ns);
         self.publish(cmd, true).is_some()
     }
 
