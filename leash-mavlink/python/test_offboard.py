@@ -2,7 +2,8 @@
 simulated vehicle speaking MAVLink as PX4 SITL would:
 
 - through `leash-mavlink` and a real filter-daemon, the line that runs out of the tether's reach
-  ends inside L_max, and the vehicle stays above the ground while it flies Leash's setpoints;
+  ends inside L_max, and the vehicle stays above the ground barrier (z_min, 0.5 m) while it
+  flies Leash's setpoints;
 - bypassed (the script talks to the vehicle directly), the same flight leaves L_max;
 - a ground station's PARAM_REQUEST_LIST reaches the vehicle through the bridge and every
   PARAM_VALUE comes back.
@@ -27,6 +28,8 @@ REPO = HERE.parents[1]
 SCENARIO = HERE.parent / "sitl" / "offboard.toml"
 SCRIPT = HERE.parent / "examples" / "offboard_line.py"
 L_MAX_M = 13.0
+# The daemon's ground barrier (barrier.ground-z-min-m, its default).
+Z_MIN_M = 0.5
 FLIGHT_S = 15.0
 
 
@@ -130,10 +133,10 @@ def test_through_the_bridge_the_line_ends_inside_l_max(tmp_path):
     assert truth["position_setpoints"] == 0, truth
     assert int(counters["filtered"]) >= truth["accel_setpoints"], counters
     assert int(counters["failsafe"]) == 0, counters
-    # Ground truth: never beyond L_max, never below the ground, while it flew them.
+    # Ground truth: never beyond L_max, never below the ground barrier, while it flew them.
     assert truth["offboard_violation_steps"] == 0, truth
     assert truth["offboard_max_radius_m"] < L_MAX_M, truth
-    assert truth["offboard_min_altitude_m"] > 0.0, truth
+    assert truth["offboard_min_altitude_m"] > Z_MIN_M, truth
     # What the application saw agrees, and it was not stopped far short (the line ran to 30 m).
     assert 0.85 * L_MAX_M < seen["max_radius_m"] < L_MAX_M, seen
 

@@ -19,15 +19,41 @@ pub fn start_for_scenario(
     start(binary, scenario, vehicle, dir, DaemonClock::Stamps)
 }
 
+/// Slack on top of the telemetry period for the state's trip to the daemon, ms.
+pub const STATE_TRANSPORT_SLACK_MS: f64 = 10.0;
+
 /// [`start_for_scenario`] on the daemon's own monotonic clock, for a vehicle flying in real
-/// time (`plant-sim mavlink` behind the MAVLink bridge).
+/// time (`plant-sim mavlink` behind the MAVLink bridge), whose state arrives as telemetry
+/// every `state_period_s`.
+///
+/// Between two telemetry messages the state the daemon filters with ages by up to a period,
+/// so the daemon accepts states up to a period plus [`STATE_TRANSPORT_SLACK_MS`] old (never
+/// less than its default), and the filter counts that age as inner-loop lag in its margin: a
+/// state that old is a delay in the loop like any other.
 pub fn start_on_wall_clock(
     binary: &Path,
     scenario: &Scenario,
     vehicle: &str,
     dir: &Path,
+    state_period_s: f64,
 ) -> anyhow::Result<DaemonProcess> {
-    start(binary, scenario, vehicle, dir, DaemonClock::Monotonic)
+    let mut cfg = config(scenario, vehicle, DaemonClock::Monotonic);
+    let max_age_ms = cfg
+        .daemon
+        .max_state_age_ms
+        .max(state_period_s * 1e3 + STATE_TRANSPORT_SLACK_MS);
+    cfg.daemon.max_state_age_ms = max_age_ms;
+    cfg.filter.barrier.inner_loop_lag_s += max_age_ms * 1e-3;
+    launch(binary, scenario, dir, cfg)
+}
+
+/// The daemon configuration that flies `scenario`'s vehicle on `clock`.
+fn config(scenario: &Scenario, vehicle: &str, clock: DaemonClock) -> DaemonConfig {
+    let mut cfg = DaemonConfig::default();
+    cfg.daemon.vehicles = vec![vehicle.to_owned()];
+    cfg.filter = filter_config(scenario);
+    cfg.daemon.clock = clock;
+    cfg
 }
 
 fn start(
@@ -37,10 +63,15 @@ fn start(
     dir: &Path,
     clock: DaemonClock,
 ) -> anyhow::Result<DaemonProcess> {
-    let mut cfg = DaemonConfig::default();
-    cfg.daemon.vehicles = vec![vehicle.to_owned()];
-    cfg.filter = filter_config(scenario);
-    cfg.daemon.clock = clock;
+    launch(binary, scenario, dir, config(scenario, vehicle, clock))
+}
+
+fn launch(
+    binary: &Path,
+    scenario: &Scenario,
+    dir: &Path,
+    cfg: DaemonConfig,
+) -> anyhow::Result<DaemonProcess> {
     DaemonLaunch::new(
         binary,
         cfg,

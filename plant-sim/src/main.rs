@@ -301,7 +301,13 @@ fn main() -> anyhow::Result<()> {
             let child = if spawn_daemon {
                 std::fs::create_dir_all(&out)?;
                 let binary = daemon_binary(daemon.as_deref())?;
-                Some(start_on_wall_clock(&binary, &sc, &vehicle, &out)?)
+                Some(start_on_wall_clock(
+                    &binary,
+                    &sc,
+                    &vehicle,
+                    &out,
+                    1.0 / telemetry_hz,
+                )?)
             } else {
                 None
             };
