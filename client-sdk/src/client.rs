@@ -4,6 +4,7 @@
 use crate::clock::monotonic_ns;
 use crate::contract::{CONTRACT_VERSION, FilteredCommand, NominalCommand, VehicleState};
 use crate::service_names::{VehicleId, VehicleIdError};
+use crate::spin::SpinVerdicts;
 use crate::transport::{TransportError, VehicleServices, event_ids};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -218,26 +219,19 @@ pub struct Client {
     spins: SpinRecord,
 }
 
-/// How the hybrid wait's recent spins went: when most answers came only after the spin (the
-/// daemon is waking on events, or shares this CPU and waits behind the spin), the client stops
+/// How the hybrid wait's recent spins went, judged by the shared [`SpinVerdicts`] (a spin that
+/// ends before the answer is a miss). When most answers came only after the spin (the daemon
+/// is waking on events, or shares this CPU and waits behind the spin), the client stops
 /// spinning for a while, 2 s doubling to 64 s while it keeps failing, as the daemon does.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Default)]
 struct SpinRecord {
-    /// Bits of the last 16 spins: 1 when the answer came only after the spin ended.
-    missed: u16,
-    recorded: u32,
-    strikes: u32,
+    verdicts: SpinVerdicts,
     off_until: Option<Instant>,
     /// Times spinning was switched off.
     fallbacks: u64,
 }
 
 impl SpinRecord {
-    const HISTORY: u32 = 16;
-    const MAX_MISSES: u32 = 12;
-    const OFF: Duration = Duration::from_secs(2);
-    const MAX_BACKOFF_SHIFT: u32 = 5;
-
     /// Whether spinning is off at `now`.
     fn off(&self, now: Instant) -> bool {
         self.off_until.is_some_and(|t| now < t)
@@ -245,20 +239,9 @@ impl SpinRecord {
 
     /// Records a spin whose answer came while spinning (`hit`) or after it, at `now`.
     fn record(&mut self, hit: bool, now: Instant) {
-        self.missed = (self.missed << 1) | u16::from(!hit);
-        self.recorded = (self.recorded + 1).min(Self::HISTORY);
-        if self.recorded < Self::HISTORY {
-            return;
-        }
-        if self.missed.count_ones() >= Self::MAX_MISSES {
-            self.off_until =
-                Some(now + Self::OFF * (1 << self.strikes.min(Self::MAX_BACKOFF_SHIFT)));
-            self.strikes = self.strikes.saturating_add(1);
+        if let Some(hold_ns) = self.verdicts.record(!hit, false) {
+            self.off_until = Some(now + Duration::from_nanos(hold_ns));
             self.fallbacks += 1;
-            self.missed = 0;
-            self.recorded = 0;
-        } else {
-            self.strikes = 0;
         }
     }
 }
@@ -528,10 +511,11 @@ fn wait_readable(listener: &Listener<ipc::Service>, timeout: Duration) -> std::i
 #[cfg(test)]
 mod tests {
     use super::SpinRecord;
+    use crate::spin::SpinVerdicts;
     use std::time::{Duration, Instant};
 
     fn history(r: &mut SpinRecord, hit: bool, now: Instant) {
-        for _ in 0..SpinRecord::HISTORY {
+        for _ in 0..SpinVerdicts::HISTORY {
             r.record(hit, now);
         }
     }
@@ -541,7 +525,7 @@ mod tests {
         let t0 = Instant::now();
         let mut r = SpinRecord::default();
         // 11 late answers of 16: keep spinning.
-        for i in 0..SpinRecord::HISTORY {
+        for i in 0..SpinVerdicts::HISTORY {
             r.record(i >= 11, t0);
         }
         assert!(!r.off(t0) && r.fallbacks == 0);

@@ -11,6 +11,9 @@
 pub mod capi;
 pub mod client;
 pub mod clock;
+/// Rust only: not part of the C API (cbindgen:ignore).
+/// cbindgen:ignore
+pub mod spin;
 pub mod transport;
 
 pub use client::{Client, ClientBuilder, ClientError, WaitMode};

@@ -8,6 +8,7 @@ mod common;
 
 use client_sdk::prelude::*;
 use common::{DEADLINE, client, hover_state};
+use filter_daemon::daemon::realtime;
 use filter_daemon::process::{DaemonLaunch, DaemonProcess};
 use std::io::Write;
 use std::process::Command;
@@ -33,27 +34,20 @@ fn start_daemon(vehicle: &str) -> DaemonProcess {
 
 /// Pins the calling thread to `cpu`.
 fn pin_self(cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t is empty; CPU_SET and sched_setaffinity act on it and on the
-    // calling thread only.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
+    realtime::pin_thread(0, cpu).unwrap();
 }
 
-/// Pins every thread of process `pid` to `cpu`.
+/// Pins every thread of process `pid` to `cpu`, at the lowest weight.
 fn pin_process(pid: u32, cpu: usize) {
     for t in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
         let tid: i32 = t.unwrap().file_name().to_string_lossy().parse().unwrap();
-        // SAFETY: as in pin_self, for thread `tid` of our own child.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            libc::sched_setaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &set);
-            // The lowest weight: the busy threads take the CPU from its spins.
-            libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 19);
+        match realtime::pin_thread(tid, cpu) {
+            Err(e) if e.raw_os_error() != Some(libc::ESRCH) => panic!("pinning {tid}: {e}"),
+            _ => {} // pinned, or the thread is gone
         }
+        // SAFETY: a plain syscall on thread `tid` of our own child. The lowest weight: the busy
+        // threads take the CPU from its spins.
+        unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 19) };
     }
 }
 

@@ -33,21 +33,34 @@ pub struct RealtimeGuard {
     pub refused: Vec<String>,
 }
 
+/// Pins thread `tid` (0: the calling thread) to `cpu` alone.
+pub fn pin_thread(tid: libc::pid_t, cpu: usize) -> std::io::Result<()> {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Err(std::io::Error::from_raw_os_error(libc::EINVAL));
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set, `cpu` is inside it, and the calls only
+    // read and write it.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(tid, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 /// Applies `opts` to the calling thread and process.
 pub fn apply(opts: &RealtimeOptions) -> RealtimeGuard {
     let mut refused = Vec::new();
     let mut cpu_dma_latency = None;
     let os_err = || std::io::Error::last_os_error().to_string();
-    if let Some(cpu) = opts.cpu {
-        // SAFETY: a zeroed cpu_set_t is a valid empty set; the calls only read and write it.
-        let rc = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        if rc != 0 {
-            refused.push(format!("CPU affinity to CPU {cpu}: {}", os_err()));
-        }
+    if let Some(cpu) = opts.cpu
+        && let Err(e) = pin_thread(0, cpu)
+    {
+        refused.push(format!("CPU affinity to CPU {cpu}: {e}"));
     }
     if opts.rt {
         match File::options().write(true).open("/dev/cpu_dma_latency") {

@@ -6,6 +6,7 @@
 
 use super::config::{WaitMode, WaitParams};
 use client_sdk::WaitInForce;
+use client_sdk::spin::SpinVerdicts;
 
 /// Smoothing of the period and jitter estimates: each new interval moves them by 1/8.
 const GAIN: f64 = 1.0 / 8.0;
@@ -16,17 +17,6 @@ const MIN_INTERVAL_NS: f64 = 20_000.0;
 const MAX_INTERVAL_NS: f64 = 200_000_000.0;
 /// A spin that lost its CPU to another thread for longer than this was under CPU pressure.
 pub const PREEMPTION_GAP_NS: u64 = 50_000;
-/// Spins judged together for degradation.
-const HISTORY: u32 = 16;
-/// Degrade when this many of the last [`HISTORY`] spins were preempted...
-const MAX_PREEMPTED: u32 = 4;
-/// ...or this many missed the command.
-const MAX_MISSES: u32 = 12;
-/// How long a degraded vehicle stays in event mode before it tries spinning again, ns; doubled
-/// for each further degradation in a row, up to [`MAX_BACKOFF_SHIFT`] doublings (64 s), so
-/// that a machine where spinning never works pays for the retries less and less.
-const DEGRADED_NS: u64 = 2_000_000_000;
-const MAX_BACKOFF_SHIFT: u32 = 5;
 
 /// A learned command cadence: period and jitter from the arrival times.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -107,13 +97,10 @@ pub struct Hybrid {
     cadence: Cadence,
     /// The expected time whose window was spun already.
     spun_for_ns: u64,
-    /// Bits of the last [`HISTORY`] spins: missed, and preempted.
-    missed: u32,
-    preempted: u32,
-    recorded: u32,
+    /// The last spins' verdicts: when they degrade the vehicle to event mode, and for how long
+    /// (`client_sdk::spin`, shared with the client's own hybrid wait).
+    verdicts: SpinVerdicts,
     degraded_until_ns: u64,
-    /// Degradations in a row, without a full history of good spins between them.
-    strikes: u32,
     /// The counters.
     pub counters: WaitCounters,
 }
@@ -136,11 +123,8 @@ impl Hybrid {
             params,
             cadence: Cadence::default(),
             spun_for_ns: 0,
-            missed: 0,
-            preempted: 0,
-            recorded: 0,
+            verdicts: SpinVerdicts::default(),
             degraded_until_ns: 0,
-            strikes: 0,
             counters: WaitCounters::default(),
         }
     }
@@ -202,22 +186,9 @@ impl Hybrid {
             SpinOutcome::Miss => self.counters.misses += 1,
         }
         self.counters.preempted += u64::from(preempted);
-        let mask = (1u32 << HISTORY) - 1;
-        self.missed = ((self.missed << 1) | u32::from(miss)) & mask;
-        self.preempted = ((self.preempted << 1) | u32::from(preempted)) & mask;
-        self.recorded = (self.recorded + 1).min(HISTORY);
-        if self.recorded < HISTORY {
-            return;
-        }
-        if self.preempted.count_ones() >= MAX_PREEMPTED || self.missed.count_ones() >= MAX_MISSES {
-            self.degraded_until_ns = now_ns + (DEGRADED_NS << self.strikes.min(MAX_BACKOFF_SHIFT));
-            self.strikes = self.strikes.saturating_add(1);
+        if let Some(hold_ns) = self.verdicts.record(miss, preempted) {
+            self.degraded_until_ns = now_ns + hold_ns;
             self.counters.degradations += 1;
-            self.missed = 0;
-            self.preempted = 0;
-            self.recorded = 0;
-        } else {
-            self.strikes = 0; // a full history of spins that worked
         }
     }
 
@@ -235,6 +206,10 @@ impl Hybrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const HISTORY: u32 = SpinVerdicts::HISTORY;
+    const DEGRADED_NS: u64 = SpinVerdicts::HOLD_OFF_NS;
+    const MAX_BACKOFF_SHIFT: u32 = SpinVerdicts::MAX_BACKOFF_SHIFT;
 
     fn hybrid() -> Hybrid {
         Hybrid::new(WaitParams::default())
