@@ -29,6 +29,9 @@ pub enum ObserverStep {
     OutOfOrder,
 }
 
+/// Commands recorded ahead of the states, at most; an older one is integrated early to make room.
+const PENDING: usize = 4;
+
 #[derive(Debug, Clone, Copy)]
 struct LastState {
     stamp_ns: u64,
@@ -55,6 +58,11 @@ pub struct DisturbanceObserver {
     /// turn since (a fallback published between two states changes the command mid-interval).
     applied_integral: Vector3<f64>,
     applied_until_ns: u64,
+    /// Commands recorded with a time after `applied_until_ns`, oldest first: they take over at
+    /// their time, which may lie after the next state's stamp (a state stamped at its sample
+    /// time, older than the command computed from the one before).
+    pending: [(u64, Vector3<f64>); PENDING],
+    n_pending: usize,
     estimate: Vector3<f64>,
     since_reset_s: f64,
     last_dt_s: f64,
@@ -83,6 +91,8 @@ impl DisturbanceObserver {
             applied_lagged: Vector3::zeros(),
             applied_integral: Vector3::zeros(),
             applied_until_ns: 0,
+            pending: [(0, Vector3::zeros()); PENDING],
+            n_pending: 0,
             estimate: Vector3::zeros(),
             since_reset_s: 0.0,
             last_dt_s: 0.0,
@@ -141,29 +151,70 @@ impl DisturbanceObserver {
     }
 
     /// Records the command that will be applied until the next state, m/s², from the last
-    /// state's stamp (or the last time given to [`set_applied_at`](Self::set_applied_at)).
+    /// known time (the last state's stamp, or the last command's recorded time).
     pub fn set_applied(&mut self, u: &Vector3<f64>) {
-        if u.iter().all(|x| x.is_finite()) {
-            self.applied_cmd = *u;
-        }
+        self.set_applied_at(u, 0);
     }
 
     /// Records the command applied from `at_ns` (the state stamps' clock) until the next
-    /// state or command: the one before it is integrated up to `at_ns`. A time before the
-    /// last one, or further than the observer's maximum gap past the last state, is not
-    /// trusted: the command then counts from the last known time, as with
-    /// [`set_applied`](Self::set_applied).
+    /// command: the one before it is integrated up to `at_ns`, which may come after the next
+    /// state. A time before the last known one counts as the last known one. A time further
+    /// than the observer's maximum gap past the last state is not trusted and counts the same.
     pub fn set_applied_at(&mut self, u: &Vector3<f64>, at_ns: u64) {
         if !u.iter().all(|x| x.is_finite()) {
             return;
         }
-        if let Some(last) = self.last
-            && at_ns > self.applied_until_ns
-            && (at_ns - last.stamp_ns) as f64 * 1e-9 <= self.max_gap_s
-        {
-            self.advance_applied(at_ns);
+        let Some(last) = self.last else {
+            self.applied_cmd = *u;
+            self.n_pending = 0;
+            return;
+        };
+        let known_ns = match self.n_pending {
+            0 => self.applied_until_ns,
+            n => self.pending[n - 1].0,
+        };
+        let trusted = at_ns.saturating_sub(last.stamp_ns) as f64 * 1e-9 <= self.max_gap_s;
+        let at_ns = if trusted {
+            at_ns.max(known_ns)
+        } else {
+            known_ns
+        };
+        if at_ns <= self.applied_until_ns {
+            self.applied_cmd = *u;
+            return;
         }
-        self.applied_cmd = *u;
+        if let Some(newest) = self.pending[..self.n_pending].last_mut()
+            && newest.0 == at_ns
+        {
+            newest.1 = *u;
+            return;
+        }
+        if self.n_pending == PENDING {
+            let (t, cmd) = self.pending[0];
+            self.advance_applied(t);
+            self.applied_cmd = cmd;
+            self.pending.copy_within(1.., 0);
+            self.n_pending -= 1;
+        }
+        self.pending[self.n_pending] = (at_ns, *u);
+        self.n_pending += 1;
+    }
+
+    /// Applies the recorded commands due by `t_ns` in turn and runs the lag model up to it,
+    /// adding to the interval's integral.
+    fn advance_applied_through(&mut self, t_ns: u64) {
+        let due = self.pending[..self.n_pending]
+            .iter()
+            .take_while(|(at, _)| *at <= t_ns)
+            .count();
+        for i in 0..due {
+            let (at, cmd) = self.pending[i];
+            self.advance_applied(at);
+            self.applied_cmd = cmd;
+        }
+        self.pending.copy_within(due.., 0);
+        self.n_pending -= due;
+        self.advance_applied(t_ns);
     }
 
     /// Runs the lag model with the held command up to `t_ns`, adding to the interval's
@@ -180,7 +231,7 @@ impl DisturbanceObserver {
         };
         self.applied_lagged = self.applied_cmd + (self.applied_lagged - self.applied_cmd) * decay;
         self.applied_integral += integral;
-        self.applied_until_ns = t_ns;
+        self.applied_until_ns = self.applied_until_ns.max(t_ns);
     }
 
     /// Advances the estimate with a validated state and the known drift at that state.
@@ -202,8 +253,8 @@ impl DisturbanceObserver {
             return ObserverStep::OutOfOrder;
         }
         let dt = (state.stamp_ns - last.stamp_ns) as f64 * 1e-9;
-        // A command recorded after this state's time (clocks that disagree): what was applied
-        // over the interval is not known, so start afresh rather than guess.
+        // Integrated past this state's time (more commands between two states than are kept
+        // pending): what was applied over the interval is not known, so start afresh.
         if dt <= 0.0
             || dt > self.max_gap_s
             || state.position_m[2] <= self.ground_contact_z_m
@@ -212,7 +263,7 @@ impl DisturbanceObserver {
             return self.restart(here);
         }
         // The lag model over the interval: u_a relaxes toward each held command in turn.
-        self.advance_applied(state.stamp_ns);
+        self.advance_applied_through(state.stamp_ns);
         let integral = std::mem::take(&mut self.applied_integral);
         let measured = match state.measured_accel() {
             Some(a) => {
@@ -242,6 +293,17 @@ impl DisturbanceObserver {
 
     fn restart(&mut self, here: LastState) -> ObserverStep {
         self.reset();
+        // The commands recorded up to this state: the last of them is in force; later ones
+        // stay pending.
+        let due = self.pending[..self.n_pending]
+            .iter()
+            .take_while(|(at, _)| *at <= here.stamp_ns)
+            .count();
+        if due > 0 {
+            self.applied_cmd = self.pending[due - 1].1;
+        }
+        self.pending.copy_within(due.., 0);
+        self.n_pending -= due;
         self.applied_lagged = self.applied_cmd;
         self.applied_integral = Vector3::zeros();
         self.applied_until_ns = here.stamp_ns;
@@ -344,21 +406,68 @@ mod tests {
     }
 
     #[test]
-    fn a_command_time_the_observer_cannot_trust_is_not_integrated() {
+    fn a_command_time_the_observer_cannot_trust_counts_from_the_last_known_time() {
         let r = RobustParams::default();
         let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
         let p = Vector3::new(0.0, 0.0, 5.0);
         obs.update(&state(1, 1.0, p, Vector3::zeros()), &Vector3::zeros());
-        // Far past the maximum gap (another clock) and before the last state: just recorded.
+        // Far past the maximum gap (another clock), and before the last state: in force now.
         obs.set_applied_at(&Vector3::new(1.0, 0.0, 0.0), 50_000_000_000);
+        assert_eq!((obs.n_pending, obs.applied_cmd), (0, Vector3::x()));
         obs.set_applied_at(&Vector3::new(0.0, 1.0, 0.0), 10);
-        assert_eq!(obs.applied_until_ns, 1_000_000_000);
-        assert_eq!(obs.applied_cmd, Vector3::new(0.0, 1.0, 0.0));
-        // A command recorded after the next state's time: that state restarts the observer.
-        obs.set_applied_at(&Vector3::new(0.0, 0.0, 1.0), 1_030_000_000);
-        let step = obs.update(&state(2, 1.02, p, Vector3::zeros()), &Vector3::zeros());
+        assert_eq!((obs.n_pending, obs.applied_cmd), (0, Vector3::y()));
+        // More commands between two states than are kept: the oldest is integrated early, and
+        // a state before that time restarts the observer.
+        for k in 1..=5u64 {
+            obs.set_applied_at(&Vector3::z(), 1_000_000_000 + k * 10_000_000);
+        }
+        assert_eq!(obs.n_pending, PENDING);
+        let step = obs.update(&state(2, 1.005, p, Vector3::zeros()), &Vector3::zeros());
         assert_eq!(step, ObserverStep::Reset);
         assert!(obs.estimate().iter().all(|x| x.is_finite()));
+    }
+
+    /// A 1 kHz loop whose states carry their sample time and whose commands apply 1.5 ms
+    /// after it: each command takes over after the next state's stamp.
+    #[test]
+    fn a_command_that_applies_after_the_next_state_is_kept_until_its_time() {
+        let r = RobustParams::default();
+        let mut obs = DisturbanceObserver::new(&r, 0.05, 4.0);
+        let d = Vector3::new(-0.4, 0.2, 0.9);
+        let (mut p, mut v, mut ua) = (
+            Vector3::new(0.0, 0.0, 5.0),
+            Vector3::zeros(),
+            Vector3::zeros(),
+        );
+        let (period_ns, latency_ns, h_ns) = (1_000_000u64, 1_500_000u64, 10_000u64);
+        let mut queue: Vec<(u64, Vector3<f64>)> = Vec::new();
+        let mut cmd = Vector3::zeros();
+        let mut resets = 0;
+        for t_ns in (0..3_000_000_000u64).step_by(h_ns as usize) {
+            if t_ns % period_ns == 0 {
+                let k = t_ns / period_ns;
+                let step = obs.update(&state(k + 1, t_ns as f64 * 1e-9, p, v), &Vector3::zeros());
+                resets += usize::from(step == ObserverStep::Reset);
+                let t = t_ns as f64 * 1e-9;
+                let u = Vector3::new(
+                    (7.0 * t).sin(),
+                    0.5 * (5.0 * t).cos(),
+                    0.8 * (3.0 * t).sin(),
+                );
+                obs.set_applied_at(&u, t_ns + latency_ns);
+                queue.push((t_ns + latency_ns, u));
+            }
+            while queue.first().is_some_and(|(at, _)| *at <= t_ns) {
+                cmd = queue.remove(0).1;
+            }
+            let h = h_ns as f64 * 1e-9;
+            ua += (cmd - ua) * (h / obs.lag_s);
+            v += (ua + d) * h;
+            p += v * h;
+        }
+        assert_eq!(resets, 1, "only the first state");
+        let error = (obs.estimate() - d).norm();
+        assert!(error < 0.05, "{error}");
     }
 
     #[test]
