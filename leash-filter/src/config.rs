@@ -124,6 +124,12 @@ pub struct BarrierParams {
     pub sample_period_s: f64,
     /// Inner (attitude) loop lag: time for the realised acceleration to follow the command, s.
     pub inner_loop_lag_s: f64,
+    /// Age of the oldest state the filter is given, s: a delay in the loop that the sampling
+    /// margin counts on top of the lag (the disturbance observer's lag model does not). A
+    /// daemon that accepts states up to `max-state-age-ms` old is covered when this is at least
+    /// that age; 0 when states are fresh (lockstep, or stamped as they are sampled and
+    /// answered at once).
+    pub state_delay_s: f64,
     /// Extra margin on top of the sampling and lag margin, m.
     pub extra_margin_m: f64,
 }
@@ -139,6 +145,7 @@ impl Default for BarrierParams {
             curve_smoothing_mps: 0.5,
             sample_period_s: 0.001,
             inner_loop_lag_s: 0.05,
+            state_delay_s: 0.0,
             extra_margin_m: 0.0,
         }
     }
@@ -399,6 +406,7 @@ impl FilterConfig {
             1.0,
             "s",
         )?;
+        check("barrier.state-delay-s", b.state_delay_s, 0.0, 1.0, "s")?;
         check(
             "barrier.extra-margin-m",
             b.extra_margin_m,

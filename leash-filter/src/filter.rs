@@ -321,7 +321,7 @@ impl SafetyFilter {
             self.gains.envelope_speed_mps,
             self.input_set.thrust_max_mps2,
             period,
-            b.inner_loop_lag_s,
+            b.inner_loop_lag_s + b.state_delay_s,
         ) + b.extra_margin_m)
             .min(0.5 * b.l_max_m);
         if margin != self.margin_m {

@@ -269,7 +269,8 @@ impl BarrierGains {
             });
         }
         let rate = b.recovery_rate_per_s;
-        let lag = b.inner_loop_lag_s;
+        // The state's age is a delay in the loop like the inner loop's lag.
+        let lag = b.inner_loop_lag_s + b.state_delay_s;
         let thrust_max = set.thrust_max_mps2;
         // Speed and L_eff depend on each other through the margin; iterate (converges in a few
         // steps: the margin grows slowly with speed).

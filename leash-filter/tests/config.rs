@@ -49,6 +49,8 @@ fn every_key_out_of_range_is_named() {
         ("barrier", "envelope-speed-mps", "9.0"),
         ("barrier", "sample-period-s", "0.0"),
         ("barrier", "inner-loop-lag-s", "2.0"),
+        ("barrier", "state-delay-s", "-0.01"),
+        ("barrier", "state-delay-s", "2.0"),
         ("barrier", "extra-margin-m", "-1.0"),
         ("barrier", "braking-accel-mps2", "0.0"),
         ("barrier", "braking-accel-mps2", "5.0"),
@@ -110,4 +112,21 @@ fn keep_out_zones_are_checked() {
         FilterConfig::from_toml_str(&many).unwrap_err().key(),
         Some("keep-out")
     );
+}
+
+#[test]
+fn a_state_delay_widens_the_margin_as_lag_does() {
+    let margin = |lag: f64, delay: f64| {
+        let mut cfg = FilterConfig::default();
+        cfg.barrier.sample_period_s = 0.02;
+        cfg.barrier.inner_loop_lag_s = lag;
+        cfg.barrier.state_delay_s = delay;
+        SafetyFilter::new(cfg).unwrap().margin_m()
+    };
+    let (fresh, delayed) = (margin(0.05, 0.0), margin(0.05, 0.03));
+    assert!(
+        delayed > fresh + 0.05,
+        "{fresh} m, with 30 ms of state age {delayed} m"
+    );
+    assert!((delayed - margin(0.08, 0.0)).abs() < 1e-9);
 }

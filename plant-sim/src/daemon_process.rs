@@ -16,7 +16,12 @@ pub fn start_for_scenario(
     dir: &Path,
 ) -> anyhow::Result<DaemonProcess> {
     // Lockstep runs faster than real time: state age is judged by the simulator's own stamps.
-    start(binary, scenario, vehicle, dir, DaemonClock::Stamps)
+    launch(
+        binary,
+        scenario,
+        dir,
+        config(scenario, vehicle, DaemonClock::Stamps),
+    )
 }
 
 /// Slack on top of the telemetry period for the state's trip to the daemon, ms.
@@ -28,8 +33,8 @@ pub const STATE_TRANSPORT_SLACK_MS: f64 = 10.0;
 ///
 /// Between two telemetry messages the state the daemon filters with ages by up to a period,
 /// so the daemon accepts states up to a period plus [`STATE_TRANSPORT_SLACK_MS`] old (never
-/// less than its default), and the filter counts that age as inner-loop lag in its margin: a
-/// state that old is a delay in the loop like any other.
+/// less than its default), and the filter's margin counts that age (`barrier.state-delay-s`):
+/// a state that old is a delay in the loop like any other.
 pub fn start_on_wall_clock(
     binary: &Path,
     scenario: &Scenario,
@@ -43,7 +48,7 @@ pub fn start_on_wall_clock(
         .max_state_age_ms
         .max(state_period_s * 1e3 + STATE_TRANSPORT_SLACK_MS);
     cfg.daemon.max_state_age_ms = max_age_ms;
-    cfg.filter.barrier.inner_loop_lag_s += max_age_ms * 1e-3;
+    cfg.filter.barrier.state_delay_s = cfg.filter.barrier.state_delay_s.max(max_age_ms * 1e-3);
     launch(binary, scenario, dir, cfg)
 }
 
@@ -54,16 +59,6 @@ fn config(scenario: &Scenario, vehicle: &str, clock: DaemonClock) -> DaemonConfi
     cfg.filter = filter_config(scenario);
     cfg.daemon.clock = clock;
     cfg
-}
-
-fn start(
-    binary: &Path,
-    scenario: &Scenario,
-    vehicle: &str,
-    dir: &Path,
-    clock: DaemonClock,
-) -> anyhow::Result<DaemonProcess> {
-    launch(binary, scenario, dir, config(scenario, vehicle, clock))
 }
 
 fn launch(
