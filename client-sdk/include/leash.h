@@ -28,7 +28,8 @@
 #define LEASH_COMMAND_FLAG_OBSERVER_TRANSIENT 2
 
 /*
- `FilteredCommand.flags`: the measured period is longer than configured; margin widened.
+ `FilteredCommand.flags`: the measured period or state age is longer than configured; margin
+ widened.
  */
 #define LEASH_COMMAND_FLAG_PERIOD_WIDENED 4
 

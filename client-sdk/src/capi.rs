@@ -44,7 +44,8 @@ pub const LEASH_STATE_FLAG_ACCEL_VALID: u32 = 1;
 pub const LEASH_COMMAND_FLAG_BOUND_EXCEEDED: u16 = 1;
 /// `FilteredCommand.flags`: the observer is still converging.
 pub const LEASH_COMMAND_FLAG_OBSERVER_TRANSIENT: u16 = 2;
-/// `FilteredCommand.flags`: the measured period is longer than configured; margin widened.
+/// `FilteredCommand.flags`: the measured period or state age is longer than configured; margin
+/// widened.
 pub const LEASH_COMMAND_FLAG_PERIOD_WIDENED: u16 = 4;
 /// `FilteredCommand.flags`: the answer is the maximum brake.
 pub const LEASH_COMMAND_FLAG_MAX_BRAKE: u16 = 8;

@@ -325,7 +325,8 @@ pub mod command_flags {
     pub const BOUND_EXCEEDED: u16 = 1 << 0;
     /// The observer is still converging after a start or reset (its error bound is decaying).
     pub const OBSERVER_TRANSIENT: u16 = 1 << 1;
-    /// The measured command period is longer than the configured one; the margin was widened.
+    /// The measured command period is longer than the configured one, or the state's measured
+    /// age (command stamp less state stamp) than `barrier.state-delay-s`; the margin was widened.
     pub const PERIOD_WIDENED: u16 = 1 << 2;
     /// The answer is the maximum-authority brake along the barrier gradient.
     pub const MAX_BRAKE: u16 = 1 << 3;

@@ -66,6 +66,9 @@ pub struct SafetyFilter {
     additive_bound_mps2: f64,
     last_nominal_stamp_ns: Option<u64>,
     period_peak_s: f64,
+    /// The state's age when its command was stamped (nominal stamp − state stamp), as a peak
+    /// that decays like the period's, s.
+    delay_peak_s: f64,
     margin_m: f64,
 }
 
@@ -134,6 +137,7 @@ impl SafetyFilter {
                 + config.robust.tension_error_n / config.vehicle.mass_kg,
             last_nominal_stamp_ns: None,
             period_peak_s: 0.0,
+            delay_peak_s: 0.0,
             margin_m: gains.margin_m,
             observer,
             config,
@@ -165,6 +169,12 @@ impl SafetyFilter {
     /// 1 % per command), s; 0 before two commands.
     pub fn measured_period_s(&self) -> f64 {
         self.period_peak_s
+    }
+
+    /// The state's age measured as each command's stamp less its state's (a peak that decays
+    /// by 1 % per command), s.
+    pub fn measured_state_delay_s(&self) -> f64 {
+        self.delay_peak_s
     }
 
     /// The sampling and lag margin in force, m: at the configured period, or wider when the
@@ -297,9 +307,18 @@ impl SafetyFilter {
         (d - a_a * c).norm() > self.additive_bound_mps2 + error_bound
     }
 
-    /// Advances the period estimate with a nominal command's stamp and widens the margin and
-    /// the enforced sphere when the period is longer than configured.
-    fn track_period(&mut self, stamp_ns: u64) {
+    /// Advances the period estimate with a nominal command's stamp, and the state-age estimate
+    /// with its state's, and widens the margin and the enforced sphere when either is longer
+    /// than configured. An age is taken only when both stamps are on one clock as far as can
+    /// be told (the state not after its command, and not older than the observer's gap).
+    fn track_timing(&mut self, state_stamp_ns: u64, stamp_ns: u64) {
+        if let Some(age_ns) = stamp_ns.checked_sub(state_stamp_ns) {
+            let age = age_ns as f64 * 1e-9;
+            if age <= self.config.robust.observer_max_gap_s {
+                self.delay_peak_s =
+                    age.max(self.delay_peak_s * (1.0 - PERIOD_DECAY) + age * PERIOD_DECAY);
+            }
+        }
         if let Some(last) = self.last_nominal_stamp_ns
             && stamp_ns > last
         {
@@ -317,11 +336,12 @@ impl SafetyFilter {
         }
         let b = &self.config.barrier;
         let period = b.sample_period_s.max(self.period_peak_s);
+        let delay = b.state_delay_s.max(self.delay_peak_s);
         let margin = (sampling_margin(
             self.gains.envelope_speed_mps,
             self.input_set.thrust_max_mps2,
             period,
-            b.inner_loop_lag_s + b.state_delay_s,
+            b.inner_loop_lag_s + delay,
         ) + b.extra_margin_m)
             .min(0.5 * b.l_max_m);
         if margin != self.margin_m {
@@ -379,7 +399,7 @@ impl SafetyFilter {
                 .set_applied_at(&Vector3::from(out.accel_mps2), state.stamp_ns);
             return out;
         }
-        self.track_period(nominal.stamp_ns);
+        self.track_timing(state.stamp_ns, nominal.stamp_ns);
         let drift = self.drift(state);
         let step = self.observer.update(state, &drift);
         let (problem, info) = self.problem_with_info(state, nominal);
@@ -467,7 +487,10 @@ impl SafetyFilter {
         if self.observer.transient_error() > 0.05 {
             flags |= command_flags::OBSERVER_TRANSIENT;
         }
-        if self.period_peak_s > self.config.barrier.sample_period_s * 1.05 {
+        let b = &self.config.barrier;
+        if self.period_peak_s > b.sample_period_s * 1.05
+            || self.delay_peak_s > b.state_delay_s * 1.05 + 1e-4
+        {
             flags |= command_flags::PERIOD_WIDENED;
         }
         flags

@@ -1,6 +1,7 @@
 //! Configuration: TOML round trip, unknown keys refused, and every out-of-range key named.
 
-use leash_filter::{ConfigError, FilterConfig, SafetyFilter};
+use leash_contract::prelude::*;
+use leash_filter::{ConfigError, FilterConfig, FilterOutcome, SafetyFilter};
 
 #[test]
 fn default_round_trips_through_toml() {
@@ -129,4 +130,61 @@ fn a_state_delay_widens_the_margin_as_lag_does() {
         "{fresh} m, with 30 ms of state age {delayed} m"
     );
     assert!((delayed - margin(0.08, 0.0)).abs() < 1e-9);
+}
+
+#[test]
+fn a_state_older_than_its_command_widens_the_margin_by_its_measured_age() {
+    let mut cfg = FilterConfig::default();
+    cfg.barrier.sample_period_s = 0.02;
+    let mut declared = cfg.clone();
+    declared.barrier.state_delay_s = 0.03;
+    let want = SafetyFilter::new(declared).unwrap().margin_m();
+    let mut f = SafetyFilter::new(cfg).unwrap();
+    let fresh = f.margin_m();
+    let fly = |f: &mut SafetyFilter, age_ns: i64, from: u64| {
+        (from..from + 50)
+            .map(|k| {
+                let stamp_ns = 1_000_000_000 + k * 20_000_000;
+                let state = VehicleState {
+                    seq: k,
+                    stamp_ns,
+                    position_m: [2.0, 1.0, 5.0],
+                    tether_length_m: 5.5,
+                    ..Default::default()
+                };
+                let nominal = NominalCommand {
+                    seq: k,
+                    stamp_ns: stamp_ns.saturating_add_signed(age_ns),
+                    ..Default::default()
+                };
+                let out = f.filter(&state, &nominal);
+                assert!(
+                    !matches!(FilterOutcome::of(&out), FilterOutcome::Fallback(_)),
+                    "{out:?}"
+                );
+                out
+            })
+            .last()
+            .unwrap()
+    };
+    // Commands stamped as their state: nothing to widen.
+    let out = fly(&mut f, 0, 1);
+    assert!((f.margin_m() - fresh).abs() < 1e-12);
+    assert_eq!(out.flags & command_flags::PERIOD_WIDENED, 0);
+    // States 30 ms old when their command is stamped: at least the margin of a declared 30 ms
+    // delay (a little more: the envelope speed was proven for the fresh configuration),
+    // flagged.
+    let out = fly(&mut f, 30_000_000, 100);
+    assert!((f.measured_state_delay_s() - 0.03).abs() < 1e-9);
+    assert!(
+        f.margin_m() >= want && f.margin_m() < want + 0.01,
+        "{} m against {want} m",
+        f.margin_m()
+    );
+    assert_ne!(out.flags & command_flags::PERIOD_WIDENED, 0);
+    // A state stamped after its command (another clock) is not an age: the peak is left as
+    // it was, neither raised nor lowered.
+    fly(&mut f, -5_000_000, 200);
+    let kept = f.measured_state_delay_s();
+    assert!((kept - 0.03).abs() < 1e-9, "{kept}");
 }
