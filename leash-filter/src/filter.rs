@@ -45,6 +45,9 @@ impl FilterOutcome {
 
 /// Of each new command interval, this share enters the smoothed peak of the command period.
 const PERIOD_DECAY: f64 = 0.01;
+/// A measured state age this far over the declared one (on top of 5 %) is flagged: below it lie
+/// the microseconds between a client's state and command publications, s.
+const DELAY_FLAG_SLACK_S: f64 = 1e-4;
 
 /// The CBF-QP tether safety filter of one vehicle, with its disturbance observer.
 #[derive(Debug)]
@@ -489,7 +492,7 @@ impl SafetyFilter {
         }
         let b = &self.config.barrier;
         if self.period_peak_s > b.sample_period_s * 1.05
-            || self.delay_peak_s > b.state_delay_s * 1.05 + 1e-4
+            || self.delay_peak_s > b.state_delay_s * 1.05 + DELAY_FLAG_SLACK_S
         {
             flags |= command_flags::PERIOD_WIDENED;
         }

@@ -189,12 +189,11 @@ impl DisturbanceObserver {
             newest.1 = *u;
             return;
         }
-        if self.n_pending == PENDING {
-            let (t, cmd) = self.pending[0];
+        if self.n_pending == PENDING
+            && let Some((t, cmd)) = self.pop_pending(u64::MAX)
+        {
             self.advance_applied(t);
             self.applied_cmd = cmd;
-            self.pending.copy_within(1.., 0);
-            self.n_pending -= 1;
         }
         self.pending[self.n_pending] = (at_ns, *u);
         self.n_pending += 1;
@@ -203,18 +202,22 @@ impl DisturbanceObserver {
     /// Applies the recorded commands due by `t_ns` in turn and runs the lag model up to it,
     /// adding to the interval's integral.
     fn advance_applied_through(&mut self, t_ns: u64) {
-        let due = self.pending[..self.n_pending]
-            .iter()
-            .take_while(|(at, _)| *at <= t_ns)
-            .count();
-        for i in 0..due {
-            let (at, cmd) = self.pending[i];
+        while let Some((at, cmd)) = self.pop_pending(t_ns) {
             self.advance_applied(at);
             self.applied_cmd = cmd;
         }
-        self.pending.copy_within(due.., 0);
-        self.n_pending -= due;
         self.advance_applied(t_ns);
+    }
+
+    /// Takes the oldest recorded command if it is due by `t_ns`.
+    fn pop_pending(&mut self, t_ns: u64) -> Option<(u64, Vector3<f64>)> {
+        let first = self.pending[..self.n_pending]
+            .first()
+            .copied()
+            .filter(|(at, _)| *at <= t_ns)?;
+        self.pending.copy_within(1.., 0);
+        self.n_pending -= 1;
+        Some(first)
     }
 
     /// Runs the lag model with the held command up to `t_ns`, adding to the interval's
@@ -295,15 +298,9 @@ impl DisturbanceObserver {
         self.reset();
         // The commands recorded up to this state: the last of them is in force; later ones
         // stay pending.
-        let due = self.pending[..self.n_pending]
-            .iter()
-            .take_while(|(at, _)| *at <= here.stamp_ns)
-            .count();
-        if due > 0 {
-            self.applied_cmd = self.pending[due - 1].1;
+        while let Some((_, cmd)) = self.pop_pending(here.stamp_ns) {
+            self.applied_cmd = cmd;
         }
-        self.pending.copy_within(due.., 0);
-        self.n_pending -= due;
         self.applied_lagged = self.applied_cmd;
         self.applied_integral = Vector3::zeros();
         self.applied_until_ns = here.stamp_ns;
