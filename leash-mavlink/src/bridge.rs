@@ -1,29 +1,48 @@
 //! The bridge: an offboard application (or ground station) on one UDP port, the autopilot on
-//! another. Every frame passes through unchanged both ways, except the application's
-//! `SET_POSITION_TARGET_LOCAL_NED`, which becomes an acceleration, goes through the daemon, and
-//! reaches the autopilot as the filtered acceleration setpoint.
+//! another. Every frame passes through unchanged both ways, except:
+//! - the application's `SET_POSITION_TARGET_LOCAL_NED`, which becomes an acceleration (the
+//!   mask read as the autopilot reads it, through the outer loop), goes through the daemon,
+//!   and reaches the autopilot as the filtered acceleration setpoint;
+//! - the application's requests that would slow the streams the bridge relies on, which are
+//!   refused.
+//!
+//! The bridge asks the autopilot for the state streams it needs, sends its own `HEARTBEAT` as
+//! an onboard controller, and follows the autopilot's mode from its `HEARTBEAT`: the guarantee
+//! holds in ArduPilot's GUIDED and PX4's OFFBOARD, and the bridge says so when it does not.
 
 use crate::convert::{
-    Frames, OuterLoop, euler_to_leash, odometry_to_ned, vector_to_leash, vector_to_ned,
+    Frames, MaskRule, OuterLoop, Setpoint, SetpointParts, Tracker, euler_to_leash, odometry_to_ned,
+    vector_to_leash, vector_to_ned,
 };
 use crate::frame::{Frame, FrameError, encode, position_and_velocity_ignored, split};
 use client_sdk::prelude::*;
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    MavFrame, MavMessage, MavSeverity, ODOMETRY_DATA, PositionTargetTypemask,
-    SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
+    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame,
+    MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType, ODOMETRY_DATA,
+    PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-/// What the bridge sends when it cannot filter (daemon unavailable, no fresh state).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Failsafe {
-    /// An acceleration against the last velocity (−k·v, clamped).
-    Brake,
-    /// A zero-velocity setpoint: the autopilot's own loop stops the vehicle.
-    Hold,
+/// What the bridge sends when it cannot filter (daemon unavailable, no fresh state, a
+/// fallback answer): a setpoint the autopilot closes its own loop on, never an acceleration
+/// computed from a velocity that may be stale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Failsafe {
+    /// How long the bridge holds before it falls silent, so that the autopilot's own failsafe
+    /// (`GUID_TIMEOUT`, `COM_OF_LOSS_T`) takes over.
+    pub hold_for: Duration,
 }
+
+/// MAVLink component id the bridge speaks as (`MAV_COMP_ID_ONBOARD_COMPUTER`).
+pub const BRIDGE_COMPONENT: u8 = 191;
+/// ArduCopter's GUIDED custom mode.
+const ARDUCOPTER_GUIDED: u32 = 4;
+/// PX4's OFFBOARD main mode (custom mode bits 16..24).
+const PX4_OFFBOARD: u32 = 6;
+/// The state streams the bridge relies on: `ATTITUDE`, `LOCAL_POSITION_NED`, `ODOMETRY`.
+const STATE_STREAMS: [u32; 3] = [30, 32, 331];
 
 /// Where the tether station's paid-out length and tension come from. Either way the bridge
 /// reads them from any system or component on the autopilot's side.
@@ -70,6 +89,8 @@ pub struct BridgeConfig {
     pub deadline: Duration,
     /// Datagrams per second accepted from each side; the rest are dropped.
     pub max_rate_hz: u32,
+    /// Rate the bridge asks the autopilot to stream its state at, Hz.
+    pub telemetry_hz: f64,
 }
 
 /// What the bridge did, printed by the binary.
@@ -95,13 +116,23 @@ pub struct Counters {
     pub flood: u64,
     /// State messages in a frame the bridge cannot use (`ODOMETRY` not in local NED).
     pub unusable_state: u64,
+    /// Setpoints answered with the failsafe because the daemon's answer was a fallback.
+    pub fallback_hold: u64,
+    /// Setpoints not answered at all: the failsafe has held longer than its limit.
+    pub silent: u64,
+    /// Application messages refused (FORCE setpoints, requests that slow the state streams).
+    pub refused: u64,
+    /// Setpoints filtered while the autopilot was in a mode the guarantee does not cover.
+    pub unguarded_mode: u64,
+    /// Stream requests sent to the autopilot.
+    pub stream_requests: u64,
 }
 
 impl std::fmt::Display for Counters {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={} unusable_state={}",
+            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={} unusable_state={} fallback_hold={} silent={} refused={} unguarded_mode={} stream_requests={}",
             self.to_app,
             self.to_autopilot,
             self.filtered,
@@ -110,7 +141,12 @@ impl std::fmt::Display for Counters {
             self.bad_crc,
             self.wrong_target,
             self.flood,
-            self.unusable_state
+            self.unusable_state,
+            self.fallback_hold,
+            self.silent,
+            self.refused,
+            self.unguarded_mode,
+            self.stream_requests
         )
     }
 }
@@ -140,6 +176,7 @@ enum NoAnswer {
     StaleState,
     StaleTether,
     Daemon,
+    Fallback,
 }
 
 impl NoAnswer {
@@ -148,6 +185,7 @@ impl NoAnswer {
             Self::StaleState => "leash: vehicle state stale, failsafe sent",
             Self::StaleTether => "leash: tether data stale, failsafe sent",
             Self::Daemon => "leash: filter unavailable, failsafe sent",
+            Self::Fallback => "leash: filter fell back, holding",
         }
     }
 }
@@ -168,6 +206,46 @@ impl RateLimit {
     }
 }
 
+/// What the bridge knows of the autopilot from its `HEARTBEAT`.
+#[derive(Debug, Default)]
+struct AutopilotLink {
+    kind: Option<MavAutopilot>,
+    custom_mode: u32,
+    /// The mode last warned about, so each unguarded mode is told once.
+    warned_mode: Option<u32>,
+    /// `LOCAL_POSITION_NED` or `ODOMETRY` frames in the current one-second window, and the
+    /// count of the last full window.
+    states_in_window: u32,
+    states_last_window: u32,
+    window: Option<Instant>,
+    last_request: Option<Instant>,
+}
+
+impl AutopilotLink {
+    /// How this autopilot reads a type mask.
+    fn mask_rule(&self) -> MaskRule {
+        match self.kind {
+            Some(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA) => MaskRule::ArduPilot,
+            _ => MaskRule::PerAxis,
+        }
+    }
+
+    /// Whether the autopilot flies the bridge's setpoints in its current mode, as far as the
+    /// heartbeat says: GUIDED for ArduPilot, OFFBOARD for PX4. `None` when the autopilot is
+    /// neither or has not said.
+    fn guarded(&self) -> Option<bool> {
+        match self.kind? {
+            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => {
+                Some(self.custom_mode == ARDUCOPTER_GUIDED)
+            }
+            MavAutopilot::MAV_AUTOPILOT_PX4 => {
+                Some((self.custom_mode >> 16) & 0xFF == PX4_OFFBOARD)
+            }
+            _ => None,
+        }
+    }
+}
+
 /// A running bridge.
 pub struct Bridge {
     cfg: BridgeConfig,
@@ -177,6 +255,14 @@ pub struct Bridge {
     autopilot_peer: Option<SocketAddr>,
     client: Client,
     vehicle: Vehicle,
+    link: AutopilotLink,
+    tracker: Tracker,
+    last_setpoint: Option<Instant>,
+    /// The filter changed the last nominal command: the outer loop's integrals wait.
+    limited: bool,
+    /// Since when the bridge has answered with the failsafe without a break.
+    failing_since: Option<Instant>,
+    last_heartbeat: Option<Instant>,
     counters: Counters,
     limits: [RateLimit; 2],
     last_statustext: Option<Instant>,
@@ -193,6 +279,11 @@ impl std::fmt::Debug for Bridge {
 impl Bridge {
     /// Binds both sockets and opens the vehicle's client.
     pub fn new(cfg: BridgeConfig) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            cfg.telemetry_hz.is_finite() && (1.0..=1000.0).contains(&cfg.telemetry_hz),
+            "telemetry rate {} Hz: must be 1 to 1000",
+            cfg.telemetry_hz
+        );
         let app = UdpSocket::bind(cfg.app_listen)?;
         let autopilot = UdpSocket::bind(cfg.autopilot_listen)?;
         for s in [&app, &autopilot] {
@@ -214,6 +305,12 @@ impl Bridge {
             autopilot_peer: None,
             client,
             vehicle: Vehicle::default(),
+            link: AutopilotLink::default(),
+            tracker: Tracker::default(),
+            last_setpoint: None,
+            limited: false,
+            failing_since: None,
+            last_heartbeat: None,
             counters: Counters::default(),
             limits: [limit(), limit()],
             last_statustext: None,
@@ -226,7 +323,8 @@ impl Bridge {
     }
 
     /// Waits up to 2 ms for either side, then handles every datagram that has arrived on
-    /// both, so a flood on one side is read (and counted) as fast as it comes.
+    /// both, so a flood on one side is read (and counted) as fast as it comes. Then the
+    /// bridge's own heartbeat and stream requests, when due.
     pub fn poll(&mut self) -> anyhow::Result<()> {
         use std::os::fd::AsRawFd;
         let mut fds = [&self.autopilot, &self.app].map(|s| libc::pollfd {
@@ -246,8 +344,7 @@ impl Bridge {
         loop {
             let mut any = false;
             if let Ok((n, from)) = self.autopilot.recv_from(&mut buf) {
-                self.autopilot_peer = Some(from);
-                self.on_autopilot(&buf[..n]);
+                self.on_autopilot(&buf[..n], from);
                 any = true;
             }
             if let Ok((n, from)) = self.app.recv_from(&mut buf) {
@@ -256,8 +353,83 @@ impl Bridge {
                 any = true;
             }
             if !any {
-                return Ok(());
+                break;
             }
+        }
+        self.housekeeping();
+        Ok(())
+    }
+
+    /// The bridge's own heartbeat (1 Hz, both sides) and, while the state stream is missing or
+    /// slower than asked, the stream requests (every 2 s).
+    fn housekeeping(&mut self) {
+        let now = Instant::now();
+        let header = self.own_header();
+        if self
+            .last_heartbeat
+            .is_none_or(|t| now - t >= Duration::from_secs(1))
+        {
+            self.last_heartbeat = Some(now);
+            let hb = encode(
+                header,
+                &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: 0,
+                    mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+                    autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                    base_mode: MavModeFlag::empty(),
+                    system_status: MavState::MAV_STATE_ACTIVE,
+                    mavlink_version: 3,
+                }),
+            );
+            for (sock, peer) in [
+                (&self.autopilot, self.autopilot_peer),
+                (&self.app, self.app_peer),
+            ] {
+                if let Some(peer) = peer {
+                    let _ = sock.send_to(&hb, peer);
+                }
+            }
+        }
+        let link = &mut self.link;
+        if let Some(start) = link.window
+            && now - start >= Duration::from_secs(1)
+        {
+            link.states_last_window = link.states_in_window;
+            link.states_in_window = 0;
+            link.window = Some(now);
+        }
+        let (Some(peer), Some(_)) = (self.autopilot_peer, link.kind) else {
+            return;
+        };
+        let slow = f64::from(link.states_last_window) < 0.8 * self.cfg.telemetry_hz;
+        if slow
+            && link
+                .last_request
+                .is_none_or(|t| now - t >= Duration::from_secs(2))
+        {
+            link.last_request = Some(now);
+            let (sys, comp) = self.cfg.target;
+            let interval_us = 1e6 / self.cfg.telemetry_hz;
+            for id in [32.0, 30.0] {
+                let ask = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                    param1: id,
+                    param2: interval_us as f32,
+                    command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    target_system: sys,
+                    target_component: comp,
+                    ..COMMAND_LONG_DATA::default()
+                });
+                let _ = self.autopilot.send_to(&encode(header, &ask), peer);
+                self.counters.stream_requests += 1;
+            }
+        }
+    }
+
+    fn own_header(&self) -> MavHeader {
+        MavHeader {
+            system_id: u32::from(self.cfg.target.0),
+            component_id: BRIDGE_COMPONENT,
+            sequence: 0,
         }
     }
 
@@ -281,7 +453,7 @@ impl Bridge {
         }
     }
 
-    fn on_autopilot(&mut self, datagram: &[u8]) {
+    fn on_autopilot(&mut self, datagram: &[u8], from: SocketAddr) {
         let Some(frames) = self.admit(0, datagram) else {
             return;
         };
@@ -289,6 +461,13 @@ impl Bridge {
             let (sys, comp) = self.cfg.target;
             let from_autopilot =
                 f.header.system_id == u32::from(sys) && f.header.component_id == comp;
+            if from_autopilot {
+                // Setpoints go where the autopilot itself speaks from, not to whoever else
+                // (a tether station, a camera) shares its side.
+                if self.autopilot_peer.replace(from) != Some(from) {
+                    self.last_heartbeat = None; // introduce the bridge at once
+                }
+            }
             let state_message = matches!(
                 f.message,
                 Some(
@@ -303,6 +482,7 @@ impl Bridge {
             }
             match &f.message {
                 _ if state_message && !from_autopilot => {}
+                Some(MavMessage::HEARTBEAT(hb)) if from_autopilot => self.heartbeat(hb),
                 Some(MavMessage::LOCAL_POSITION_NED(m)) => {
                     let p = [m.x, m.y, m.z].map(f64::from);
                     let v = [m.vx, m.vy, m.vz].map(f64::from);
@@ -343,12 +523,25 @@ impl Bridge {
         }
     }
 
+    fn heartbeat(&mut self, hb: &HEARTBEAT_DATA) {
+        let link = &mut self.link;
+        if link.kind.is_none() {
+            link.window = Some(Instant::now());
+        }
+        link.kind = Some(hb.autopilot);
+        link.custom_mode = hb.custom_mode;
+        if link.guarded() == Some(true) {
+            link.warned_mode = None;
+        }
+    }
+
     /// A position and velocity in the autopilot's NED frame, just received.
     fn fix(&mut self, p_ned: [f64; 3], v_ned: [f64; 3]) {
         if !p_ned.iter().chain(&v_ned).all(|x| x.is_finite()) {
             self.counters.unusable_state += 1;
             return;
         }
+        self.link.states_in_window += 1;
         self.vehicle.fix = Some(Fix {
             p: self.cfg.frames.position_to_leash(p_ned),
             v: vector_to_leash(v_ned),
@@ -395,20 +588,62 @@ impl Bridge {
         })
     }
 
+    // REQUEST_DATA_STREAM is deprecated, and still what many applications send.
+    #[allow(deprecated)]
     fn on_app(&mut self, datagram: &[u8]) {
         let Some(frames) = self.admit(1, datagram) else {
             return;
         };
         for f in &frames {
-            if let Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp)) = &f.message {
-                self.setpoint(f.header, sp);
-                continue;
+            match &f.message {
+                Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp)) => {
+                    self.setpoint(f.header, sp);
+                    continue;
+                }
+                Some(MavMessage::COMMAND_LONG(c))
+                    if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                        && STATE_STREAMS.contains(&(c.param1 as u32)) =>
+                {
+                    self.refuse(
+                        f.header,
+                        Some(c.command),
+                        "leash: the state stream's rate is the bridge's",
+                    );
+                    continue;
+                }
+                Some(MavMessage::REQUEST_DATA_STREAM(_)) => {
+                    self.refuse(
+                        f.header,
+                        None,
+                        "leash: REQUEST_DATA_STREAM refused, use SET_MESSAGE_INTERVAL",
+                    );
+                    continue;
+                }
+                _ => {}
             }
             if let Some(ap) = self.autopilot_peer {
                 let _ = self.autopilot.send_to(f.bytes, ap);
                 self.counters.to_autopilot += 1;
             }
         }
+    }
+
+    /// Tells the application that its message was refused: a `COMMAND_ACK` `DENIED` for a
+    /// command, and a `STATUSTEXT` with the reason.
+    fn refuse(&mut self, header: MavHeader, command: Option<MavCmd>, why: &'static str) {
+        self.counters.refused += 1;
+        let Some(app) = self.app_peer else {
+            return;
+        };
+        let from = self.own_header();
+        if let Some(command) = command {
+            let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command,
+                result: MavResult::MAV_RESULT_DENIED,
+            });
+            let _ = self.app.send_to(&encode(from, &ack), app);
+        }
+        self.tell(header, MavSeverity::MAV_SEVERITY_WARNING, why, true);
     }
 
     fn setpoint(&mut self, header: MavHeader, sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
@@ -418,66 +653,93 @@ impl Bridge {
             self.counters.wrong_target += 1;
             return;
         }
+        if sp
+            .type_mask
+            .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_FORCE_SET)
+        {
+            // Both autopilots refuse a FORCE setpoint; so does the bridge, and it says so.
+            self.refuse(header, None, "leash: FORCE setpoints refused");
+            return;
+        }
         let Some(ap) = self.autopilot_peer else {
             return;
         };
-        let mask = sp.type_mask;
-        let ignored = |bits: PositionTargetTypemask| mask.contains(bits);
-        use PositionTargetTypemask as T;
-        let pos = !ignored(
-            T::POSITION_TARGET_TYPEMASK_X_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_Z_IGNORE,
-        );
-        let vel = !ignored(
-            T::POSITION_TARGET_TYPEMASK_VX_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE,
-        );
-        let acc = !ignored(
-            T::POSITION_TARGET_TYPEMASK_AX_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE,
-        ) && !mask.contains(T::POSITION_TARGET_TYPEMASK_FORCE_SET);
+        if self.link.guarded() != Some(true) {
+            self.counters.unguarded_mode += 1;
+            if self.link.warned_mode != Some(self.link.custom_mode) {
+                self.link.warned_mode = Some(self.link.custom_mode);
+                self.tell(
+                    header,
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "leash: not GUIDED/OFFBOARD, tether guarantee off",
+                    false,
+                );
+            }
+        }
+        let now = Instant::now();
+        let dt = self
+            .last_setpoint
+            .map(|t| (now - t).as_secs_f64())
+            .filter(|&dt| dt < 0.5);
+        self.last_setpoint = Some(now);
+        let parts = SetpointParts::from_mask(sp.type_mask.bits(), self.link.mask_rule());
+        let f = self.cfg.frames;
+        let wanted = Setpoint {
+            // NED and Leash's NWU share their axes' order: north, east (west), down (up).
+            parts,
+            p: f.position_to_leash([sp.x, sp.y, sp.z].map(f64::from)),
+            v: vector_to_leash([sp.vx, sp.vy, sp.vz].map(f64::from)),
+            a: vector_to_leash([sp.afx, sp.afy, sp.afz].map(f64::from)),
+        };
         let answer = self.state().and_then(|state| {
-            let f = &self.cfg.frames;
-            let p_sp = pos.then(|| f.position_to_leash([sp.x, sp.y, sp.z].map(f64::from)));
-            let v_sp = vel.then(|| vector_to_leash([sp.vx, sp.vy, sp.vz].map(f64::from)));
-            let a_sp = acc.then(|| vector_to_leash([sp.afx, sp.afy, sp.afz].map(f64::from)));
-            let u = self
-                .cfg
-                .outer
-                .accel((state.position_m, state.velocity_mps), p_sp, v_sp, a_sp);
+            let u = self.tracker.accel(
+                &self.cfg.outer,
+                (state.position_m, state.velocity_mps),
+                &wanted,
+                dt,
+                self.limited,
+            );
             let nominal = NominalCommand {
                 accel_mps2: u,
                 yaw_rad: self.vehicle.rpy[2],
                 ..NominalCommand::default()
             };
-            self.client
+            let cmd = self
+                .client
                 .filter(&state, &nominal, self.cfg.deadline)
                 .ok()
                 .filter(|cmd| cmd.accel_mps2.iter().all(|a| a.is_finite()))
-                .ok_or(NoAnswer::Daemon)
+                .ok_or(NoAnswer::Daemon)?;
+            // A fallback's acceleration was computed for a state the filter could not use;
+            // through an autopilot's own shaping it would coast. Hold instead, except for the
+            // maximum brake of a state past its braking curve, which is the best there is.
+            let brake = cmd.reason() == Some(FallbackReason::OutsideEnvelope);
+            if cmd.is_fallback() && !brake {
+                return Err(NoAnswer::Fallback);
+            }
+            self.limited = (0..3).any(|i| (cmd.accel_mps2[i] - u[i]).abs() > 0.05);
+            Ok(cmd)
         });
         let out = match answer {
             Ok(cmd) => {
                 self.counters.filtered += 1;
+                self.failing_since = None;
                 accel_setpoint(sp, vector_to_ned(cmd.accel_mps2))
             }
             Err(why) => {
-                self.counters.failsafe += 1;
-                self.statustext(header, why);
-                let v = self.vehicle.fix.map_or([0.0; 3], |f| f.v);
-                match self.cfg.failsafe {
-                    Failsafe::Brake => {
-                        let brake = self
-                            .cfg
-                            .outer
-                            .accel(([0.0; 3], v), None, Some([0.0; 3]), None);
-                        accel_setpoint(sp, vector_to_ned(brake))
-                    }
-                    Failsafe::Hold => hold_setpoint(sp),
+                self.tracker.reset();
+                let since = *self.failing_since.get_or_insert(now);
+                if now - since > self.cfg.failsafe.hold_for {
+                    // Silent: the autopilot's own failsafe takes over.
+                    self.counters.silent += 1;
+                    return;
                 }
+                if why == NoAnswer::Fallback {
+                    self.counters.fallback_hold += 1;
+                }
+                self.counters.failsafe += 1;
+                self.tell(header, MavSeverity::MAV_SEVERITY_WARNING, why.text(), true);
+                hold_setpoint(sp, -self.vehicle.rpy[2])
             }
         };
         let _ = self.autopilot.send_to(
@@ -486,23 +748,26 @@ impl Bridge {
         );
     }
 
-    fn statustext(&mut self, header: MavHeader, why: NoAnswer) {
-        if self
-            .last_statustext
-            .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
+    /// A `STATUSTEXT` to the application; `limited` ones at most once a second.
+    fn tell(&mut self, header: MavHeader, severity: MavSeverity, text: &str, limited: bool) {
+        if limited
+            && self
+                .last_statustext
+                .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
         {
             return;
         }
-        self.last_statustext = Some(Instant::now());
+        if limited {
+            self.last_statustext = Some(Instant::now());
+        }
         if let Some(app) = self.app_peer {
             let text = STATUSTEXT_DATA {
-                severity: MavSeverity::MAV_SEVERITY_WARNING,
-                text: why.text().into(),
+                severity,
+                text: text.into(),
             };
             let from = MavHeader {
-                system_id: u32::from(self.cfg.target.0),
-                component_id: 191, // MAV_COMP_ID_ONBOARD_COMPUTER
                 sequence: header.sequence,
+                ..self.own_header()
             };
             let _ = self
                 .app
@@ -533,7 +798,12 @@ fn accel_setpoint(
     }
 }
 
-fn hold_setpoint(sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
+/// Zero velocity at the current yaw (`yaw_ned`, rad), which both autopilots close their own
+/// loops on.
+fn hold_setpoint(
+    sp: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    yaw_ned: f64,
+) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
     use PositionTargetTypemask as T;
     SET_POSITION_TARGET_LOCAL_NED_DATA {
         type_mask: T::POSITION_TARGET_TYPEMASK_X_IGNORE
@@ -543,9 +813,17 @@ fn hold_setpoint(sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> SET_POSITION_TARGET
             | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
             | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
             | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
         vx: 0.0,
         vy: 0.0,
         vz: 0.0,
+        afx: 0.0,
+        afy: 0.0,
+        afz: 0.0,
+        yaw: yaw_ned as f32,
+        yaw_rate: 0.0,
         ..*sp
     }
 }

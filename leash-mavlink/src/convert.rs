@@ -76,27 +76,43 @@ impl Frames {
 }
 
 /// `--winch-ned N,E,D`: where the winch drum sits in the local NED frame, m (the bridge's and
-/// the simulated vehicle's command lines share it).
+/// the simulated vehicle's command lines share it). One argument of three comma-separated
+/// numbers, as the README writes it.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct WinchArg {
     /// The winch drum in the autopilot's local NED frame, m: N,E,D.
     #[arg(
         long = "winch-ned",
-        value_delimiter = ',',
+        value_name = "N,E,D",
         default_value = "0,0,0",
-        num_args = 3,
+        value_parser = parse_ned,
         allow_hyphen_values = true
     )]
-    pub winch_ned: Vec<f64>,
+    pub winch_ned: [f64; 3],
 }
 
 impl WinchArg {
-    /// The frames it gives (clap guarantees three values).
+    /// The frames it gives.
     pub fn frames(&self) -> Frames {
         Frames {
-            winch_ned: [self.winch_ned[0], self.winch_ned[1], self.winch_ned[2]],
+            winch_ned: self.winch_ned,
         }
     }
+}
+
+/// Three finite comma-separated numbers, `N,E,D`.
+pub fn parse_ned(text: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [n, e, d] = parts.as_slice() else {
+        return Err(format!("{text:?}: three comma-separated numbers N,E,D, m"));
+    };
+    let num = |x: &str| match x.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        _ => Err(format!(
+            "{x:?} in {text:?} is not a finite number of metres"
+        )),
+    };
+    Ok([num(n)?, num(e)?, num(d)?])
 }
 
 /// A velocity or acceleration, NED to Leash (NWU).
@@ -155,50 +171,167 @@ pub fn euler_to_quaternion([roll, pitch, yaw]: [f64; 3]) -> [f64; 4] {
     ]
 }
 
-/// The documented outer loop that turns a position or velocity setpoint into an acceleration:
-/// `a = a_sp + kv·(v_sp − v) + kp·(p_sp − p)`, each term only when the setpoint carries it,
-/// then clamped to `max_accel` in norm. All in one frame.
+/// Which parts of a `SET_POSITION_TARGET_*` setpoint the autopilot would fly, per axis
+/// (north, east, down), as each autopilot reads the type mask.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SetpointParts {
+    /// Position per axis.
+    pub pos: [bool; 3],
+    /// Velocity per axis.
+    pub vel: [bool; 3],
+    /// Acceleration per axis.
+    pub acc: [bool; 3],
+}
+
+/// How an autopilot reads a type mask.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MaskRule {
+    /// ArduPilot: one set bit of a group (position, velocity, acceleration) ignores the group.
+    ArduPilot,
+    /// PX4 and the MAVLink definition: each bit ignores its own axis.
+    PerAxis,
+}
+
+impl SetpointParts {
+    /// The parts of a setpoint with `mask` (the raw `type_mask` bits) under `rule`.
+    pub fn from_mask(mask: u16, rule: MaskRule) -> Self {
+        let bits = |first: u16| [0, 1, 2].map(|i| mask & (first << i) == 0);
+        let group = |axes: [bool; 3]| match rule {
+            MaskRule::PerAxis => axes,
+            MaskRule::ArduPilot => [axes.iter().all(|&a| a); 3],
+        };
+        Self {
+            pos: group(bits(1)),
+            vel: group(bits(1 << 3)),
+            acc: group(bits(1 << 6)),
+        }
+    }
+}
+
+/// The documented outer loop that turns a position or velocity setpoint into an acceleration,
+/// per axis:
+/// - with a position: `a = a_sp + kp·(p_sp − p) + kv·(v_sp − v) + ki·∫(p_sp − p)`, with
+///   `v_sp = 0` when the setpoint carries no velocity, so a position alone is damped;
+/// - with a velocity only: `a = a_sp + kv·(v_sp − v) + kiv·∫(v_sp − v)`;
+/// - with an acceleration only: `a = a_sp` (the application closes its own loop);
+/// - with nothing for the axis: `a = −kv·v` (hold the speed at zero).
+///
+/// Then clamped to `max_accel` in norm. The integrals (anti-windup) run only near the
+/// setpoint (`integral_band`: 1 m of position error, or a tenth of that in m/s of velocity
+/// error), never while the result is clamped or the filter limits the command; they restart
+/// when the setpoint's kind changes or after a gap, and each contributes at most
+/// `max_integral_accel`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OuterLoop {
     /// Position gain, 1/s².
     pub kp: f64,
     /// Velocity gain, 1/s.
     pub kv: f64,
+    /// Position integral gain, 1/s³.
+    pub ki: f64,
+    /// Velocity integral gain (velocity-only setpoints), 1/s².
+    pub kiv: f64,
+    /// Largest contribution of an integral, m/s².
+    pub max_integral_accel: f64,
+    /// Position error within which the position integral runs, m (a velocity integral runs
+    /// within a tenth of it, m/s).
+    pub integral_band: f64,
     /// Largest acceleration the loop asks for, m/s².
     pub max_accel: f64,
 }
 
 impl Default for OuterLoop {
     fn default() -> Self {
+        // kp = 1, kv = 2: a critically damped double integrator (ωn = 1 1/s, ζ = 1); the
+        // integrals are slow beside it.
         Self {
             kp: 1.0,
             kv: 2.0,
+            ki: 0.1,
+            kiv: 0.5,
+            max_integral_accel: 1.0,
+            integral_band: 1.0,
             max_accel: 6.0,
         }
     }
 }
 
-impl OuterLoop {
-    /// The acceleration for the given setpoint parts at state (`p`, `v`).
+/// A setpoint in one frame: which parts it carries and their values.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Setpoint {
+    /// Which parts are flown.
+    pub parts: SetpointParts,
+    /// Position, m.
+    pub p: [f64; 3],
+    /// Velocity, m/s.
+    pub v: [f64; 3],
+    /// Acceleration, m/s².
+    pub a: [f64; 3],
+}
+
+/// The outer loop's integrals between setpoints.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Tracker {
+    integral: [f64; 3],
+    parts: SetpointParts,
+}
+
+impl Tracker {
+    /// Forgets the integrals.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// The acceleration for `sp` at state (`p`, `v`), `dt` after the last setpoint (`None`
+    /// after a gap: the integrals restart). `hold` freezes the integrals (the filter limited
+    /// the last command).
     pub fn accel(
-        &self,
+        &mut self,
+        gains: &OuterLoop,
         (p, v): ([f64; 3], [f64; 3]),
-        p_sp: Option<[f64; 3]>,
-        v_sp: Option<[f64; 3]>,
-        a_sp: Option<[f64; 3]>,
+        sp: &Setpoint,
+        dt: Option<f64>,
+        hold: bool,
     ) -> [f64; 3] {
-        let mut a = a_sp.unwrap_or([0.0; 3]);
+        if dt.is_none() || sp.parts != self.parts {
+            self.integral = [0.0; 3];
+            self.parts = sp.parts;
+        }
+        let parts = sp.parts;
+        let mut a = [0.0; 3];
+        let mut error = [0.0; 3];
+        let mut ki = [0.0; 3];
+        let mut band = [0.0; 3];
         for i in 0..3 {
-            if let Some(vs) = v_sp {
-                a[i] += self.kv * (vs[i] - v[i]);
+            a[i] = if parts.acc[i] { sp.a[i] } else { 0.0 };
+            let v_sp = if parts.vel[i] { sp.v[i] } else { 0.0 };
+            if parts.pos[i] {
+                error[i] = sp.p[i] - p[i];
+                ki[i] = gains.ki;
+                band[i] = gains.integral_band;
+                a[i] += gains.kp * error[i] + gains.kv * (v_sp - v[i]);
+            } else if parts.vel[i] {
+                error[i] = v_sp - v[i];
+                ki[i] = gains.kiv;
+                band[i] = 0.1 * gains.integral_band;
+                a[i] += gains.kv * error[i];
+            } else if !parts.acc[i] {
+                a[i] -= gains.kv * v[i];
             }
-            if let Some(ps) = p_sp {
-                a[i] += self.kp * (ps[i] - p[i]);
-            }
+            a[i] += ki[i] * self.integral[i];
         }
         let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-        if n > self.max_accel {
-            a = a.map(|x| x * self.max_accel / n);
+        let clamped = n > gains.max_accel;
+        if clamped {
+            a = a.map(|x| x * gains.max_accel / n);
+        }
+        if let Some(dt) = dt.filter(|_| !clamped && !hold) {
+            for i in 0..3 {
+                if ki[i] > 0.0 && error[i].abs() <= band[i] {
+                    let bound = gains.max_integral_accel / ki[i];
+                    self.integral[i] = (self.integral[i] + error[i] * dt).clamp(-bound, bound);
+                }
+            }
         }
         a
     }
@@ -280,17 +413,162 @@ mod tests {
     }
 
     #[test]
+    fn winch_ned_parses_as_the_readme_writes_it() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            winch: WinchArg,
+        }
+        let parse = |args: &[&str]| Cli::try_parse_from(args).map(|c| c.winch.winch_ned);
+        assert_eq!(
+            parse(&["x", "--winch-ned", "1,-2.5,0"]).unwrap(),
+            [1.0, -2.5, 0.0]
+        );
+        assert_eq!(
+            parse(&["x", "--winch-ned=-1,2,3"]).unwrap(),
+            [-1.0, 2.0, 3.0]
+        );
+        assert_eq!(parse(&["x"]).unwrap(), [0.0; 3]);
+        for bad in ["1,2", "1,2,3,4", "1,x,3", "1,nan,3", "1,inf,0"] {
+            assert!(parse(&["x", "--winch-ned", bad]).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn masks_are_read_per_group_by_ardupilot_and_per_axis_by_px4() {
+        // Position x ignored, y and z given; velocity all given; acceleration all ignored.
+        let mask = 0b111_000_001;
+        let ap = SetpointParts::from_mask(mask, MaskRule::ArduPilot);
+        assert_eq!(
+            ap.pos, [false; 3],
+            "one bit ignores ArduPilot's whole group"
+        );
+        assert_eq!(ap.vel, [true; 3]);
+        assert_eq!(ap.acc, [false; 3]);
+        let px4 = SetpointParts::from_mask(mask, MaskRule::PerAxis);
+        assert_eq!(px4.pos, [false, true, true]);
+        assert_eq!(px4.vel, [true; 3]);
+        // The yaw and FORCE bits belong to no group.
+        let yaw_force = (1 << 9) | (1 << 10) | (1 << 11);
+        let all = SetpointParts {
+            pos: [true; 3],
+            vel: [true; 3],
+            acc: [true; 3],
+        };
+        assert_eq!(
+            SetpointParts::from_mask(yaw_force, MaskRule::ArduPilot),
+            all
+        );
+    }
+
+    fn parts(pos: bool, vel: bool, acc: bool) -> SetpointParts {
+        SetpointParts {
+            pos: [pos; 3],
+            vel: [vel; 3],
+            acc: [acc; 3],
+        }
+    }
+
+    #[test]
     fn the_outer_loop_sums_its_terms_and_clamps() {
         let l = OuterLoop::default();
         let s = ([0.0; 3], [1.0, 0.0, 0.0]);
-        assert_eq!(
-            l.accel(s, None, None, Some([0.5, 0.0, 0.0])),
-            [0.5, 0.0, 0.0]
-        );
+        let mut t = Tracker::default();
+        let acc_only = Setpoint {
+            parts: parts(false, false, true),
+            a: [0.5, 0.0, 0.0],
+            ..Setpoint::default()
+        };
+        assert_eq!(t.accel(&l, s, &acc_only, None, false), [0.5, 0.0, 0.0]);
         // Hold still: −kv·v.
-        assert_eq!(l.accel(s, None, Some([0.0; 3]), None), [-2.0, 0.0, 0.0]);
+        let stop = Setpoint {
+            parts: parts(false, true, false),
+            ..Setpoint::default()
+        };
+        assert_eq!(t.accel(&l, s, &stop, None, false), [-2.0, 0.0, 0.0]);
+        // Nothing for an axis holds its speed at zero, too.
+        let nothing = Setpoint::default();
+        assert_eq!(t.accel(&l, s, &nothing, None, false), [-2.0, 0.0, 0.0]);
         // Far position error: clamped to max_accel.
-        let a = l.accel(s, Some([100.0, 0.0, 0.0]), None, None);
+        let far = Setpoint {
+            parts: parts(true, false, false),
+            p: [100.0, 0.0, 0.0],
+            ..Setpoint::default()
+        };
+        let a = t.accel(&l, s, &far, None, false);
         assert!((a[0] - 6.0).abs() < 1e-12 && a[1] == 0.0);
+    }
+
+    /// A point mass `ẍ = a + d` flown by the loop from rest at 0 toward `sp`; while
+    /// `limited(t)`, a filter holds it at 9.5 m whatever the loop asks.
+    fn fly(sp: Setpoint, d: f64, seconds: f64, limited: impl Fn(f64) -> bool) -> Vec<f64> {
+        let l = OuterLoop::default();
+        let mut t = Tracker::default();
+        let (mut x, mut v, dt) = (0.0, 0.0, 0.02);
+        let mut xs = Vec::new();
+        for k in 0..(seconds / dt) as usize {
+            let hold = limited(k as f64 * dt);
+            let since = (k > 0).then_some(dt);
+            let a = t.accel(&l, ([x, 0.0, 0.0], [v, 0.0, 0.0]), &sp, since, hold)[0];
+            let a = if hold {
+                -4.0 * v - 4.0 * (x - 9.5) - d
+            } else {
+                a
+            };
+            v += (a + d) * dt;
+            x += v * dt;
+            xs.push(x);
+        }
+        xs
+    }
+
+    fn to_10() -> Setpoint {
+        Setpoint {
+            parts: parts(true, false, false),
+            p: [10.0, 0.0, 0.0],
+            ..Setpoint::default()
+        }
+    }
+
+    #[test]
+    fn a_position_alone_is_damped_and_the_integral_removes_a_steady_push() {
+        let xs = fly(to_10(), 0.0, 30.0, |_| false);
+        let peak = xs.iter().copied().fold(f64::MIN, f64::max);
+        assert!(peak < 10.3, "overshoot {peak}: the loop is damped");
+        assert!((xs.last().unwrap() - 10.0).abs() < 0.05);
+        // Undamped (the loop before: kp alone on a position), the same step swings to twice
+        // the target and back.
+        let kp = OuterLoop::default().kp;
+        let (mut x, mut v, mut peak_undamped) = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..500 {
+            v += kp * (10.0 - x) * 0.02;
+            x += v * 0.02;
+            peak_undamped = peak_undamped.max(x);
+        }
+        assert!(peak_undamped > 19.0, "{peak_undamped}");
+        // A steady 0.3 m/s² push (a wind the autopilot does not correct) leaves a 0.3 m offset
+        // under kp alone; the integral takes it out.
+        let xs = fly(to_10(), -0.3, 120.0, |_| false);
+        assert!(
+            (xs.last().unwrap() - 10.0).abs() < 0.05,
+            "{}",
+            xs.last().unwrap()
+        );
+    }
+
+    #[test]
+    fn the_integral_does_not_wind_up_while_the_filter_limits() {
+        // Something pushes back at 0.3 m/s², and the filter holds the mass 0.5 m short of the
+        // target (inside the integral's band) for 20 s, then lets go: the integral must not
+        // have wound up meanwhile and throw it past.
+        let xs = fly(to_10(), -0.3, 80.0, |t| t < 20.0);
+        let held = xs[(19.9 / 0.02) as usize];
+        assert!((held - 9.5).abs() < 0.01, "{held}");
+        let peak = xs[(20.0 / 0.02) as usize..]
+            .iter()
+            .copied()
+            .fold(f64::MIN, f64::max);
+        assert!(peak < 10.3, "overshoot after release {peak}");
     }
 }

@@ -45,9 +45,13 @@ struct Cli {
     /// The autopilot's component id.
     #[arg(long, default_value_t = 1)]
     target_component: u8,
-    /// What to send when the filter cannot answer.
-    #[arg(long, value_enum, default_value_t = Failsafe::Brake)]
-    failsafe: Failsafe,
+    /// How long the failsafe hold (zero velocity, current yaw) lasts before the bridge falls
+    /// silent and the autopilot's own failsafe takes over (GUID_TIMEOUT, COM_OF_LOSS_T), s.
+    #[arg(long, default_value_t = 2.0)]
+    failsafe_hold_s: f64,
+    /// Rate the bridge asks the autopilot to stream LOCAL_POSITION_NED and ATTITUDE at, Hz.
+    #[arg(long, default_value_t = 50.0)]
+    telemetry_hz: f64,
     /// Oldest vehicle state filtered with, ms.
     #[arg(long, default_value_t = 100)]
     max_state_age_ms: u64,
@@ -90,10 +94,14 @@ fn main() -> anyhow::Result<()> {
         max_tether_age: Duration::from_millis(cli.max_tether_age_ms),
         target: (cli.target_system, cli.target_component),
         outer: OuterLoop::default(),
-        failsafe: cli.failsafe,
+        failsafe: Failsafe {
+            hold_for: Duration::try_from_secs_f64(cli.failsafe_hold_s)
+                .map_err(|e| anyhow::anyhow!("--failsafe-hold-s {}: {e}", cli.failsafe_hold_s))?,
+        },
         max_state_age: Duration::from_millis(cli.max_state_age_ms),
         deadline: Duration::from_millis(cli.deadline_ms),
         max_rate_hz: cli.max_rate_hz,
+        telemetry_hz: cli.telemetry_hz,
     };
     let mut bridge = Bridge::new(cfg)?;
     let start = Instant::now();

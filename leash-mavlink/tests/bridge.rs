@@ -55,7 +55,16 @@ const APP: MavHeader = MavHeader {
     sequence: 0,
 };
 
+/// Everything that arrives within `within`, but for the bridge's own heartbeats and stream
+/// requests (see `own_traffic`).
 fn recv_all(sock: &UdpSocket, within: Duration) -> Vec<Vec<u8>> {
+    recv_raw(sock, within)
+        .into_iter()
+        .filter(|d| !own_traffic(d))
+        .collect()
+}
+
+fn recv_raw(sock: &UdpSocket, within: Duration) -> Vec<Vec<u8>> {
     let end = Instant::now() + within;
     let mut out = Vec::new();
     let mut buf = [0u8; 2048];
@@ -65,6 +74,33 @@ fn recv_all(sock: &UdpSocket, within: Duration) -> Vec<Vec<u8>> {
         }
     }
     out
+}
+
+/// A datagram the bridge sends of its own accord: its heartbeat, or a stream request.
+fn own_traffic(d: &[u8]) -> bool {
+    split(d).unwrap().iter().all(|f| {
+        f.header.component_id == leash_mavlink::bridge::BRIDGE_COMPONENT
+            && matches!(
+                f.message,
+                Some(MavMessage::HEARTBEAT(_) | MavMessage::COMMAND_LONG(_))
+            )
+    })
+}
+
+/// The failsafe the bridge sends: zero velocity, position and acceleration ignored, so the
+/// autopilot closes its own loop on it.
+fn assert_hold(sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
+    use PositionTargetTypemask as T;
+    assert!(
+        sp.type_mask
+            .contains(T::POSITION_TARGET_TYPEMASK_X_IGNORE | T::POSITION_TARGET_TYPEMASK_AX_IGNORE)
+            && !sp.type_mask.contains(T::POSITION_TARGET_TYPEMASK_VX_IGNORE)
+            && !sp
+                .type_mask
+                .contains(T::POSITION_TARGET_TYPEMASK_YAW_IGNORE),
+        "a zero-velocity hold at a yaw: {sp:?}"
+    );
+    assert_eq!([sp.vx, sp.vy, sp.vz], [0.0; 3], "{sp:?}");
 }
 
 fn messages(datagrams: &[Vec<u8>]) -> Vec<MavMessage> {
@@ -298,7 +334,7 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
             _ => None,
         })
         .expect("the failsafe reaches the autopilot");
-    assert!(sp.afx < 0.0, "a brake against the outward velocity: {sp:?}");
+    assert_hold(&sp);
     let told = messages(&recv_all(app, Duration::from_millis(300)));
     assert!(
         told.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(_))),
@@ -385,10 +421,7 @@ fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_flo
     std::thread::sleep(Duration::from_millis(10));
     app.send(&outward_setpoint(1)).unwrap();
     let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("the failsafe");
-    assert!(
-        sp.afx < 0.0,
-        "the brake against the outward velocity: {sp:?}"
-    );
+    assert_hold(&sp);
     let told = messages(&recv_all(app, Duration::from_millis(300)));
     assert!(
         told.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(t)
@@ -413,10 +446,7 @@ fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_flo
     std::thread::sleep(Duration::from_millis(10));
     app.send(&outward_setpoint(1)).unwrap();
     let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("a setpoint");
-    assert!(
-        sp.afx < 0.0,
-        "still the failsafe brake, from the last own state: {sp:?}"
-    );
+    assert_hold(&sp);
 
     // A flood from the app: 600 datagrams in well under a second against a limit of 200 per
     // second. Most are dropped and counted; what passes stays within the limit.
@@ -442,4 +472,183 @@ fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_flo
     assert_eq!(counter(&last, "failsafe"), 2, "{last}");
     assert_eq!(counter(&last, "unusable_state"), 1, "{last}");
     assert_eq!(counter(&last, "wrong_target"), 1, "{last}");
+}
+
+fn ardupilot_heartbeat(custom_mode: u32) -> Vec<u8> {
+    encode(
+        AP,
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            ..HEARTBEAT_DATA::default()
+        }),
+    )
+}
+
+fn statustexts(datagrams: &[Vec<u8>]) -> Vec<String> {
+    messages(datagrams)
+        .into_iter()
+        .filter_map(|m| match m {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// A setpoint to the autopilot (1, 1) with `mask` and these fields, NED.
+fn setpoint(mask: PositionTargetTypemask, p: [f32; 3], a: [f32; 3]) -> Vec<u8> {
+    encode(
+        APP,
+        &MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            type_mask: mask,
+            x: p[0],
+            y: p[1],
+            z: p[2],
+            afx: a[0],
+            afy: a[1],
+            afz: a[2],
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+        }),
+    )
+}
+
+#[test]
+fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
+    let mut rig = Rig::start("ardupilot", &["--failsafe-hold-s", "0.4"]);
+    let (app, ap) = (&rig.app, &rig.ap);
+    app.send(&encode(
+        APP,
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+    ))
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+
+    // ArduCopter in LOITER (5): the bridge asks for its state streams, and says once that the
+    // guarantee does not hold in this mode, while it still filters.
+    ap.send(&ardupilot_heartbeat(5)).unwrap();
+    let raw = recv_raw(ap, Duration::from_millis(300));
+    let asked: Vec<f32> = messages(&raw)
+        .into_iter()
+        .filter_map(|m| match m {
+            MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                assert_eq!(c.param2, 20_000.0, "50 Hz");
+                Some(c.param1)
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(asked.contains(&32.0) && asked.contains(&30.0), "{asked:?}");
+    assert!(
+        messages(&raw)
+            .iter()
+            .any(|m| matches!(m, MavMessage::HEARTBEAT(h)
+            if h.mavtype == MavType::MAV_TYPE_ONBOARD_CONTROLLER)),
+        "the bridge's own heartbeat"
+    );
+    let _ = recv_all(app, Duration::from_millis(20));
+    use PositionTargetTypemask as T;
+    let acc_only = position_and_velocity_ignored() | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    for _ in 0..2 {
+        ap.send(&state_frames(5.0, 0.0)).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+        app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
+            .unwrap();
+        assert!(first_setpoint(&recv_all(ap, Duration::from_millis(200))).is_some());
+    }
+    let told = statustexts(&recv_all(app, Duration::from_millis(200)));
+    let warned = told.iter().filter(|t| t.contains("guarantee off")).count();
+    assert_eq!(warned, 1, "told once: {told:?}");
+
+    // In GUIDED (4) the warning stops.
+    ap.send(&ardupilot_heartbeat(4)).unwrap();
+    ap.send(&state_frames(5.0, 0.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
+        .unwrap();
+    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(200))).expect("filtered");
+    assert!(
+        (sp.afx - 1.0).abs() < 0.05,
+        "an inward-safe push passes: {sp:?}"
+    );
+
+    // ArduPilot's masks: a position with only x ignored ignores the whole position group, so
+    // the y position 6 m east is not flown; the same position with nothing ignored is.
+    let vel_acc_ignored = T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
+    let fly = |mask| {
+        ap.send(&state_frames(5.0, 0.0)).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+        app.send(&setpoint(mask, [5.0, 6.0, -2.0], [0.0; 3]))
+            .unwrap();
+        first_setpoint(&recv_all(ap, Duration::from_millis(200))).expect("a setpoint")
+    };
+    let x_ignored = fly(vel_acc_ignored | T::POSITION_TARGET_TYPEMASK_X_IGNORE);
+    assert!(x_ignored.afy.abs() < 0.05, "{x_ignored:?}");
+    let all = fly(vel_acc_ignored);
+    assert!(all.afy > 1.0, "east toward the position: {all:?}");
+
+    // FORCE is refused with a reason, and nothing reaches the autopilot.
+    app.send(&setpoint(
+        acc_only | T::POSITION_TARGET_TYPEMASK_FORCE_SET,
+        [0.0; 3],
+        [1.0, 0.0, 0.0],
+    ))
+    .unwrap();
+    assert!(first_setpoint(&recv_all(ap, Duration::from_millis(200))).is_none());
+    let told = statustexts(&recv_all(app, Duration::from_millis(1100)));
+    assert!(told.iter().any(|t| t.contains("FORCE")), "{told:?}");
+
+    // The app may not slow the state stream: refused, with a DENIED ack.
+    let slow = encode(
+        APP,
+        &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: 32.0,
+            param2: 1e6,
+            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            target_system: 1,
+            target_component: 1,
+            ..COMMAND_LONG_DATA::default()
+        }),
+    );
+    app.send(&slow).unwrap();
+    assert!(!recv_all(ap, Duration::from_millis(200)).contains(&slow));
+    let back = messages(&recv_all(app, Duration::from_millis(200)));
+    assert!(
+        back.iter().any(|m| matches!(m, MavMessage::COMMAND_ACK(a)
+            if a.result == MavResult::MAV_RESULT_DENIED)),
+        "{back:?}"
+    );
+
+    // Without the daemon: the hold at the current yaw, then, past --failsafe-hold-s, silence
+    // so that the autopilot's own failsafe takes over.
+    let _ = rig.daemon.0.kill();
+    let _ = rig.daemon.0.wait();
+    let mut holds = 0;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_millis(1000) {
+        ap.send(&state_frames(5.0, 0.0)).unwrap();
+        app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
+            .unwrap();
+        if let Some(sp) = first_setpoint(&recv_all(ap, Duration::from_millis(40))) {
+            assert_hold(&sp);
+            assert!(
+                start.elapsed() < Duration::from_millis(600),
+                "silent after the hold"
+            );
+            holds += 1;
+        }
+    }
+    assert!(holds >= 3, "{holds} holds");
+    let counters = rig.counters();
+    assert!(counter(&counters, "silent") >= 5, "{counters}");
+    assert_eq!(counter(&counters, "refused"), 2, "{counters}");
+    assert!(counter(&counters, "unguarded_mode") >= 2, "{counters}");
 }
