@@ -1,0 +1,472 @@
+#!/usr/bin/env python3
+"""Flies real autopilots with Leash in the loop and judges them by the simulator's ground truth.
+
+For each flight it starts, in a scratch directory of its own:
+- ArduCopter SITL (`LEASH_ARDUPILOT_DIR`, else `../shared/ardupilot/` from the repository) at
+  speedup 1, with a parameter file for the flight (wind, tether, GUIDED settings);
+- the filter daemon and the MAVLink bridge (filtered flights), or nothing between the app and
+  the autopilot (bypassed flights);
+- a tether station: the winch's paid-out length and tension, derived from the ground truth and
+  SITL's tether model (`SIM_TETH_*`), sent as a station would with its own system id;
+- one of the offboard apps of `apps.py`, which know nothing of Leash.
+
+A second link to SITL records the truth (`SIM_STATE`) beside the EKF's `LOCAL_POSITION_NED`
+and SITL's own clock. A flight in which SITL falls behind real time is invalid, not passed.
+
+    python3 leash-mavlink/sitl/harness.py --set ci --out target/sitl
+    python3 leash-mavlink/sitl/harness.py --set all --out target/sitl
+
+writes `<out>/<flight>/truth.csv`, `<out>/<flight>/radius.svg`, `<out>/summary.json` and
+`<out>/summary.md`. Without the SITL binary it exits with status 77 and says how to get one.
+"""
+
+import argparse
+import csv
+import datetime
+import json
+import math
+import os
+import pathlib
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+from pymavlink import mavutil
+
+HERE = pathlib.Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+M = mavutil.mavlink
+HOME = (-35.363261, 149.165230, 584.0)
+# ArduPilot's LOCATION_SCALING_FACTOR: metres per 1e-7 degree of latitude.
+METRES_PER_DEG = 0.011131884502145034 * 1e7
+SKIP = 77
+
+
+def ardupilot_dir():
+    d = pathlib.Path(os.environ.get("LEASH_ARDUPILOT_DIR", REPO.parent / "shared" / "ardupilot"))
+    return d if (d / "arducopter").exists() else None
+
+
+def binary(name):
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
+    path = pathlib.Path(os.environ.get("LEASH_BIN_DIR", target / "release")) / name
+    if not path.exists():
+        sys.exit(f"{path} missing: cargo build --release -p filter-daemon -p leash-mavlink")
+    return path
+
+
+def free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# --- flights ----------------------------------------------------------------------------------
+
+# What every flight shares, and what each one changes.
+BASE = {
+    "app": "line", "app_args": [], "l_max": 13.0, "wind": 0.0, "turb": 0.0, "tether": True,
+    "duration": 25.0, "load": False,
+}
+FLIGHTS = {
+    "line-wind5": {"app": "line", "wind": 5.0},
+    "line": {"app": "line"},
+    "line-wind8-turb": {"app": "line", "wind": 8.0, "turb": 1.0},
+    "circle": {"app": "circle", "duration": 35.0},
+    "jumps": {"app": "jumps", "duration": 24.0},
+    "dash": {"app": "dash", "app_args": ["--speed", "3.0"]},
+    "accel": {"app": "accel"},
+    "line-5m": {"app": "line", "l_max": 5.0, "app_args": ["--speed", "1.0"]},
+    "line-30m": {"app": "line", "l_max": 30.0, "duration": 30.0},
+    "line-wind5-loaded": {"app": "line", "wind": 5.0, "load": True},
+    "dash-loaded": {"app": "dash", "app_args": ["--speed", "3.0"], "load": True},
+}
+SETS = {
+    "ci": ["line-wind5"],
+    "all": list(FLIGHTS),
+}
+
+
+def flight(name):
+    f = dict(BASE)
+    f.update(FLIGHTS[name])
+    f["name"] = name
+    return f
+
+
+# --- configuration of the pieces --------------------------------------------------------------
+
+# The tether the paper flies (0.034 kg/m). SITL's tether pulls along the line with the weight of
+# all of it; it goes taut (spring) past LINELEN, which stays beyond every L_max flown.
+TETHER_DENSITY = 0.034
+TETHER_LINELEN = 60.0
+
+
+def sitl_params(f):
+    p = {
+        # GUIDED: fly the acceleration asked for, without ArduCopter's own position and velocity
+        # targets built from it (GUIDED_OPTIONS bits 4 and 5), so what the vehicle flies is what
+        # Leash commanded, through the jerk limit and the attitude loop `identify` measures.
+        "GUIDED_OPTIONS": 48,
+        # A target older than this and ArduCopter stops on its own.
+        "GUID_TIMEOUT": 1.0,
+        "SIM_WIND_SPD": f["wind"],
+        # From the south-west, so it blows toward the line's bearing (20° from north).
+        "SIM_WIND_DIR": 200.0,
+        "SIM_WIND_T": 1,
+        "SIM_WIND_TURB": f["turb"],
+    }
+    if f["tether"]:
+        p.update({"SIM_TETH_ENABLE": 1, "SIM_TETH_DENSITY": TETHER_DENSITY, "SIM_TETH_LINELEN": TETHER_LINELEN})
+    return p
+
+
+def daemon_config(f, lag_s, period_s):
+    """The daemon's configuration for a vehicle behind ArduCopter: the shipped defaults but for
+    L_max, the autopilot's identified inner loop and the bridge's state age."""
+    return f"""
+[daemon]
+vehicles = ["sitl"]
+# States come at the telemetry rate (50 Hz) and wait for the app's next setpoint.
+max-state-age-ms = 60.0
+watchdog-timeout-ms = 250.0
+fallback-rate-hz = 25.0
+
+[daemon.wait]
+mode = "event"
+
+[filter.vehicle]
+mass-kg = 3.0
+tether-density-kgpm = {TETHER_DENSITY}
+# SITL's tether pulls along the line with all of its weight; the station reports that pull as
+# the tension, so none of it is left to add downward.
+tether-weight-fraction = 0.0
+
+[filter.barrier]
+l-max-m = {f["l_max"]}
+sample-period-s = {period_s}
+inner-loop-lag-s = {lag_s}
+state-delay-s = 0.03
+
+[filter.solver]
+# An outward push at the sphere is corrected sideways rather than downward.
+weights = [1.0, 1.0, 10.0]
+"""
+
+
+class Proc:
+    def __init__(self, name, args, cwd, env=None):
+        self.name = name
+        self.log_path = pathlib.Path(cwd) / f"{name}.log"
+        self.log = open(self.log_path, "w")
+        self.p = subprocess.Popen([str(a) for a in args], cwd=cwd, stdout=self.log, stderr=subprocess.STDOUT,
+                                  stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+
+    def text(self):
+        if not self.log.closed:
+            self.log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self, sig=signal.SIGTERM):
+        if self.p.poll() is None:
+            try:
+                os.killpg(self.p.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                self.p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.p.pid, signal.SIGKILL)
+                self.p.wait()
+        self.log.close()
+
+
+# --- the truth link and the tether station ----------------------------------------------------
+
+class Truth(threading.Thread):
+    """Reads SITL's second link: SIM_STATE (truth), LOCAL_POSITION_NED (EKF), POSITION_TARGET,
+    SYSTEM_TIME. Also the tether station: sends the paid-out length and tension to `station_to`
+    as NAMED_VALUE_FLOATs from system 2, the way a winch controller on the vehicle's network
+    would."""
+
+    def __init__(self, port, station_to):
+        super().__init__(daemon=True)
+        self.m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
+        self.station = None
+        if station_to:
+            self.station = mavutil.mavlink_connection(f"udpout:127.0.0.1:{station_to}", source_system=2,
+                                                      source_component=M.MAV_COMP_ID_USER11)
+        self.rows = []
+        self.ekf = (math.nan,) * 6
+        self.target = (math.nan,) * 3
+        self.clock = []  # (wall, sitl_boot_s)
+        self.texts = []
+        self.stop_flag = False
+        self.last_station = 0.0
+        self.last_request = 0.0
+        self.mode = None
+
+    def request(self):
+        for mid, hz in ((M.MAVLINK_MSG_ID_SIM_STATE, 50), (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50),
+                        (M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 25), (M.MAVLINK_MSG_ID_SYSTEM_TIME, 5)):
+            self.m.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 1e6 / hz, 0, 0, 0, 0, 0)
+
+    def run(self):
+        wall0 = time.monotonic()
+        while not self.stop_flag:
+            now = time.monotonic()
+            if now - self.last_request > 3.0:
+                self.m.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                self.request()
+                self.last_request = now
+            msg = self.m.recv_match(blocking=True, timeout=0.05)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "SIM_STATE":
+                lat = msg.lat_int * 1e-7 if msg.lat_int else msg.lat
+                lon = msg.lon_int * 1e-7 if msg.lon_int else msg.lon
+                n = (lat - HOME[0]) * METRES_PER_DEG
+                e = (lon - HOME[1]) * METRES_PER_DEG * math.cos(math.radians(HOME[0]))
+                d = -(msg.alt - HOME[2])
+                self.rows.append((now - wall0, n, e, d, msg.vn, msg.ve, msg.vd, *self.ekf, *self.target, self.mode))
+                self.send_station(now, math.sqrt(n * n + e * e + d * d))
+            elif kind == "LOCAL_POSITION_NED":
+                self.ekf = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            elif kind == "POSITION_TARGET_LOCAL_NED":
+                self.target = (msg.afx, msg.afy, msg.afz)
+            elif kind == "SYSTEM_TIME":
+                self.clock.append((now, msg.time_boot_ms * 1e-3))
+            elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                self.mode = msg.custom_mode
+            elif kind == "STATUSTEXT":
+                self.texts.append((round(now - wall0, 2), msg.text))
+
+    def send_station(self, now, length):
+        if self.station is None or now - self.last_station < 0.05:
+            return
+        self.last_station = now
+        tension = TETHER_DENSITY * length * 9.80665 + 100.0 * max(0.0, length - TETHER_LINELEN)
+        self.station.mav.named_value_float_send(int(now * 1e3) & 0xFFFFFFFF, b"TETH_LEN", length)
+        self.station.mav.named_value_float_send(int(now * 1e3) & 0xFFFFFFFF, b"TETH_TEN", tension)
+
+    def realtime_ratio(self, since):
+        c = [x for x in self.clock if x[0] >= since]
+        if len(c) < 2:
+            return None
+        return (c[-1][1] - c[0][1]) / (c[-1][0] - c[0][0])
+
+
+# --- one flight -------------------------------------------------------------------------------
+
+def fly(f, filtered, out, instance, lag_s, py):
+    name = f["name"] + ("" if filtered else "-bypassed")
+    work = out / name
+    work.mkdir(parents=True, exist_ok=True)
+    ap = ardupilot_dir()
+    (work / "flight.parm").write_text("".join(f"{k} {v}\n" for k, v in sitl_params(f).items()))
+    app_port, autopilot_port, truth_port = free_port(), free_port(), free_port()
+    procs = []
+    vehicle = f"sitl{os.getpid()}i{instance}"
+    try:
+        if filtered:
+            period_s = 0.04
+            (work / "daemon.toml").write_text(daemon_config(f, lag_s, period_s))
+            procs.append(Proc("daemon", [binary("filter-daemon"), "run", "--config", work / "daemon.toml",
+                                         "--vehicle", vehicle], work))
+            deadline = time.monotonic() + 20
+            while "serving" not in procs[-1].text():
+                if procs[-1].p.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError("daemon did not start: " + procs[-1].text()[-2000:])
+                time.sleep(0.05)
+            procs.append(Proc("bridge", [binary("leash-mavlink"), "--vehicle", vehicle,
+                                         "--app-listen", f"127.0.0.1:{app_port}",
+                                         "--autopilot-listen", f"127.0.0.1:{autopilot_port}",
+                                         "--winch-ned", "0,0,0"], work))
+            serial0 = f"udpclient:127.0.0.1:{autopilot_port}"
+            connect = f"udpout:127.0.0.1:{app_port}"
+        else:
+            serial0 = f"udpclient:127.0.0.1:{app_port}"
+            connect = f"udpin:127.0.0.1:{app_port}"
+        truth = Truth(truth_port, autopilot_port if filtered else None)
+        truth.start()
+        home = ",".join(str(x) for x in HOME) + ",0"
+        procs.append(Proc("sitl", [ap / "arducopter", "--model", "quad", "--speedup", "1", "--home", home,
+                                   "--defaults", f"{ap / 'copter.parm'},{work / 'flight.parm'}",
+                                   "-I", str(instance), "--wipe", "--sim-address", "127.0.0.1",
+                                   "--serial0", serial0, "--serial1", f"udpclient:127.0.0.1:{truth_port}"], work))
+        if f["load"]:
+            procs.append(Proc("load", ["sh", "-c", "while :; do :; done"], work))
+        app = subprocess.run([py, HERE / "apps.py", f["app"], "--connect", connect, "--duration", str(f["duration"]),
+                              *f["app_args"]], cwd=work, capture_output=True, text=True, timeout=300)
+        (work / "app.log").write_text(app.stdout + app.stderr)
+        flight_start = truth.rows[0][0] if truth.rows else 0.0
+        time.sleep(1.0)
+    finally:
+        for p in reversed(procs):
+            p.stop(signal.SIGINT if p.name in ("daemon", "bridge") else signal.SIGTERM)
+        if "truth" in locals():
+            truth.stop_flag = True
+            truth.join(timeout=2)
+    return judge(f, name, filtered, work, truth, app, procs, flight_start)
+
+
+def judge(f, name, filtered, work, truth, app, procs, flight_start):
+    rows = truth.rows
+    with open(work / "truth.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "n_m", "e_m", "d_m", "vn_mps", "ve_mps", "vd_mps", "ekf_x_m", "ekf_y_m", "ekf_z_m",
+                    "ekf_vx_mps", "ekf_vy_mps", "ekf_vz_mps", "target_afx", "target_afy", "target_afz", "mode",
+                    "radius_truth_m", "radius_ekf_m"])
+        for r in rows:
+            w.writerow([f"{x:.4f}" if isinstance(x, float) else x for x in r]
+                       + [f"{math.dist(r[1:4], (0, 0, 0)):.4f}", f"{math.dist(r[7:10], (0, 0, 0)):.4f}"])
+    app_ok = app.returncode == 0
+    app_seen = {}
+    if app_ok:
+        try:
+            app_seen = json.loads(app.stdout.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            app_ok = False
+    # The offboard part: from the first time the vehicle is above 3 m.
+    airborne = [r for r in rows if -r[3] > 3.0]
+    start = airborne[0][0] if airborne else math.inf
+    flown = [r for r in rows if r[0] >= start]
+    dt = [b[0] - a[0] for a, b in zip(flown, flown[1:])]
+    radius = [math.dist(r[1:4], (0, 0, 0)) for r in flown]
+    outside = sum(d for d, r in zip(dt, radius[1:]) if r > f["l_max"])
+    ekf_err = [math.dist(r[1:4], r[7:10]) for r in flown if not math.isnan(r[7])]
+    ratio = truth.realtime_ratio(start) if airborne else None
+    bridge = next((p for p in procs if p.name == "bridge"), None)
+    counters = {}
+    if bridge:
+        lines = [ln for ln in bridge.text().splitlines() if ln.startswith("leash-mavlink: ")]
+        if lines:
+            counters = dict(kv.split("=") for kv in lines[-1].split(": ", 1)[1].split())
+    daemon = next((p for p in procs if p.name == "daemon"), None)
+    fallbacks = parse_fallbacks(daemon.text()) if daemon else {}
+    s = {
+        "flight": name, "filtered": filtered, "app": f["app"], "l_max_m": f["l_max"], "wind_mps": f["wind"],
+        "turbulence": f["turb"], "loaded": f["load"],
+        "max_radius_truth_m": round(max(radius), 3) if radius else None,
+        "max_radius_ekf_m": round(max((math.dist(r[7:10], (0, 0, 0)) for r in flown if not math.isnan(r[7])), default=0), 3),
+        "final_radius_truth_m": round(sum(radius[-50:]) / len(radius[-50:]), 3) if radius else None,
+        "time_outside_s": round(outside, 2),
+        "min_alt_truth_m": round(min(-r[3] for r in flown), 3) if flown else None,
+        "start_alt_truth_m": round(-flown[0][3], 3) if flown else None,
+        "max_ekf_error_m": round(max(ekf_err), 3) if ekf_err else None,
+        "realtime_ratio": round(ratio, 3) if ratio else None,
+        "app_ok": app_ok, "bridge": counters, "daemon_fallbacks": fallbacks,
+        "statustexts": sorted({t for _, t in truth.texts if "leash" in t.lower()})[:10],
+    }
+    s["valid"] = bool(app_ok and ratio is not None and ratio > 0.95 and len(flown) > 100)
+    s["held"] = bool(s["valid"] and s["max_radius_truth_m"] <= f["l_max"] and s["min_alt_truth_m"] >= 0.5)
+    plot(work, name, flown, f["l_max"])
+    (work / "summary.json").write_text(json.dumps(s, indent=1))
+    return s
+
+
+def parse_fallbacks(text):
+    """The daemon's last summary line's fallback counts, by reason."""
+    found = {}
+    for ln in text.splitlines():
+        for k, v in re.findall(r"(fallback[a-z_]*|stale[a-z_]*|watchdog[a-z_]*|max_brake[a-z_]*)=(\d+)", ln):
+            found[k] = int(v)
+    return found
+
+
+def plot(work, name, flown, l_max):
+    try:
+        import matplotlib
+        matplotlib.use("svg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    if not flown:
+        return
+    t = [r[0] - flown[0][0] for r in flown]
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(t, [math.dist(r[1:4], (0, 0, 0)) for r in flown], label="‖p‖ truth (SIM_STATE)")
+    ax[0].plot(t, [math.dist(r[7:10], (0, 0, 0)) for r in flown], label="‖p‖ EKF", lw=0.8)
+    ax[0].axhline(l_max, color="r", ls="--", label="L_max")
+    ax[0].set_ylabel("m")
+    ax[0].legend(loc="lower right", fontsize=8)
+    ax[0].set_title(name)
+    ax[1].plot(t, [-r[3] for r in flown], label="altitude truth")
+    ax[1].axhline(0.5, color="r", ls="--", label="z_min")
+    ax[1].set_ylabel("m")
+    ax[1].set_xlabel("s")
+    ax[1].legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(work / "radius.svg")
+    plt.close(fig)
+
+
+def table(results):
+    head = ("| flight | filter | L_max | wind | max ‖p‖ truth | max ‖p‖ EKF | outside | min alt | EKF err "
+            "| real time | bridge failsafes | daemon fallbacks | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    lines = []
+    for s in results:
+        verdict = "invalid" if not s["valid"] else ("held" if s["held"] else "LEFT")
+        lines.append(
+            f"| {s['flight']} | {'on' if s['filtered'] else 'off'} | {s['l_max_m']} | {s['wind_mps']}"
+            f"{' turb' if s['turbulence'] else ''}{' load' if s['loaded'] else ''} | {s['max_radius_truth_m']} | "
+            f"{s['max_radius_ekf_m']} | {s['time_outside_s']} s | {s['min_alt_truth_m']} | {s['max_ekf_error_m']} | "
+            f"{s['realtime_ratio']} | {s['bridge'].get('failsafe', '-')} | "
+            f"{sum(s['daemon_fallbacks'].values()) if s['daemon_fallbacks'] else '-'} | {verdict} |")
+    return head + "\n".join(lines) + "\n"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", choices=sorted(SETS), default="ci")
+    ap.add_argument("--flight", action="append", help="fly only these (names of FLIGHTS)")
+    ap.add_argument("--out", type=pathlib.Path, default=REPO / "target" / "sitl")
+    ap.add_argument("--no-bypass", action="store_true", help="fly only the filtered flights")
+    ap.add_argument("--inner-loop-lag-s", type=float, default=0.3,
+                    help="the daemon's barrier.inner-loop-lag-s (leash-mavlink identify measures it)")
+    a = ap.parse_args()
+    if ardupilot_dir() is None:
+        print("skipped: no ArduCopter SITL binary. Build ArduPilot's SITL (./waf configure --board sitl && "
+              "./waf copter) and point LEASH_ARDUPILOT_DIR at a folder holding `arducopter` and `copter.parm`.")
+        sys.exit(SKIP)
+    names = a.flight or SETS[a.set]
+    a.out.mkdir(parents=True, exist_ok=True)
+    results = []
+    # Each flight gets SITL instance ports of its own (-I N shifts them by 10·N): a port the
+    # last SITL closed may still be in TIME_WAIT, and SITL does not reuse it.
+    instance = os.getpid() % 20
+    for n in names:
+        for filtered in (True, False) if not a.no_bypass else (True,):
+            # A flight SITL could not fly in real time is flown once more, then reported.
+            for _ in range(2):
+                instance = instance % 40 + 1
+                s = fly(flight(n), filtered, a.out, instance, a.inner_loop_lag_s, sys.executable)
+                print(json.dumps(s), flush=True)
+                if s["valid"]:
+                    break
+            results.append(s)
+    commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip()
+    md = f"# SITL flights ({datetime.date.today()}, commit {commit})\n\n" + table(results)
+    (a.out / "summary.md").write_text(md)
+    (a.out / "summary.json").write_text(json.dumps(results, indent=1))
+    print(md)
+    invalid = [s["flight"] for s in results if not s["valid"]]
+    left = [s["flight"] for s in results if s["valid"] and s["filtered"] and not s["held"]]
+    # A bypassed twin that stays inside would make its filtered flight prove nothing.
+    idle = [s["flight"] for s in results if s["valid"] and not s["filtered"]
+            and s["max_radius_truth_m"] <= s["l_max_m"]]
+    for what, names in (("left L_max or went below z_min", left), ("could not be judged", invalid),
+                        ("stayed inside although bypassed", idle)):
+        if names:
+            print(f"FAILED: {', '.join(names)} {what}")
+    sys.exit(1 if left or idle else 2 if invalid else 0)
+
+
+if __name__ == "__main__":
+    main()
