@@ -124,6 +124,10 @@ pub struct BarrierParams {
     pub sample_period_s: f64,
     /// Inner (attitude) loop lag: time for the realised acceleration to follow the command, s.
     pub inner_loop_lag_s: f64,
+    /// The lag `leash-mavlink identify` measured for the autopilot flown, s. When it is given,
+    /// an `inner-loop-lag-s` shorter than it is refused: the margin would assume a faster
+    /// autopilot than the one measured.
+    pub identified_inner_loop_lag_s: Option<f64>,
     /// Age of the oldest state the filter is given, s: a delay in the loop that the sampling
     /// margin counts on top of the lag (the disturbance observer's lag model does not). A
     /// daemon that accepts states up to `max-state-age-ms` old is covered when this is at least
@@ -145,6 +149,7 @@ impl Default for BarrierParams {
             curve_smoothing_mps: 0.5,
             sample_period_s: 0.001,
             inner_loop_lag_s: 0.05,
+            identified_inner_loop_lag_s: None,
             state_delay_s: 0.0,
             extra_margin_m: 0.0,
         }
@@ -406,6 +411,25 @@ impl FilterConfig {
             1.0,
             "s",
         )?;
+        if let Some(measured) = b.identified_inner_loop_lag_s {
+            check(
+                "barrier.identified-inner-loop-lag-s",
+                measured,
+                0.0,
+                1.0,
+                "s",
+            )?;
+            if b.inner_loop_lag_s < measured {
+                return Err(ConfigError::range(
+                    "barrier.inner-loop-lag-s",
+                    b.inner_loop_lag_s,
+                    format!(
+                        ">= {measured} s, the lag identified for this autopilot \
+                         (barrier.identified-inner-loop-lag-s)"
+                    ),
+                ));
+            }
+        }
         check("barrier.state-delay-s", b.state_delay_s, 0.0, 1.0, "s")?;
         check(
             "barrier.extra-margin-m",

@@ -50,6 +50,7 @@ fn every_key_out_of_range_is_named() {
         ("barrier", "envelope-speed-mps", "9.0"),
         ("barrier", "sample-period-s", "0.0"),
         ("barrier", "inner-loop-lag-s", "2.0"),
+        ("barrier", "identified-inner-loop-lag-s", "-0.1"),
         ("barrier", "state-delay-s", "-0.01"),
         ("barrier", "state-delay-s", "2.0"),
         ("barrier", "extra-margin-m", "-1.0"),
@@ -97,6 +98,20 @@ fn every_key_out_of_range_is_named() {
         let cfg: FilterConfig = toml::from_str(&text).unwrap();
         assert!(SafetyFilter::new(cfg).is_err());
     }
+}
+
+#[test]
+fn a_lag_shorter_than_the_identified_one_is_refused() {
+    let with = |lag: f64| {
+        FilterConfig::from_toml_str(&format!(
+            "[barrier]\ninner-loop-lag-s = {lag}\nidentified-inner-loop-lag-s = 0.25\n"
+        ))
+    };
+    let err = with(0.05).unwrap_err();
+    assert_eq!(err.key(), Some("barrier.inner-loop-lag-s"), "{err}");
+    assert!(err.to_string().contains("identified"), "{err}");
+    assert!(with(0.25).is_ok());
+    assert!(with(0.3).is_ok());
 }
 
 #[test]

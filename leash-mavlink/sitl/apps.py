@@ -12,7 +12,8 @@ Apps (the first argument):
 - `jumps`: an operator's position targets, each jumping `--step` metres further out;
 - `dash`: velocity only, outward at `--speed`;
 - `accel`: acceleration only, outward at `--accel` then a brake the app computes itself from
-  its own velocity (it never sees the tether).
+  its own velocity (it never sees the tether);
+- `hover`: no setpoints at all, the autopilot holds where it took off (for `identify`).
 """
 
 import argparse
@@ -152,7 +153,7 @@ class App:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("app", choices=["line", "circle", "jumps", "dash", "accel"])
+    ap.add_argument("app", choices=["line", "circle", "jumps", "dash", "accel", "hover"])
     ap.add_argument("--connect", required=True, help="pymavlink connection string")
     ap.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
     ap.add_argument("--sysid", type=int, default=245, help="this app's MAVLink system id")
@@ -175,6 +176,13 @@ def main():
     d = (math.cos(b), math.sin(b))
     yaw = b
 
+    if a.app == "hover":
+        end = time.monotonic() + a.duration
+        while time.monotonic() < end:
+            app.heartbeat()
+            app.absorb(0.1)
+        print(json.dumps(app.seen))
+        return
     if a.app == "line":
         mask = IGNORE_ACC | IGNORE_YAW_RATE
 

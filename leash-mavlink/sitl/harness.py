@@ -44,6 +44,8 @@ HOME = (-35.363261, 149.165230, 584.0)
 # ArduPilot's LOCATION_SCALING_FACTOR: metres per 1e-7 degree of latitude.
 METRES_PER_DEG = 0.011131884502145034 * 1e7
 SKIP = 77
+# What `harness.py --identify` measured of ArduCopter's acceleration path; the flights fly with it.
+IDENTIFIED = HERE / "identified.toml"
 
 
 def ardupilot_dir():
@@ -150,6 +152,7 @@ tether-weight-fraction = 0.0
 l-max-m = {f["l_max"]}
 sample-period-s = {period_s}
 inner-loop-lag-s = {lag_s}
+identified-inner-loop-lag-s = {identified_lag() or lag_s}
 state-delay-s = 0.03
 
 [filter.solver]
@@ -421,21 +424,73 @@ def table(results):
     return head + "\n".join(lines) + "\n"
 
 
+def identify(out, py):
+    """Takes off with the `hover` app on SERIAL0 and runs `leash-mavlink identify` on SERIAL2;
+    writes its keys, with the date and commit, to IDENTIFIED."""
+    work = out / "identify"
+    work.mkdir(parents=True, exist_ok=True)
+    f = flight("line")
+    f.update(tether=False)
+    (work / "flight.parm").write_text("".join(f"{k} {v}\n" for k, v in sitl_params(f).items()))
+    app_port, id_port = free_port(), free_port()
+    ap = ardupilot_dir()
+    procs = []
+    try:
+        home = ",".join(str(x) for x in HOME) + ",0"
+        procs.append(Proc("sitl", [ap / "arducopter", "--model", "quad", "--speedup", "1", "--home", home,
+                                   "--defaults", f"{ap / 'copter.parm'},{work / 'flight.parm'}",
+                                   "-I", str(os.getpid() % 20 + 41), "--wipe", "--sim-address", "127.0.0.1",
+                                   "--serial0", f"udpclient:127.0.0.1:{app_port}",
+                                   "--serial2", f"udpclient:127.0.0.1:{id_port}"], work))
+        procs.append(Proc("hover", [py, HERE / "apps.py", "hover", "--connect", f"udpin:127.0.0.1:{app_port}",
+                                    "--duration", "40"], work))
+        run = subprocess.run([binary("leash-mavlink"), "identify", "--listen", f"127.0.0.1:{id_port}",
+                              "--wait-s", "150", "--csv", work / "steps.csv"],
+                             capture_output=True, text=True, timeout=300)
+    finally:
+        for p in reversed(procs):
+            p.stop()
+    (work / "identify.log").write_text(run.stdout + run.stderr)
+    if run.returncode != 0:
+        sys.exit("identify failed: " + run.stderr[-2000:])
+    commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip()
+    note = run.stderr.strip().splitlines()[-1]
+    IDENTIFIED.write_text(f"# ArduCopter SITL (GUIDED_OPTIONS 48), {datetime.date.today()}, commit {commit}:\n"
+                          f"# {note}\n{run.stdout}")
+    print(IDENTIFIED.read_text())
+
+
+def identified_lag():
+    """The identified inner-loop lag, s, from IDENTIFIED."""
+    m = re.search(r"^inner-loop-lag-s = ([0-9.]+)", IDENTIFIED.read_text(), re.M) if IDENTIFIED.exists() else None
+    return float(m.group(1)) if m else None
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--set", choices=sorted(SETS), default="ci")
     ap.add_argument("--flight", action="append", help="fly only these (names of FLIGHTS)")
     ap.add_argument("--out", type=pathlib.Path, default=REPO / "target" / "sitl")
     ap.add_argument("--no-bypass", action="store_true", help="fly only the filtered flights")
-    ap.add_argument("--inner-loop-lag-s", type=float, default=0.3,
-                    help="the daemon's barrier.inner-loop-lag-s (leash-mavlink identify measures it)")
+    ap.add_argument("--inner-loop-lag-s", type=float,
+                    help="the daemon's barrier.inner-loop-lag-s (default: what identified.toml says)")
+    ap.add_argument("--identify", action="store_true",
+                    help="measure ArduCopter's acceleration path with leash-mavlink identify and write identified.toml")
     a = ap.parse_args()
     if ardupilot_dir() is None:
         print("skipped: no ArduCopter SITL binary. Build ArduPilot's SITL (./waf configure --board sitl && "
               "./waf copter) and point LEASH_ARDUPILOT_DIR at a folder holding `arducopter` and `copter.parm`.")
         sys.exit(SKIP)
-    names = a.flight or SETS[a.set]
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.identify:
+        identify(a.out, sys.executable)
+        return
+    if a.inner_loop_lag_s is None:
+        a.inner_loop_lag_s = identified_lag()
+        if a.inner_loop_lag_s is None:
+            sys.exit(f"no inner-loop lag: run with --identify first, or give --inner-loop-lag-s ({IDENTIFIED})")
+    names = a.flight or SETS[a.set]
     results = []
     # Each flight gets SITL instance ports of its own (-I N shifts them by 10·N): a port the
     # last SITL closed may still be in TIME_WAIT, and SITL does not reuse it.

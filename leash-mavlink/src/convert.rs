@@ -216,7 +216,8 @@ impl SetpointParts {
 /// - with an acceleration only: `a = a_sp` (the application closes its own loop);
 /// - with nothing for the axis: `a = −kv·v` (hold the speed at zero).
 ///
-/// Then clamped to `max_accel` in norm. The integrals (anti-windup) run only near the
+/// Then clamped to `max_accel` in norm, the vertical part first (the horizontal part gets what
+/// is left), so that a far horizontal target does not starve the height hold. The integrals (anti-windup) run only near the
 /// setpoint (`integral_band`: 1 m of position error, or a tenth of that in m/s of velocity
 /// error), never while the result is clamped or the filter limits the command; they restart
 /// when the setpoint's kind changes or after a gap, and each contributes at most
@@ -320,10 +321,18 @@ impl Tracker {
             }
             a[i] += ki[i] * self.integral[i];
         }
-        let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
-        let clamped = n > gains.max_accel;
-        if clamped {
-            a = a.map(|x| x * gains.max_accel / n);
+        // Height first: the vertical part keeps its authority, and the horizontal part gets
+        // what is left of max_accel. A far horizontal target, clamped together with a small
+        // height error, would otherwise starve the height hold.
+        let max = gains.max_accel;
+        let z = a[2].clamp(-max, max);
+        let room = (max * max - z * z).sqrt();
+        let h = a[0].hypot(a[1]);
+        let clamped = z != a[2] || h > room;
+        a[2] = z;
+        if h > room {
+            a[0] *= room / h;
+            a[1] *= room / h;
         }
         if let Some(dt) = dt.filter(|_| !clamped && !hold) {
             for i in 0..3 {
@@ -498,6 +507,22 @@ mod tests {
         };
         let a = t.accel(&l, s, &far, None, false);
         assert!((a[0] - 6.0).abs() < 1e-12 && a[1] == 0.0);
+    }
+
+    #[test]
+    fn a_far_horizontal_target_leaves_the_height_hold_its_authority() {
+        let l = OuterLoop::default();
+        let mut t = Tracker::default();
+        // 40 m short of the target horizontally, 1 m low (z up in Leash's frame).
+        let far = Setpoint {
+            parts: parts(true, false, false),
+            p: [40.0, 0.0, 4.0],
+            ..Setpoint::default()
+        };
+        let a = t.accel(&l, ([0.0, 0.0, 3.0], [0.0; 3]), &far, None, false);
+        assert!((a[2] - 1.0).abs() < 1e-9, "the whole kp·1 m upward: {a:?}");
+        let norm = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        assert!((norm - l.max_accel).abs() < 1e-9, "{a:?}");
     }
 
     /// A point mass `ẍ = a + d` flown by the loop from rest at 0 toward `sp`; while

@@ -10,9 +10,59 @@ use std::time::{Duration, Instant};
 #[command(
     name = "leash-mavlink",
     version,
-    about = "Filters offboard MAVLink setpoints through Leash"
+    about = "Filters offboard MAVLink setpoints through Leash",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    bridge: BridgeArgs,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum Command {
+    /// Fly small acceleration steps in GUIDED or OFFBOARD and fit the autopilot's acceleration
+    /// path (dead time, lag, gain): prints the [filter.barrier] keys to fly with.
+    Identify(IdentifyArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct IdentifyArgs {
+    /// Where the autopilot sends its MAVLink stream to.
+    #[arg(long, default_value = "127.0.0.1:14560")]
+    listen: SocketAddr,
+    /// The autopilot's system id.
+    #[arg(long, default_value_t = 1)]
+    target_system: u8,
+    /// The autopilot's component id.
+    #[arg(long, default_value_t = 1)]
+    target_component: u8,
+    /// Step size, m/s².
+    #[arg(long, default_value_t = 1.0)]
+    accel_mps2: f64,
+    /// Length of each step, s.
+    #[arg(long, default_value_t = 2.0)]
+    step_s: f64,
+    /// Out-and-back step pairs, alternating direction.
+    #[arg(long, default_value_t = 2)]
+    repeats: u32,
+    /// Direction of the steps, degrees from north.
+    #[arg(long, default_value_t = 0.0)]
+    bearing_deg: f64,
+    /// Refuse to fly below this height above the local origin, m.
+    #[arg(long, default_value_t = 3.0)]
+    min_alt_m: f64,
+    /// How long to wait for the vehicle to be airborne in GUIDED or OFFBOARD, s.
+    #[arg(long, default_value_t = 20.0)]
+    wait_s: f64,
+    /// Also write the samples (t, commanded acceleration, velocity) to this CSV.
+    #[arg(long)]
+    csv: Option<std::path::PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+struct BridgeArgs {
     /// Where the offboard application or ground station sends to.
     #[arg(long, default_value = "127.0.0.1:14550")]
     app_listen: SocketAddr,
@@ -77,6 +127,55 @@ enum TetherMessages {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Identify(a)) => identify(&a),
+        None => bridge(cli.bridge),
+    }
+}
+
+fn identify(a: &IdentifyArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.accel_mps2.is_finite() && (0.1..=3.0).contains(&a.accel_mps2),
+        "--accel-mps2 {}: 0.1 to 3",
+        a.accel_mps2
+    );
+    anyhow::ensure!(
+        a.step_s.is_finite() && (0.5..=5.0).contains(&a.step_s),
+        "--step-s {}: 0.5 to 5",
+        a.step_s
+    );
+    let cfg = leash_mavlink::identify::IdentifyConfig {
+        listen: a.listen,
+        target: (a.target_system, a.target_component),
+        accel_mps2: a.accel_mps2,
+        step_s: a.step_s,
+        repeats: a.repeats.max(1),
+        bearing_deg: a.bearing_deg,
+        min_alt_m: a.min_alt_m,
+        wait_s: a.wait_s,
+    };
+    let (fit, samples) = leash_mavlink::identify::run(&cfg)?;
+    if let Some(path) = &a.csv {
+        let mut text = String::from("t_s,cmd_mps2,vel_mps\n");
+        for s in &samples {
+            text += &format!("{:.4},{:.3},{:.4}\n", s.t, s.cmd, s.vel);
+        }
+        std::fs::write(path, text)?;
+    }
+    eprintln!(
+        "leash-mavlink identify: {} samples; dead time {:.3} s, lag {:.3} s, gain {:.2}, peak jerk {:.1} m/s³, rms {:.3} m/s",
+        samples.len(),
+        fit.dead_time_s,
+        fit.lag_s,
+        fit.gain,
+        fit.peak_jerk_mps3,
+        fit.rms_mps
+    );
+    print!("{}", fit.keys());
+    Ok(())
+}
+
+fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
     let cfg = BridgeConfig {
         app_listen: cli.app_listen,
         autopilot_listen: cli.autopilot_listen,

@@ -1,0 +1,415 @@
+//! `leash-mavlink identify`: the autopilot's acceleration path, measured rather than assumed.
+//!
+//! It flies small horizontal acceleration steps in GUIDED (ArduPilot) or OFFBOARD (PX4), at a
+//! height the operator has already brought the vehicle to, records the velocity the autopilot
+//! reports, and fits what the barrier's margin assumes: the realised acceleration follows
+//! `g·u(t − θ)` through a first-order lag `τ`. The margin's lag is `θ + τ`
+//! (`barrier.inner-loop-lag-s`). The fit also gives the gain `g` (how much of the command the
+//! vehicle realises) and the largest jerk seen.
+
+use crate::frame::{encode, position_and_velocity_ignored, split};
+use mavlink::MavHeader;
+use mavlink::dialects::common::{
+    COMMAND_LONG_DATA, MavAutopilot, MavCmd, MavFrame, MavMessage, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+/// One sample: time (s), the acceleration commanded along the test axis (m/s²) and the
+/// velocity the autopilot reported along it (m/s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Time since the first sample, s.
+    pub t: f64,
+    /// Commanded acceleration, m/s².
+    pub cmd: f64,
+    /// Reported velocity, m/s.
+    pub vel: f64,
+}
+
+/// What the step response says of the acceleration path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fit {
+    /// Dead time θ, s.
+    pub dead_time_s: f64,
+    /// First-order lag τ, s.
+    pub lag_s: f64,
+    /// Share of the commanded acceleration realised, g.
+    pub gain: f64,
+    /// RMS velocity error of the fitted model, m/s.
+    pub rms_mps: f64,
+    /// Largest jerk of the measured acceleration (velocity differenced over 0.1 s), m/s³.
+    pub peak_jerk_mps3: f64,
+}
+
+impl Fit {
+    /// The lag the barrier's margin should assume: dead time plus lag, rounded up to 10 ms.
+    pub fn margin_lag_s(&self) -> f64 {
+        ((self.dead_time_s + self.lag_s) * 100.0).ceil() / 100.0
+    }
+
+    /// The `[filter.barrier]` and `[filter.robust]` keys to fly with, as TOML.
+    pub fn keys(&self) -> String {
+        let mut out = format!(
+            "[filter.barrier]\n# measured by leash-mavlink identify: dead time {:.3} s + lag {:.3} s\ninner-loop-lag-s = {:.2}\nidentified-inner-loop-lag-s = {:.2}\n",
+            self.dead_time_s,
+            self.lag_s,
+            self.margin_lag_s(),
+            self.margin_lag_s()
+        );
+        if (self.gain - 1.0).abs() > 0.05 {
+            out += &format!(
+                "\n[filter.robust]\n# the vehicle realised {:.0} % of the commanded acceleration\nmass-error = {:.2}\n",
+                self.gain * 100.0,
+                (1.0 - self.gain.min(1.0 / self.gain)).abs().max(0.2)
+            );
+        }
+        out
+    }
+}
+
+/// The velocity of the model `a_r' = (g·u(t − θ) − a_r)/τ`, `v' = a_r`, from the first sample's
+/// velocity and zero realised acceleration, for unit gain.
+fn unit_response(samples: &[Sample], dead: f64, lag: f64) -> Vec<f64> {
+    let mut out = Vec::with_capacity(samples.len());
+    let (mut a, mut v) = (0.0, 0.0);
+    let mut j = 0; // the command in force at t − θ
+    for (i, s) in samples.iter().enumerate() {
+        if i > 0 {
+            let dt = s.t - samples[i - 1].t;
+            while j + 1 < samples.len() && samples[j + 1].t <= samples[i - 1].t - dead {
+                j += 1;
+            }
+            let u = if samples[i - 1].t - dead >= samples[0].t {
+                samples[j].cmd
+            } else {
+                0.0
+            };
+            // Exact for a command held over the step.
+            let k = (-dt / lag).exp();
+            let a_next = u + (a - u) * k;
+            v += u * dt + (a - u) * lag * (1.0 - k);
+            a = a_next;
+        }
+        out.push(v);
+    }
+    out
+}
+
+/// Fits dead time, lag and gain to a step response by least squares over a grid (dead time 0
+/// to 0.5 s, lag 0.01 to 1 s, both in 5 ms steps; the gain in closed form).
+pub fn fit(samples: &[Sample]) -> Option<Fit> {
+    if samples.len() < 20 || samples.iter().all(|s| s.cmd == 0.0) {
+        return None;
+    }
+    let v0 = samples[0].vel;
+    let meas: Vec<f64> = samples.iter().map(|s| s.vel - v0).collect();
+    let mut best: Option<(f64, f64, f64, f64)> = None;
+    for di in 0..=100 {
+        let dead = di as f64 * 0.005;
+        for li in 2..=200 {
+            let lag = li as f64 * 0.005;
+            let model = unit_response(samples, dead, lag);
+            let mm: f64 = model.iter().map(|m| m * m).sum();
+            if mm <= 0.0 {
+                continue;
+            }
+            let g = model.iter().zip(&meas).map(|(m, v)| m * v).sum::<f64>() / mm;
+            let sse: f64 = model
+                .iter()
+                .zip(&meas)
+                .map(|(m, v)| (g * m - v).powi(2))
+                .sum();
+            if best.is_none_or(|b| sse < b.3) {
+                best = Some((dead, lag, g, sse));
+            }
+        }
+    }
+    let (dead, lag, gain, sse) = best?;
+    Some(Fit {
+        dead_time_s: dead,
+        lag_s: lag,
+        gain,
+        rms_mps: (sse / samples.len() as f64).sqrt(),
+        peak_jerk_mps3: peak_jerk(samples),
+    })
+}
+
+/// The largest jerk of the acceleration measured by differencing the velocity over 0.1 s.
+fn peak_jerk(samples: &[Sample]) -> f64 {
+    let at = |t: f64| {
+        let i = samples.partition_point(|s| s.t < t).min(samples.len() - 1);
+        samples[i]
+    };
+    let accel = |t: f64| {
+        let (a, b) = (at(t - 0.05), at(t + 0.05));
+        if b.t > a.t {
+            (b.vel - a.vel) / (b.t - a.t)
+        } else {
+            0.0
+        }
+    };
+    let end = samples.last().map_or(0.0, |s| s.t);
+    let mut peak = 0.0f64;
+    let mut t = 0.2;
+    while t < end - 0.2 {
+        peak = peak.max(((accel(t + 0.05) - accel(t - 0.05)) / 0.1).abs());
+        t += 0.02;
+    }
+    peak
+}
+
+/// How `identify` flies.
+#[derive(Debug, Clone)]
+pub struct IdentifyConfig {
+    /// Where the autopilot sends its MAVLink stream.
+    pub listen: SocketAddr,
+    /// The autopilot's system and component.
+    pub target: (u8, u8),
+    /// Step size, m/s².
+    pub accel_mps2: f64,
+    /// Length of each step, s.
+    pub step_s: f64,
+    /// Step pairs (out and back).
+    pub repeats: u32,
+    /// Horizontal direction of the steps, degrees from north.
+    pub bearing_deg: f64,
+    /// Lowest height above the local origin to fly at, m.
+    pub min_alt_m: f64,
+    /// How long to wait for the autopilot to be airborne in GUIDED or OFFBOARD, s.
+    pub wait_s: f64,
+}
+
+/// Flies the steps and fits them. The vehicle must be airborne in GUIDED or OFFBOARD, at least
+/// `min_alt_m` up; the steps leave it where it started within a few metres, and end with a
+/// zero-velocity hold.
+pub fn run(cfg: &IdentifyConfig) -> anyhow::Result<(Fit, Vec<Sample>)> {
+    let sock = UdpSocket::bind(cfg.listen)?;
+    sock.set_read_timeout(Some(Duration::from_millis(5)))?;
+    let me = MavHeader {
+        system_id: 255,
+        component_id: crate::bridge::BRIDGE_COMPONENT,
+        sequence: 0,
+    };
+    let (sys, comp) = cfg.target;
+    let mut peer = None;
+    let mut mode = None;
+    let mut vel = None;
+    let mut alt = None;
+    let mut buf = [0u8; 2048];
+    let mut read = |peer: &mut Option<SocketAddr>,
+                    mode: &mut Option<(MavAutopilot, u32)>,
+                    vel: &mut Option<(Instant, [f64; 3])>,
+                    alt: &mut Option<f64>| {
+        while let Ok((n, from)) = sock.recv_from(&mut buf) {
+            let Ok(frames) = split(&buf[..n]) else {
+                continue;
+            };
+            for f in frames {
+                if f.header.system_id != u32::from(sys) || f.header.component_id != comp {
+                    continue;
+                }
+                *peer = Some(from);
+                match f.message {
+                    Some(MavMessage::HEARTBEAT(h)) => *mode = Some((h.autopilot, h.custom_mode)),
+                    Some(MavMessage::LOCAL_POSITION_NED(p)) => {
+                        *vel = Some((Instant::now(), [p.vx, p.vy, p.vz].map(f64::from)));
+                        *alt = Some(-f64::from(p.z));
+                    }
+                    _ => {}
+                }
+            }
+        }
+    };
+    let send = |peer: SocketAddr, m: &MavMessage| {
+        let _ = sock.send_to(&encode(me, m), peer);
+    };
+    let start = Instant::now();
+    let wait = Duration::from_secs_f64(cfg.wait_s.max(1.0));
+    let ready = |mode: Option<(MavAutopilot, u32)>, alt: Option<f64>| {
+        let guided = match mode {
+            Some((MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, m)) => m == 4,
+            Some((MavAutopilot::MAV_AUTOPILOT_PX4, m)) => (m >> 16) & 0xFF == 6,
+            _ => false,
+        };
+        (guided, alt.unwrap_or(0.0) >= cfg.min_alt_m)
+    };
+    loop {
+        read(&mut peer, &mut mode, &mut vel, &mut alt);
+        let (guided, high) = ready(mode, alt);
+        if guided && high && vel.is_some() {
+            break;
+        }
+        if start.elapsed() > wait {
+            anyhow::ensure!(
+                vel.is_some() && mode.is_some(),
+                "no HEARTBEAT and LOCAL_POSITION_NED from system {sys} component {comp} on {}",
+                cfg.listen
+            );
+            anyhow::ensure!(
+                guided,
+                "the autopilot ({mode:?}) is not in GUIDED or OFFBOARD: fly it there first"
+            );
+            anyhow::bail!(
+                "{:.1} m up, below --min-alt-m {}: climb first",
+                alt.unwrap_or(0.0),
+                cfg.min_alt_m
+            );
+        }
+        if let Some(p) = peer {
+            send(
+                p,
+                &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                    param1: 32.0,
+                    param2: 20_000.0,
+                    command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    target_system: sys,
+                    target_component: comp,
+                    ..COMMAND_LONG_DATA::default()
+                }),
+            );
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let peer = peer.expect("a peer once frames came");
+    let dir = cfg.bearing_deg.to_radians();
+    let (dn, de) = (dir.cos(), dir.sin());
+    // Settle, then out-and-back pairs, alternating their sign so the vehicle comes back.
+    let mut plan = vec![(1.0, 0.0)];
+    for r in 0..cfg.repeats {
+        let s = if r % 2 == 0 { 1.0 } else { -1.0 };
+        plan.push((cfg.step_s, s * cfg.accel_mps2));
+        plan.push((cfg.step_s, -s * cfg.accel_mps2));
+        plan.push((cfg.step_s, 0.0));
+    }
+    let mut samples = Vec::new();
+    let t0 = Instant::now();
+    let mut last_vel_at = None;
+    for (duration, a) in plan {
+        let until = Instant::now() + Duration::from_secs_f64(duration);
+        while Instant::now() < until {
+            use PositionTargetTypemask as T;
+            let sp = SET_POSITION_TARGET_LOCAL_NED_DATA {
+                target_system: sys,
+                target_component: comp,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                type_mask: position_and_velocity_ignored()
+                    | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                    | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+                afx: (a * dn) as f32,
+                afy: (a * de) as f32,
+                ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+            };
+            send(peer, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp));
+            let tick = Instant::now() + Duration::from_millis(20);
+            while Instant::now() < tick {
+                read(&mut None, &mut None, &mut vel, &mut None);
+                if let Some((at, v)) = vel
+                    && last_vel_at != Some(at)
+                {
+                    last_vel_at = Some(at);
+                    samples.push(Sample {
+                        t: (at - t0).as_secs_f64(),
+                        cmd: a,
+                        vel: v[0] * dn + v[1] * de,
+                    });
+                }
+            }
+        }
+    }
+    // Hold: zero velocity, the autopilot's own loop.
+    use PositionTargetTypemask as T;
+    let hold = SET_POSITION_TARGET_LOCAL_NED_DATA {
+        target_system: sys,
+        target_component: comp,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: T::POSITION_TARGET_TYPEMASK_X_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+    };
+    send(peer, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(hold));
+    let fit = fit(&samples).ok_or_else(|| anyhow::anyhow!("too few velocity samples to fit"))?;
+    Ok((fit, samples))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Steps through a known path, sampled at 50 Hz with the command held 20 ms.
+    fn synthetic(dead: f64, lag: f64, gain: f64, jerk: Option<f64>) -> Vec<Sample> {
+        let (mut a, mut v) = (0.0f64, 0.0f64);
+        let dt = 0.001;
+        let mut out = Vec::new();
+        let cmd_at = |t: f64| match t {
+            t if t < 1.0 => 0.0,
+            t if t < 3.0 => 1.0,
+            t if t < 5.0 => -1.0,
+            _ => 0.0,
+        };
+        let mut i = 0;
+        while (i as f64) * dt < 7.0 {
+            let t = i as f64 * dt;
+            let target = gain * cmd_at(t - dead);
+            let mut da = (target - a) / lag * dt;
+            if let Some(j) = jerk {
+                da = da.clamp(-j * dt, j * dt);
+            }
+            a += da;
+            v += a * dt;
+            if i % 20 == 0 {
+                out.push(Sample {
+                    t,
+                    cmd: cmd_at(t),
+                    vel: v,
+                });
+            }
+            i += 1;
+        }
+        out
+    }
+
+    #[test]
+    fn the_fit_recovers_a_known_lag_dead_time_and_gain() {
+        let f = fit(&synthetic(0.08, 0.15, 0.6, None)).unwrap();
+        assert!((f.dead_time_s - 0.08).abs() < 0.025, "{f:?}");
+        assert!((f.lag_s - 0.15).abs() < 0.025, "{f:?}");
+        assert!((f.gain - 0.6).abs() < 0.02, "{f:?}");
+        assert!(f.rms_mps < 0.01, "{f:?}");
+        assert!((f.margin_lag_s() - 0.23).abs() < 0.03);
+        // A gain far from 1 asks for a mass error that covers it.
+        assert!(f.keys().contains("mass-error = 0.40"), "{}", f.keys());
+    }
+
+    #[test]
+    fn a_jerk_limit_reads_as_a_longer_lag_and_a_bounded_jerk() {
+        // A fast loop (20 ms) behind a 5 m/s³ jerk limit: a 1 m/s² step takes 0.2 s, the
+        // 2 m/s² reversal 0.4 s. A first-order lag is not that shape: the fit takes a lag
+        // about as long as the ramps and a gain somewhat over 1 (which then asks for a mass
+        // error that covers it: conservative, not wrong).
+        let f = fit(&synthetic(0.0, 0.02, 1.0, Some(5.0))).unwrap();
+        assert!(f.margin_lag_s() >= 0.15, "{f:?}");
+        assert!(f.peak_jerk_mps3 < 7.0 && f.peak_jerk_mps3 > 3.0, "{f:?}");
+        assert!((f.gain - 1.0).abs() < 0.15, "{f:?}");
+    }
+
+    #[test]
+    fn no_steps_no_fit() {
+        let flat: Vec<Sample> = (0..100)
+            .map(|i| Sample {
+                t: i as f64 * 0.02,
+                cmd: 0.0,
+                vel: 0.0,
+            })
+            .collect();
+        assert_eq!(fit(&flat), None);
+        assert_eq!(fit(&flat[..5]), None);
+    }
+}
