@@ -179,6 +179,13 @@ pub struct RobustParams {
     pub observer_max_gap_s: f64,
     /// At or below this altitude the vehicle may rest on the ground: the observer resets, m.
     pub ground_contact_z_m: f64,
+    /// Largest error of the state estimate's position (an EKF's against the truth), m. The
+    /// margin grows by it: the vehicle may be that much further out than the filter sees.
+    pub estimate_position_error_m: f64,
+    /// Largest error of the state estimate's velocity, m/s (a slow bias, unlike the noise of
+    /// `velocity-noise-mps`). The margin grows by the extra distance it takes to stop:
+    /// `e_v·(T_s + τ + δ) + e_v²/(2·a_b)`.
+    pub estimate_velocity_error_mps: f64,
 }
 
 impl Default for RobustParams {
@@ -193,6 +200,8 @@ impl Default for RobustParams {
             observer_bandwidth_per_s: 6.0,
             observer_max_gap_s: 0.1,
             ground_contact_z_m: 0.1,
+            estimate_position_error_m: 0.0,
+            estimate_velocity_error_mps: 0.0,
         }
     }
 }
@@ -489,6 +498,20 @@ impl FilterConfig {
             -100.0,
             b.ground_z_min_m,
             "m (at most barrier.ground-z-min-m)",
+        )?;
+        check(
+            "robust.estimate-position-error-m",
+            r.estimate_position_error_m,
+            0.0,
+            0.25 * b.l_max_m,
+            "m (at most a quarter of barrier.l-max-m)",
+        )?;
+        check(
+            "robust.estimate-velocity-error-mps",
+            r.estimate_velocity_error_mps,
+            0.0,
+            2.0,
+            "m/s",
         )?;
         let e = &self.envelope;
         check_open(

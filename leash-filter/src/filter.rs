@@ -4,7 +4,7 @@
 use crate::barrier::{GroundBarrier, KeepOutBarrier, LinearRow, TetherBarrier, drift_accel};
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
-use crate::gains::{BarrierGains, InputSet, sampling_margin, thrust_factor_range};
+use crate::gains::{BarrierGains, InputSet, tether_margin, thrust_factor_range};
 use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::qp::{
     ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
@@ -340,13 +340,15 @@ impl SafetyFilter {
         let b = &self.config.barrier;
         let period = b.sample_period_s.max(self.period_peak_s);
         let delay = b.state_delay_s.max(self.delay_peak_s);
-        let margin = (sampling_margin(
+        let margin = tether_margin(
+            &self.config,
             self.gains.envelope_speed_mps,
             self.input_set.thrust_max_mps2,
+            self.gains.braking_accel_mps2,
             period,
             b.inner_loop_lag_s + delay,
-        ) + b.extra_margin_m)
-            .min(0.5 * b.l_max_m);
+        )
+        .min(0.5 * b.l_max_m);
         if margin != self.margin_m {
             self.margin_m = margin;
             self.tether = TetherBarrier::new(

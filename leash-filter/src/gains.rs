@@ -139,6 +139,27 @@ pub fn sampling_margin(speed_mps: f64, thrust_max_mps2: f64, period_s: f64, lag_
     speed_mps * s + thrust_max_mps2 * s * s
 }
 
+/// The whole margin of the tether sphere: the sampling and lag margin over `period_s` and
+/// `lag_s` (lag plus state age), the configured extra, and the estimate's declared errors (the
+/// position error as it is, the velocity error as the distance it adds to a stop at
+/// `braking_mps2`).
+pub fn tether_margin(
+    cfg: &FilterConfig,
+    speed_mps: f64,
+    thrust_max_mps2: f64,
+    braking_mps2: f64,
+    period_s: f64,
+    lag_s: f64,
+) -> f64 {
+    let r = &cfg.robust;
+    let e_v = r.estimate_velocity_error_mps;
+    sampling_margin(speed_mps, thrust_max_mps2, period_s, lag_s)
+        + cfg.barrier.extra_margin_m
+        + r.estimate_position_error_m
+        + e_v * (period_s + lag_s)
+        + e_v * e_v / (2.0 * braking_mps2)
+}
+
 /// The braking curve `s(h) = sign(h)·(sqrt(4·a·L·|h| + s0²) − s0)` of the tether barrier in
 /// `h = L² − ‖p‖²` units (m²/s), and its slope. `s0 = 2·L·v_s`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -275,8 +296,7 @@ impl BarrierGains {
         // Speed and L_eff depend on each other through the margin; iterate (converges in a few
         // steps: the margin grows slowly with speed).
         let feasible_at = |speed: f64| -> Option<f64> {
-            let margin =
-                sampling_margin(speed, thrust_max, b.sample_period_s, lag) + b.extra_margin_m;
+            let margin = tether_margin(cfg, speed, thrust_max, braking, b.sample_period_s, lag);
             let l_eff = b.l_max_m - margin;
             if l_eff < 0.5 * b.l_max_m {
                 return None;

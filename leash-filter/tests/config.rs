@@ -71,6 +71,9 @@ fn every_key_out_of_range_is_named() {
         ("robust", "observer-bandwidth-per-s", "0.0"),
         ("robust", "observer-max-gap-s", "0.0"),
         ("robust", "ground-contact-z-m", "3.0"),
+        ("robust", "estimate-position-error-m", "-0.1"),
+        ("robust", "estimate-position-error-m", "5.0"),
+        ("robust", "estimate-velocity-error-mps", "nan"),
         ("envelope", "max-range-m", "5.0"),
         ("envelope", "max-speed-mps", "0.0"),
         ("envelope", "max-roll-pitch-rad", "-1.0"),
@@ -145,6 +148,28 @@ fn a_state_delay_widens_the_margin_as_lag_does() {
         "{fresh} m, with 30 ms of state age {delayed} m"
     );
     assert!((delayed - margin(0.08, 0.0)).abs() < 1e-9);
+}
+
+#[test]
+fn the_estimates_declared_errors_widen_the_margin() {
+    let filter = |e_p: f64, e_v: f64| {
+        let mut cfg = FilterConfig::default();
+        cfg.barrier.sample_period_s = 0.02;
+        // The envelope speed pinned: derived, it would shrink a little with the margin.
+        cfg.barrier.envelope_speed_mps = Some(2.5);
+        cfg.robust.estimate_position_error_m = e_p;
+        cfg.robust.estimate_velocity_error_mps = e_v;
+        SafetyFilter::new(cfg).unwrap()
+    };
+    let exact = filter(0.0, 0.0);
+    let base = exact.margin_m();
+    // A position error adds itself.
+    assert!((filter(0.25, 0.0).margin_m() - base - 0.25).abs() < 1e-9);
+    // A velocity error adds what it takes to stop: e_v·(T_s + τ) + e_v²/(2·a_b).
+    let a_b = exact.gains().braking_accel_mps2;
+    let want = 0.1 * (0.02 + 0.05) + 0.01 / (2.0 * a_b);
+    let got = filter(0.0, 0.1).margin_m() - base;
+    assert!((got - want).abs() < 1e-9, "{got} against {want}");
 }
 
 #[test]

@@ -106,6 +106,10 @@ def flight(name):
 # all of it; it goes taut (spring) past LINELEN, which stays beyond every L_max flown.
 TETHER_DENSITY = 0.034
 TETHER_LINELEN = 60.0
+# The EKF's error against the truth that the daemon's margin covers. Seen in these flights:
+# at most 0.17 m and 0.08 m/s; each flight's report checks its own against these.
+ESTIMATE_POSITION_ERROR_M = 0.25
+ESTIMATE_VELOCITY_ERROR_MPS = 0.1
 
 
 def sitl_params(f):
@@ -154,6 +158,10 @@ sample-period-s = {period_s}
 inner-loop-lag-s = {lag_s}
 identified-inner-loop-lag-s = {identified_lag() or lag_s}
 state-delay-s = 0.03
+
+[filter.robust]
+estimate-position-error-m = {ESTIMATE_POSITION_ERROR_M}
+estimate-velocity-error-mps = {ESTIMATE_VELOCITY_ERROR_MPS}
 
 [filter.solver]
 # An outward push at the sphere is corrected sideways rather than downward.
@@ -343,7 +351,13 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
     radius = [math.dist(r[1:4], (0, 0, 0)) for r in flown]
     outside = sum(d for d, r in zip(dt, radius[1:]) if r > f["l_max"])
     ekf_err = [math.dist(r[1:4], r[7:10]) for r in flown if not math.isnan(r[7])]
+    ekf_vel_err = [math.dist(r[4:7], r[10:13]) for r in flown if not math.isnan(r[10])]
     ratio = truth.realtime_ratio(start) if airborne else None
+    # The apps climb to 4 m, wait until their estimate says 3.7 m and 2 s more, then fly: the
+    # height from then on is what an outward push may cost.
+    climbed = [r for r in flown if -r[3] > 3.7]
+    offboard = [r for r in flown if climbed and r[0] >= climbed[0][0] + 2.0]
+    alt_loss = (-offboard[0][3] - min(-r[3] for r in offboard)) if offboard else None
     bridge = next((p for p in procs if p.name == "bridge"), None)
     counters = {}
     if bridge:
@@ -360,12 +374,16 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
         "final_radius_truth_m": round(sum(radius[-50:]) / len(radius[-50:]), 3) if radius else None,
         "time_outside_s": round(outside, 2),
         "min_alt_truth_m": round(min(-r[3] for r in flown), 3) if flown else None,
-        "start_alt_truth_m": round(-flown[0][3], 3) if flown else None,
+        "offboard_alt_truth_m": round(-offboard[0][3], 3) if offboard else None,
+        "alt_loss_m": round(alt_loss, 3) if alt_loss is not None else None,
         "max_ekf_error_m": round(max(ekf_err), 3) if ekf_err else None,
+        "max_ekf_velocity_error_mps": round(max(ekf_vel_err), 3) if ekf_vel_err else None,
         "realtime_ratio": round(ratio, 3) if ratio else None,
         "app_ok": app_ok, "bridge": counters, "daemon_fallbacks": fallbacks,
         "statustexts": sorted({t for _, t in truth.texts if "leash" in t.lower()})[:10],
     }
+    s["estimate_within_bounds"] = bool(
+        ekf_err and max(ekf_err) <= ESTIMATE_POSITION_ERROR_M and max(ekf_vel_err) <= ESTIMATE_VELOCITY_ERROR_MPS)
     s["valid"] = bool(app_ok and ratio is not None and ratio > 0.95 and len(flown) > 100)
     s["held"] = bool(s["valid"] and s["max_radius_truth_m"] <= f["l_max"] and s["min_alt_truth_m"] >= 0.5)
     plot(work, name, flown, f["l_max"])
@@ -410,15 +428,17 @@ def plot(work, name, flown, l_max):
 
 
 def table(results):
-    head = ("| flight | filter | L_max | wind | max ‖p‖ truth | max ‖p‖ EKF | outside | min alt | EKF err "
-            "| real time | bridge failsafes | daemon fallbacks | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| flight | filter | L_max | wind | max ‖p‖ truth | max ‖p‖ EKF | outside | min alt | alt lost | EKF err "
+            "| EKF vel err | real time | bridge failsafes | daemon fallbacks | verdict |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for s in results:
         verdict = "invalid" if not s["valid"] else ("held" if s["held"] else "LEFT")
         lines.append(
             f"| {s['flight']} | {'on' if s['filtered'] else 'off'} | {s['l_max_m']} | {s['wind_mps']}"
             f"{' turb' if s['turbulence'] else ''}{' load' if s['loaded'] else ''} | {s['max_radius_truth_m']} | "
-            f"{s['max_radius_ekf_m']} | {s['time_outside_s']} s | {s['min_alt_truth_m']} | {s['max_ekf_error_m']} | "
+            f"{s['max_radius_ekf_m']} | {s['time_outside_s']} s | {s['min_alt_truth_m']} | {s['alt_loss_m']} | {s['max_ekf_error_m']} | "
+            f"{s['max_ekf_velocity_error_mps']} | "
             f"{s['realtime_ratio']} | {s['bridge'].get('failsafe', '-')} | "
             f"{sum(s['daemon_fallbacks'].values()) if s['daemon_fallbacks'] else '-'} | {verdict} |")
     return head + "\n".join(lines) + "\n"
