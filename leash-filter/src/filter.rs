@@ -73,7 +73,27 @@ pub struct SafetyFilter {
     /// that decays like the period's, s.
     delay_peak_s: f64,
     margin_m: f64,
+    /// The velocity carried forward from the last usable state while states are stale.
+    carried: Option<Carried>,
 }
+
+/// Dead reckoning of the velocity through stale ticks: the last usable state's velocity, then
+/// what each stale fallback's brake was expected to do to it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Carried {
+    /// `stamp_ns` of the state it started from.
+    from_state_ns: u64,
+    /// When `v` holds, ns.
+    at_ns: u64,
+    /// The carried velocity, m/s.
+    v: Vector3<f64>,
+    /// The net acceleration the last stale fallback asked for (its brake), m/s².
+    net: Vector3<f64>,
+}
+
+/// Longest a velocity is carried forward from its state, s; past it the stale fallback holds
+/// (`u = −f − d̂`) as without a velocity.
+pub const CARRY_LIMIT_S: f64 = 5.0;
 
 /// What the robust layer found while building one tick's rows.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -142,6 +162,7 @@ impl SafetyFilter {
             period_peak_s: 0.0,
             delay_peak_s: 0.0,
             margin_m: gains.margin_m,
+            carried: None,
             observer,
             config,
             gains,
@@ -393,6 +414,7 @@ impl SafetyFilter {
         state: &VehicleState,
         nominal: &NominalCommand,
     ) -> FilteredCommand {
+        self.carried = None;
         if let Err(reason) = check_state(state, &self.config.envelope) {
             self.observer.reset();
             return self.fallback(state, nominal, reason);
@@ -643,6 +665,68 @@ impl SafetyFilter {
         out.winch_torque_nm = 0.0;
         out.active_constraints = 0;
         out.iterations = 0;
+        out
+    }
+
+    /// The fallback for a tick without a usable state (stale, missing, or the watchdog's): a
+    /// brake against the last usable state's velocity carried forward to `now_ns`, never a
+    /// hold that keeps the vehicle moving at it.
+    ///
+    /// The carried velocity starts as `last`'s and changes by what each of these fallbacks'
+    /// brakes was expected to do (`u + f + d̂`) over the time to the next, so it decays to zero
+    /// as the vehicle stops. Without a last state, with a non-finite velocity, or more than
+    /// [`CARRY_LIMIT_S`] after it, this is the velocity-less hold of [`Self::fallback`].
+    pub fn fallback_stale(
+        &mut self,
+        last: Option<&VehicleState>,
+        nominal: &NominalCommand,
+        reason: FallbackReason,
+        now_ns: u64,
+    ) -> FilteredCommand {
+        let Some(last) = last else {
+            self.carried = None;
+            return self.fallback(&VehicleState::default(), nominal, reason);
+        };
+        let v0 = Vector3::from(last.velocity_mps);
+        let age_s = now_ns.saturating_sub(last.stamp_ns) as f64 * 1e-9;
+        if !(v0.iter().all(|x| x.is_finite()) && age_s <= CARRY_LIMIT_S) {
+            self.carried = None;
+            let hold = VehicleState {
+                velocity_mps: [f64::NAN; 3],
+                ..*last
+            };
+            return self.fallback(&hold, nominal, reason);
+        }
+        let v = match self.carried {
+            Some(c) if c.from_state_ns == last.stamp_ns && now_ns >= c.at_ns => {
+                let dt = (now_ns - c.at_ns) as f64 * 1e-9;
+                let v = c.v + c.net * dt;
+                // A brake stops the vehicle; it does not reverse it.
+                if v.dot(&c.v) <= 0.0 {
+                    Vector3::zeros()
+                } else {
+                    v
+                }
+            }
+            _ => v0,
+        };
+        let carried_state = VehicleState {
+            velocity_mps: [v.x, v.y, v.z],
+            ..*last
+        };
+        let out = self.fallback(&carried_state, nominal, reason);
+        let u = Vector3::from(out.accel_mps2);
+        let net = u + self.drift(&carried_state) + self.observer.estimate();
+        self.carried = Some(Carried {
+            from_state_ns: last.stamp_ns,
+            at_ns: now_ns,
+            v,
+            net: if net.iter().all(|x| x.is_finite()) {
+                net
+            } else {
+                Vector3::zeros()
+            },
+        });
         out
     }
 

@@ -35,7 +35,7 @@ pub mod qp;
 pub mod validate;
 
 pub use config::{ConfigError, FilterConfig};
-pub use filter::{FilterOutcome, SafetyFilter};
+pub use filter::{CARRY_LIMIT_S, FilterOutcome, SafetyFilter};
 pub use gains::BarrierGains;
 pub use leash_contract as contract;
 

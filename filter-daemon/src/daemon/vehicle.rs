@@ -329,18 +329,21 @@ impl VehicleWorker {
         now_ns: u64,
     ) -> FilteredCommand {
         let fresh = self.fresh_state(now_ns);
-        // Without a usable state the fallback holds (u = 0): braking on a stale velocity could
-        // push the vehicle anywhere.
-        let hold = VehicleState {
-            velocity_mps: [f64::NAN; 3],
-            ..self.last_state.unwrap_or_default()
-        };
+        // Without a usable state the fallback brakes against the last state's velocity carried
+        // forward: a hold (u = −f − d̂) would keep the vehicle moving at it.
+        let last = self.last_state;
         let cmd = match (refused, fresh) {
             (Some(reason), Some(s)) => self.filter.fallback(&s, nominal, reason),
-            (Some(reason), None) => self.filter.fallback(&hold, nominal, reason),
-            (None, None) => self
-                .filter
-                .fallback(&hold, nominal, FallbackReason::StaleState),
+            (Some(reason), None) => {
+                self.filter
+                    .fallback_stale(last.as_ref(), nominal, reason, now_ns)
+            }
+            (None, None) => self.filter.fallback_stale(
+                last.as_ref(),
+                nominal,
+                FallbackReason::StaleState,
+                now_ns,
+            ),
             (None, Some(s)) => return self.filter.filter(&s, nominal),
         };
         self.filter.note_applied(&cmd, now_ns);
@@ -392,19 +395,23 @@ impl VehicleWorker {
         }
         self.last_fallback_ns = now_ns;
         self.drain_states();
-        let hold = VehicleState {
-            velocity_mps: [f64::NAN; 3],
-            ..self.last_state.unwrap_or_default()
-        };
-        let state = self.fresh_state(now_ns).unwrap_or(hold);
         let nominal = NominalCommand {
             seq: 0,
             stamp_ns: 0,
             ..NominalCommand::default()
         };
-        let cmd = self
-            .filter
-            .fallback(&state, &nominal, FallbackReason::Watchdog);
+        let last = self.last_state;
+        let cmd = match self.fresh_state(now_ns) {
+            Some(state) => self
+                .filter
+                .fallback(&state, &nominal, FallbackReason::Watchdog),
+            None => self.filter.fallback_stale(
+                last.as_ref(),
+                &nominal,
+                FallbackReason::Watchdog,
+                now_ns,
+            ),
+        };
         self.filter.note_applied(&cmd, now_ns);
         self.publish(cmd, true).is_some()
     }
