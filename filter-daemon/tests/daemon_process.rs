@@ -979,3 +979,39 @@ fn a_hybrid_daemon_sleeps_with_exact_timer_slack() {
     let found = slacks(event.0.pid());
     assert!(!found.is_empty() && !found.contains(&1), "{found:?}");
 }
+
+#[test]
+fn the_state_age_limit_follows_the_measured_state_period() {
+    // States every 40 ms (a 25 Hz telemetry), each 35 ms old when its command comes: older
+    // than max-state-age-ms (20), within the 60 ms that 1.5 periods allow once the period is
+    // measured. Older than that is still stale.
+    let v = vehicle("stateperiod");
+    let _daemon = DaemonProcess::start(&v, &[]);
+    let mut c = client(&v);
+    let aged = |age_ms: u64| VehicleState {
+        stamp_ns: monotonic_ns() - age_ms * 1_000_000,
+        ..hover_state()
+    };
+    let first = c
+        .filter(&aged(35), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(
+        first.reason(),
+        Some(FallbackReason::StaleState),
+        "no period yet"
+    );
+    let mut fresh = 0;
+    for _ in 0..10 {
+        std::thread::sleep(Duration::from_millis(40));
+        let cmd = c
+            .filter(&aged(35), &NominalCommand::default(), DEADLINE)
+            .unwrap();
+        fresh += usize::from(!cmd.is_fallback());
+    }
+    assert!(fresh >= 9, "{fresh} of 10 filtered");
+    std::thread::sleep(Duration::from_millis(40));
+    let cmd = c
+        .filter(&aged(75), &NominalCommand::default(), DEADLINE)
+        .unwrap();
+    assert_eq!(cmd.reason(), Some(FallbackReason::StaleState));
+}

@@ -72,7 +72,8 @@ pub struct WaitOverride {
 pub struct DaemonParams {
     /// Vehicles served when `--vehicle` is not given.
     pub vehicles: Vec<String>,
-    /// A state older than this when a nominal command arrives is stale, ms.
+    /// A state older than this when a nominal command arrives is stale, ms; or 1.5 periods
+    /// of the measured state stream when that is longer (`VehicleWorker::max_state_age_ns`).
     pub max_state_age_ms: f64,
     /// A state stamped more than this in the future is stale too, ms.
     pub max_future_skew_ms: f64,

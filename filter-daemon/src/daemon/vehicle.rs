@@ -83,6 +83,9 @@ pub struct VehicleWorker {
     filter: SafetyFilter,
     params: DaemonParams,
     last_state: Option<VehicleState>,
+    /// The state stream's period measured from successive stamps, as a peak that rises at
+    /// once and decays by 1 % per state, ns (0 until two states came).
+    state_period_peak_ns: f64,
     /// The last nominal command answered (for [`VehicleWorker::warm`]).
     last_nominal: Option<NominalCommand>,
     /// Why the newest state sample was refused, until an acceptable one arrives.
@@ -172,6 +175,7 @@ impl VehicleWorker {
             filter,
             params: params.clone(),
             last_state: None,
+            state_period_peak_ns: 0.0,
             last_nominal: None,
             state_refused: None,
             state_seq: SeqTracker::default(),
@@ -236,6 +240,17 @@ impl VehicleWorker {
             // A new publisher is a restarted state stream: what the observer learned is stale.
             if restarted {
                 self.filter.reset_observer();
+                self.state_period_peak_ns = 0.0;
+            }
+            if let Some(last) = self.last_state
+                && s.stamp_ns > last.stamp_ns
+            {
+                let dt = (s.stamp_ns - last.stamp_ns) as f64;
+                // Gaps the observer treats as a restart are not a period.
+                if dt <= self.filter.config().robust.observer_max_gap_s * 1e9 {
+                    self.state_period_peak_ns =
+                        dt.max(self.state_period_peak_ns * 0.99 + dt * 0.01);
+                }
             }
             self.last_state = Some(s);
         }
@@ -313,11 +328,21 @@ impl VehicleWorker {
         }
     }
 
+    /// The oldest a state may be when a command comes, ns: `max-state-age-ms`, or one and a
+    /// half of the state stream's measured period when that is longer (a state may be a whole
+    /// period old when the command computed after it comes), but never past the observer's
+    /// gap limit. The filter measures the age it then flies with and widens its margin for it.
+    pub fn max_state_age_ns(&self) -> f64 {
+        let configured = self.params.max_state_age_ms * 1e6;
+        let gap = self.filter.config().robust.observer_max_gap_s * 1e9;
+        configured.max((1.5 * self.state_period_peak_ns).min(gap))
+    }
+
     /// The freshest state if it is inside the age window at `now_ns`.
     fn fresh_state(&self, now_ns: u64) -> Option<VehicleState> {
         let s = self.last_state?;
         let age_ns = now_ns as i128 - s.stamp_ns as i128;
-        let max_age = (self.params.max_state_age_ms * 1e6) as i128;
+        let max_age = self.max_state_age_ns() as i128;
         let max_skew = (self.params.max_future_skew_ms * 1e6) as i128;
         (age_ns <= max_age && -age_ns <= max_skew).then_some(s)
     }
