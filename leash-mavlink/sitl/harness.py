@@ -164,8 +164,9 @@ estimate-position-error-m = {ESTIMATE_POSITION_ERROR_M}
 estimate-velocity-error-mps = {ESTIMATE_VELOCITY_ERROR_MPS}
 
 [filter.solver]
-# An outward push at the sphere is corrected sideways rather than downward.
-weights = [1.0, 1.0, 10.0]
+# An outward push at the sphere is corrected sideways rather than downward: at 10 the
+# velocity-only dash still sank 2 m along the sphere.
+weights = [1.0, 1.0, 100.0]
 """
 
 
@@ -316,6 +317,12 @@ def fly(f, filtered, out, instance, lag_s, py):
                               *f["app_args"]], cwd=work, capture_output=True, text=True, timeout=300)
         (work / "app.log").write_text(app.stdout + app.stderr)
         flight_start = truth.rows[0][0] if truth.rows else 0.0
+        if filtered:
+            # The daemon's own count of its fallbacks by reason, while the app's setpoints were
+            # still recent (the watchdog starts after they stop).
+            stats = subprocess.run([binary("filter-daemon"), "stats", "--vehicle", vehicle, "--format", "json",
+                                    "--timeout-ms", "3000"], capture_output=True, text=True, timeout=30)
+            (work / "daemon-stats.json").write_text(stats.stdout + stats.stderr)
         time.sleep(1.0)
     finally:
         for p in reversed(procs):
@@ -364,8 +371,11 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
         lines = [ln for ln in bridge.text().splitlines() if ln.startswith("leash-mavlink: ")]
         if lines:
             counters = dict(kv.split("=") for kv in lines[-1].split(": ", 1)[1].split())
-    daemon = next((p for p in procs if p.name == "daemon"), None)
-    fallbacks = parse_fallbacks(daemon.text()) if daemon else {}
+    fallbacks = {}
+    try:
+        fallbacks = json.loads((work / "daemon-stats.json").read_text())[0].get("fallback_by_reason", {})
+    except (OSError, ValueError, IndexError, KeyError):
+        pass
     s = {
         "flight": name, "filtered": filtered, "app": f["app"], "l_max_m": f["l_max"], "wind_mps": f["wind"],
         "turbulence": f["turb"], "loaded": f["load"],
@@ -389,15 +399,6 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
     plot(work, name, flown, f["l_max"])
     (work / "summary.json").write_text(json.dumps(s, indent=1))
     return s
-
-
-def parse_fallbacks(text):
-    """The daemon's last summary line's fallback counts, by reason."""
-    found = {}
-    for ln in text.splitlines():
-        for k, v in re.findall(r"(fallback[a-z_]*|stale[a-z_]*|watchdog[a-z_]*|max_brake[a-z_]*)=(\d+)", ln):
-            found[k] = int(v)
-    return found
 
 
 def plot(work, name, flown, l_max):

@@ -37,6 +37,8 @@ pub struct Failsafe {
 
 /// MAVLink component id the bridge speaks as (`MAV_COMP_ID_ONBOARD_COMPUTER`).
 pub const BRIDGE_COMPONENT: u8 = 191;
+/// How fast the hold returns a vehicle that is past a barrier, m/s.
+const RETURN_SPEED_MPS: f64 = 0.5;
 /// ArduCopter's GUIDED custom mode.
 const ARDUCOPTER_GUIDED: u32 = 4;
 /// PX4's OFFBOARD main mode (custom mode bits 16..24).
@@ -171,12 +173,14 @@ struct Vehicle {
 }
 
 /// Why the bridge could not filter a setpoint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum NoAnswer {
     StaleState,
     StaleTether,
     Daemon,
-    Fallback,
+    /// The daemon fell back; the velocity to hold (Leash's frame): zero, or a slow return
+    /// past a barrier.
+    Fallback([f64; 3]),
 }
 
 impl NoAnswer {
@@ -185,7 +189,7 @@ impl NoAnswer {
             Self::StaleState => "leash: vehicle state stale, failsafe sent",
             Self::StaleTether => "leash: tether data stale, failsafe sent",
             Self::Daemon => "leash: filter unavailable, failsafe sent",
-            Self::Fallback => "leash: filter fell back, holding",
+            Self::Fallback(_) => "leash: filter fell back, holding",
         }
     }
 }
@@ -258,14 +262,23 @@ pub struct Bridge {
     link: AutopilotLink,
     tracker: Tracker,
     last_setpoint: Option<Instant>,
-    /// The filter changed the last nominal command: the outer loop's integrals wait.
-    limited: bool,
+    /// The axes on which the filter changed the last nominal command: their integrals wait.
+    limited: [bool; 3],
     /// Since when the bridge has answered with the failsafe without a break.
     failing_since: Option<Instant>,
     last_heartbeat: Option<Instant>,
     counters: Counters,
     limits: [RateLimit; 2],
     last_statustext: Option<Instant>,
+    last_refusal_text: Option<Instant>,
+}
+
+/// Which rate limit a `STATUSTEXT` is under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Told {
+    Always,
+    Failsafe,
+    Refusal,
 }
 
 impl std::fmt::Debug for Bridge {
@@ -308,12 +321,13 @@ impl Bridge {
             link: AutopilotLink::default(),
             tracker: Tracker::default(),
             last_setpoint: None,
-            limited: false,
+            limited: [false; 3],
             failing_since: None,
             last_heartbeat: None,
             counters: Counters::default(),
             limits: [limit(), limit()],
             last_statustext: None,
+            last_refusal_text: None,
         })
     }
 
@@ -643,7 +657,12 @@ impl Bridge {
             });
             let _ = self.app.send_to(&encode(from, &ack), app);
         }
-        self.tell(header, MavSeverity::MAV_SEVERITY_WARNING, why, true);
+        self.tell(
+            header,
+            MavSeverity::MAV_SEVERITY_WARNING,
+            why,
+            Told::Refusal,
+        );
     }
 
     fn setpoint(&mut self, header: MavHeader, sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
@@ -672,7 +691,7 @@ impl Bridge {
                     header,
                     MavSeverity::MAV_SEVERITY_CRITICAL,
                     "leash: not GUIDED/OFFBOARD, tether guarantee off",
-                    false,
+                    Told::Always,
                 );
             }
         }
@@ -710,14 +729,32 @@ impl Bridge {
                 .ok()
                 .filter(|cmd| cmd.accel_mps2.iter().all(|a| a.is_finite()))
                 .ok_or(NoAnswer::Daemon)?;
-            // A fallback's acceleration was computed for a state the filter could not use;
-            // through an autopilot's own shaping it would coast. Hold instead, except for the
-            // maximum brake of a state past its braking curve, which is the best there is.
-            let brake = cmd.reason() == Some(FallbackReason::OutsideEnvelope);
-            if cmd.is_fallback() && !brake {
-                return Err(NoAnswer::Fallback);
+            // A fallback's acceleration is the brake of an instantaneous plant. Through an
+            // autopilot's jerk limit (5 m/s³ in ArduCopter's GUIDED) a maximum brake of 11 m/s²
+            // takes two seconds to arrive and overshoots, and its climb is outward too: in SITL
+            // it swung the vehicle 4.5 m past the tether. The autopilot's own stop at zero
+            // velocity is closed on the truth of its own loop: hold instead, for every reason.
+            if cmd.is_fallback() {
+                // Past a barrier (at rest beyond L_eff, say), a zero-velocity hold would keep
+                // the vehicle there: ask for a slow return along the barriers' gradients.
+                let mut back = [0.0; 3];
+                if cmd.reason() == Some(FallbackReason::OutsideEnvelope) {
+                    let p = state.position_m;
+                    let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                    if cmd.tether_barrier_m2 < 0.0 && r > 1e-6 {
+                        back = p.map(|x| -x / r);
+                    }
+                    if cmd.ground_barrier_m < 0.0 {
+                        back[2] += 1.0;
+                    }
+                    let n = (back[0] * back[0] + back[1] * back[1] + back[2] * back[2]).sqrt();
+                    if n > 1e-9 {
+                        back = back.map(|x| RETURN_SPEED_MPS * x / n);
+                    }
+                }
+                return Err(NoAnswer::Fallback(back));
             }
-            self.limited = (0..3).any(|i| (cmd.accel_mps2[i] - u[i]).abs() > 0.05);
+            self.limited = [0, 1, 2].map(|i| (cmd.accel_mps2[i] - u[i]).abs() > 0.05);
             Ok(cmd)
         });
         let out = match answer {
@@ -734,12 +771,19 @@ impl Bridge {
                     self.counters.silent += 1;
                     return;
                 }
-                if why == NoAnswer::Fallback {
+                let mut v = [0.0; 3];
+                if let NoAnswer::Fallback(back) = why {
                     self.counters.fallback_hold += 1;
+                    v = back;
                 }
                 self.counters.failsafe += 1;
-                self.tell(header, MavSeverity::MAV_SEVERITY_WARNING, why.text(), true);
-                hold_setpoint(sp, -self.vehicle.rpy[2])
+                self.tell(
+                    header,
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    why.text(),
+                    Told::Failsafe,
+                );
+                hold_setpoint(sp, vector_to_ned(v), -self.vehicle.rpy[2])
             }
         };
         let _ = self.autopilot.send_to(
@@ -748,17 +792,19 @@ impl Bridge {
         );
     }
 
-    /// A `STATUSTEXT` to the application; `limited` ones at most once a second.
-    fn tell(&mut self, header: MavHeader, severity: MavSeverity, text: &str, limited: bool) {
-        if limited
-            && self
-                .last_statustext
-                .is_some_and(|t| t.elapsed() < Duration::from_secs(1))
-        {
-            return;
-        }
-        if limited {
-            self.last_statustext = Some(Instant::now());
+    /// A `STATUSTEXT` to the application; each kind (failsafe, refusal) at most once a
+    /// second, the mode warning whenever it is due.
+    fn tell(&mut self, header: MavHeader, severity: MavSeverity, text: &str, kind: Told) {
+        let last = match kind {
+            Told::Always => None,
+            Told::Failsafe => Some(&mut self.last_statustext),
+            Told::Refusal => Some(&mut self.last_refusal_text),
+        };
+        if let Some(last) = last {
+            if last.is_some_and(|t| t.elapsed() < Duration::from_secs(1)) {
+                return;
+            }
+            *last = Some(Instant::now());
         }
         if let Some(app) = self.app_peer {
             let text = STATUSTEXT_DATA {
@@ -798,10 +844,11 @@ fn accel_setpoint(
     }
 }
 
-/// Zero velocity at the current yaw (`yaw_ned`, rad), which both autopilots close their own
-/// loops on.
+/// A velocity (`v_ned`: zero, or a slow return) at the current yaw (`yaw_ned`, rad), which both
+/// autopilots close their own loops on.
 fn hold_setpoint(
     sp: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    v_ned: [f64; 3],
     yaw_ned: f64,
 ) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
     use PositionTargetTypemask as T;
@@ -816,9 +863,9 @@ fn hold_setpoint(
         x: 0.0,
         y: 0.0,
         z: 0.0,
-        vx: 0.0,
-        vy: 0.0,
-        vz: 0.0,
+        vx: v_ned[0] as f32,
+        vy: v_ned[1] as f32,
+        vz: v_ned[2] as f32,
         afx: 0.0,
         afy: 0.0,
         afz: 0.0,

@@ -217,9 +217,9 @@ impl SetpointParts {
 /// - with nothing for the axis: `a = −kv·v` (hold the speed at zero).
 ///
 /// Then clamped to `max_accel` in norm, the vertical part first (the horizontal part gets what
-/// is left), so that a far horizontal target does not starve the height hold. The integrals (anti-windup) run only near the
-/// setpoint (`integral_band`: 1 m of position error, or a tenth of that in m/s of velocity
-/// error), never while the result is clamped or the filter limits the command; they restart
+/// is left), so that a far horizontal target does not starve the height hold, and its change
+/// limited to `max_jerk` (from hover when a stream starts). The integrals (anti-windup) run only
+/// near the setpoint (`integral_band`, 1 m; `velocity_integral_band`, 0.5 m/s), never while the result is clamped or the filter limits the command; they restart
 /// when the setpoint's kind changes or after a gap, and each contributes at most
 /// `max_integral_accel`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -234,11 +234,18 @@ pub struct OuterLoop {
     pub kiv: f64,
     /// Largest contribution of an integral, m/s².
     pub max_integral_accel: f64,
-    /// Position error within which the position integral runs, m (a velocity integral runs
-    /// within a tenth of it, m/s).
+    /// Position error within which the position integral runs, m.
     pub integral_band: f64,
+    /// Velocity error within which the velocity integral runs, m/s. Of a velocity-only
+    /// setpoint it is a position hold in all but name: it keeps the height of an app that asks
+    /// for zero climb while the filter corrects an outward push.
+    pub velocity_integral_band: f64,
     /// Largest acceleration the loop asks for, m/s².
     pub max_accel: f64,
+    /// Largest rate of change of what it asks for, m/s³: below the autopilot's own jerk limit
+    /// (ArduCopter's `PSC_JERK_XY` is 5 m/s³), so the filter's input is a command the
+    /// autopilot can follow without a lag longer than the one identified.
+    pub max_jerk: f64,
 }
 
 impl Default for OuterLoop {
@@ -252,7 +259,9 @@ impl Default for OuterLoop {
             kiv: 0.5,
             max_integral_accel: 1.0,
             integral_band: 1.0,
-            max_accel: 6.0,
+            velocity_integral_band: 0.5,
+            max_accel: 4.0,
+            max_jerk: 4.0,
         }
     }
 }
@@ -275,6 +284,8 @@ pub struct Setpoint {
 pub struct Tracker {
     integral: [f64; 3],
     parts: SetpointParts,
+    /// The last acceleration asked for (hover, zero, at the start of a stream).
+    last: [f64; 3],
 }
 
 impl Tracker {
@@ -284,16 +295,19 @@ impl Tracker {
     }
 
     /// The acceleration for `sp` at state (`p`, `v`), `dt` after the last setpoint (`None`
-    /// after a gap: the integrals restart). `hold` freezes the integrals (the filter limited
-    /// the last command).
+    /// after a gap: the integrals restart). `hold` freezes an axis's integral (the filter
+    /// changed the last command on that axis).
     pub fn accel(
         &mut self,
         gains: &OuterLoop,
         (p, v): ([f64; 3], [f64; 3]),
         sp: &Setpoint,
         dt: Option<f64>,
-        hold: bool,
+        hold: [bool; 3],
     ) -> [f64; 3] {
+        if dt.is_none() {
+            self.last = [0.0; 3];
+        }
         if dt.is_none() || sp.parts != self.parts {
             self.integral = [0.0; 3];
             self.parts = sp.parts;
@@ -314,7 +328,7 @@ impl Tracker {
             } else if parts.vel[i] {
                 error[i] = v_sp - v[i];
                 ki[i] = gains.kiv;
-                band[i] = 0.1 * gains.integral_band;
+                band[i] = gains.velocity_integral_band;
                 a[i] += gains.kv * error[i];
             } else if !parts.acc[i] {
                 a[i] -= gains.kv * v[i];
@@ -334,9 +348,19 @@ impl Tracker {
             a[0] *= room / h;
             a[1] *= room / h;
         }
-        if let Some(dt) = dt.filter(|_| !clamped && !hold) {
+        // Then the jerk limit, from the last command (or hover, one period before, when a stream
+        // starts).
+        let step = gains.max_jerk * dt.unwrap_or(0.02);
+        let change = [0, 1, 2].map(|i| a[i] - self.last[i]);
+        let n = (change[0] * change[0] + change[1] * change[1] + change[2] * change[2]).sqrt();
+        let shaped = n > step;
+        if shaped {
+            a = [0, 1, 2].map(|i| self.last[i] + change[i] * step / n);
+        }
+        self.last = a;
+        if let Some(dt) = dt.filter(|_| !clamped && !shaped) {
             for i in 0..3 {
-                if ki[i] > 0.0 && error[i].abs() <= band[i] {
+                if ki[i] > 0.0 && !hold[i] && error[i].abs() <= band[i] {
                     let bound = gains.max_integral_accel / ki[i];
                     self.integral[i] = (self.integral[i] + error[i] * dt).clamp(-bound, bound);
                 }
@@ -481,7 +505,11 @@ mod tests {
 
     #[test]
     fn the_outer_loop_sums_its_terms_and_clamps() {
-        let l = OuterLoop::default();
+        // The terms alone (the jerk limit has its own test).
+        let l = OuterLoop {
+            max_jerk: f64::INFINITY,
+            ..OuterLoop::default()
+        };
         let s = ([0.0; 3], [1.0, 0.0, 0.0]);
         let mut t = Tracker::default();
         let acc_only = Setpoint {
@@ -489,29 +517,62 @@ mod tests {
             a: [0.5, 0.0, 0.0],
             ..Setpoint::default()
         };
-        assert_eq!(t.accel(&l, s, &acc_only, None, false), [0.5, 0.0, 0.0]);
+        assert_eq!(t.accel(&l, s, &acc_only, None, [false; 3]), [0.5, 0.0, 0.0]);
         // Hold still: −kv·v.
         let stop = Setpoint {
             parts: parts(false, true, false),
             ..Setpoint::default()
         };
-        assert_eq!(t.accel(&l, s, &stop, None, false), [-2.0, 0.0, 0.0]);
+        assert_eq!(t.accel(&l, s, &stop, None, [false; 3]), [-2.0, 0.0, 0.0]);
         // Nothing for an axis holds its speed at zero, too.
         let nothing = Setpoint::default();
-        assert_eq!(t.accel(&l, s, &nothing, None, false), [-2.0, 0.0, 0.0]);
+        assert_eq!(t.accel(&l, s, &nothing, None, [false; 3]), [-2.0, 0.0, 0.0]);
         // Far position error: clamped to max_accel.
         let far = Setpoint {
             parts: parts(true, false, false),
             p: [100.0, 0.0, 0.0],
             ..Setpoint::default()
         };
-        let a = t.accel(&l, s, &far, None, false);
-        assert!((a[0] - 6.0).abs() < 1e-12 && a[1] == 0.0);
+        let a = t.accel(&l, s, &far, None, [false; 3]);
+        assert!((a[0] - l.max_accel).abs() < 1e-12 && a[1] == 0.0);
+    }
+
+    #[test]
+    fn the_command_changes_no_faster_than_the_jerk_limit() {
+        let l = OuterLoop::default();
+        let mut t = Tracker::default();
+        let far = Setpoint {
+            parts: parts(true, false, false),
+            p: [100.0, 0.0, 0.0],
+            ..Setpoint::default()
+        };
+        // From hover: 4 m/s³ over 20 ms periods reaches the 4 m/s² clamp in 1 s, not at once.
+        let mut last = 0.0;
+        for k in 0..60 {
+            let dt = (k > 0).then_some(0.02);
+            let a = t.accel(&l, ([0.0; 3], [0.0; 3]), &far, dt, [false; 3])[0];
+            assert!(
+                a - last <= l.max_jerk * 0.02 + 1e-12,
+                "step {k}: {last} to {a}"
+            );
+            last = a;
+        }
+        assert!((last - l.max_accel).abs() < 1e-9, "{last}");
+        // A reversal (the target behind) comes down at the same rate.
+        let behind = Setpoint {
+            p: [-100.0, 0.0, 0.0],
+            ..far
+        };
+        let a = t.accel(&l, ([0.0; 3], [0.0; 3]), &behind, Some(0.02), [false; 3])[0];
+        assert!((last - a - l.max_jerk * 0.02).abs() < 1e-9, "{a}");
     }
 
     #[test]
     fn a_far_horizontal_target_leaves_the_height_hold_its_authority() {
-        let l = OuterLoop::default();
+        let l = OuterLoop {
+            max_jerk: f64::INFINITY,
+            ..OuterLoop::default()
+        };
         let mut t = Tracker::default();
         // 40 m short of the target horizontally, 1 m low (z up in Leash's frame).
         let far = Setpoint {
@@ -519,7 +580,7 @@ mod tests {
             p: [40.0, 0.0, 4.0],
             ..Setpoint::default()
         };
-        let a = t.accel(&l, ([0.0, 0.0, 3.0], [0.0; 3]), &far, None, false);
+        let a = t.accel(&l, ([0.0, 0.0, 3.0], [0.0; 3]), &far, None, [false; 3]);
         assert!((a[2] - 1.0).abs() < 1e-9, "the whole kp·1 m upward: {a:?}");
         let norm = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
         assert!((norm - l.max_accel).abs() < 1e-9, "{a:?}");
@@ -535,7 +596,7 @@ mod tests {
         for k in 0..(seconds / dt) as usize {
             let hold = limited(k as f64 * dt);
             let since = (k > 0).then_some(dt);
-            let a = t.accel(&l, ([x, 0.0, 0.0], [v, 0.0, 0.0]), &sp, since, hold)[0];
+            let a = t.accel(&l, ([x, 0.0, 0.0], [v, 0.0, 0.0]), &sp, since, [hold; 3])[0];
             let a = if hold {
                 -4.0 * v - 4.0 * (x - 9.5) - d
             } else {

@@ -99,6 +99,13 @@ struct BridgeArgs {
     /// silent and the autopilot's own failsafe takes over (GUID_TIMEOUT, COM_OF_LOSS_T), s.
     #[arg(long, default_value_t = 2.0)]
     failsafe_hold_s: f64,
+    /// Largest acceleration the outer loop asks for, m/s².
+    #[arg(long, default_value_t = OuterLoop::default().max_accel)]
+    outer_max_accel_mps2: f64,
+    /// Largest rate of change of the outer loop's acceleration, m/s³ (below the autopilot's own
+    /// jerk limit: ArduCopter's PSC_JERK_XY is 5).
+    #[arg(long, default_value_t = OuterLoop::default().max_jerk)]
+    outer_max_jerk_mps3: f64,
     /// Rate the bridge asks the autopilot to stream LOCAL_POSITION_NED and ATTITUDE at, Hz.
     #[arg(long, default_value_t = 50.0)]
     telemetry_hz: f64,
@@ -176,6 +183,16 @@ fn identify(a: &IdentifyArgs) -> anyhow::Result<()> {
 }
 
 fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        cli.outer_max_accel_mps2.is_finite() && cli.outer_max_accel_mps2 > 0.0,
+        "--outer-max-accel-mps2 {}: a positive number",
+        cli.outer_max_accel_mps2
+    );
+    anyhow::ensure!(
+        cli.outer_max_jerk_mps3 > 0.0,
+        "--outer-max-jerk-mps3 {}: a positive number",
+        cli.outer_max_jerk_mps3
+    );
     let cfg = BridgeConfig {
         app_listen: cli.app_listen,
         autopilot_listen: cli.autopilot_listen,
@@ -192,7 +209,11 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
         },
         max_tether_age: Duration::from_millis(cli.max_tether_age_ms),
         target: (cli.target_system, cli.target_component),
-        outer: OuterLoop::default(),
+        outer: OuterLoop {
+            max_accel: cli.outer_max_accel_mps2,
+            max_jerk: cli.outer_max_jerk_mps3,
+            ..OuterLoop::default()
+        },
         failsafe: Failsafe {
             hold_for: Duration::try_from_secs_f64(cli.failsafe_hold_s)
                 .map_err(|e| anyhow::anyhow!("--failsafe-hold-s {}: {e}", cli.failsafe_hold_s))?,

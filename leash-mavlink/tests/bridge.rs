@@ -195,6 +195,9 @@ impl Rig {
         let bridge = Kill(
             Command::new(env!("CARGO_BIN_EXE_leash-mavlink"))
                 .args(["--vehicle", &vehicle, "--duration-s", "30"])
+                // Single setpoints seconds apart: the outer loop's jerk limit (its own unit
+                // test) would make each a ramp's first step.
+                .args(["--outer-max-jerk-mps3", "1e6"])
                 .args(["--app-listen", &format!("127.0.0.1:{app_port}")])
                 .args(["--autopilot-listen", &format!("127.0.0.1:{ap_port}")])
                 .args(extra)
@@ -257,8 +260,10 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
     .unwrap();
     std::thread::sleep(Duration::from_millis(50));
     ap.send(&hb).unwrap();
-    // 12 m north of the winch, 2 m up, 1 m/s outward: close to the 13 m tether limit.
-    let state = state_frames(12.0, 1.0);
+    // 11 m north of the winch, 2 m up, 1 m/s outward: close to the 13 m tether limit, inside
+    // the braking curve (closer or faster, the daemon answers with its outside-envelope
+    // fallback, which the bridge turns into a hold).
+    let state = state_frames(11.0, 1.0);
     ap.send(&state).unwrap();
     let got = recv_all(app, Duration::from_millis(200));
     assert!(got.contains(&hb), "the heartbeat reaches the app unchanged");
@@ -274,7 +279,7 @@ fn the_bridge_filters_setpoints_and_passes_everything_else() {
 
     // An outward acceleration setpoint comes out as a braking one, acceleration only. (The
     // autopilot streams its state; the bridge filters only with a state under 100 ms old.)
-    ap.send(&state_frames(12.0, 1.0)).unwrap();
+    ap.send(&state_frames(11.0, 1.0)).unwrap();
     std::thread::sleep(Duration::from_millis(10));
     app.send(&outward_setpoint(1)).unwrap();
     let out = messages(&recv_all(ap, Duration::from_millis(300)));
@@ -362,12 +367,12 @@ fn counter(line: &str, name: &str) -> u64 {
 }
 
 fn odometry(frame_id: MavFrame) -> Vec<u8> {
-    // 12 m north of the winch, 2 m up, nose east, 1 m/s to the body's left: north, outward.
+    // 11 m north of the winch, 2 m up, nose east, 1 m/s to the body's left: north, outward.
     let (s, c) = (std::f32::consts::FRAC_PI_4).sin_cos();
     encode(
         AP,
         &MavMessage::ODOMETRY(ODOMETRY_DATA {
-            x: 12.0,
+            x: 11.0,
             z: -2.0,
             q: [c, 0.0, 0.0, s],
             vy: -1.0,
@@ -406,7 +411,7 @@ fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_flo
 
     // ODOMETRY with a body-frame velocity and the tether as a DEBUG_VECT: filtered.
     let mut state = odometry(MavFrame::MAV_FRAME_LOCAL_NED);
-    state.extend(debug_vect(12.5, 3.0));
+    state.extend(debug_vect(11.5, 3.0));
     ap.send(&state).unwrap();
     std::thread::sleep(Duration::from_millis(10));
     app.send(&outward_setpoint(1)).unwrap();
@@ -595,6 +600,28 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
     let all = fly(vel_acc_ignored);
     assert!(all.afy > 1.0, "east toward the position: {all:?}");
 
+    // At rest past the enforced sphere (12.95 m of 13, beyond the margin), the daemon falls
+    // back outside its envelope; the bridge asks for a slow return along the gradient, a
+    // velocity the autopilot closes its loop on, not the instantaneous maximum brake.
+    ap.send(&state_frames(12.95, 0.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
+        .unwrap();
+    let back = first_setpoint(&recv_all(ap, Duration::from_millis(200))).expect("a setpoint");
+    assert!(
+        back.type_mask
+            .contains(T::POSITION_TARGET_TYPEMASK_AX_IGNORE)
+            && !back
+                .type_mask
+                .contains(T::POSITION_TARGET_TYPEMASK_VX_IGNORE),
+        "{back:?}"
+    );
+    let speed = (back.vx.powi(2) + back.vy.powi(2) + back.vz.powi(2)).sqrt();
+    assert!(
+        back.vx < -0.4 && (speed - 0.5).abs() < 1e-3,
+        "inward at 0.5 m/s: {back:?}"
+    );
+
     // FORCE is refused with a reason, and nothing reaches the autopilot.
     app.send(&setpoint(
         acc_only | T::POSITION_TARGET_TYPEMASK_FORCE_SET,
@@ -627,6 +654,14 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
         "{back:?}"
     );
 
+    // Back inside, filtered again (which also ends the failsafe streak of the return).
+    ap.send(&state_frames(5.0, 0.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
+        .unwrap();
+    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(200))).expect("filtered");
+    assert!((sp.afx - 1.0).abs() < 0.05, "{sp:?}");
+
     // Without the daemon: the hold at the current yaw, then, past --failsafe-hold-s, silence
     // so that the autopilot's own failsafe takes over.
     let _ = rig.daemon.0.kill();
@@ -650,5 +685,6 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
     let counters = rig.counters();
     assert!(counter(&counters, "silent") >= 5, "{counters}");
     assert_eq!(counter(&counters, "refused"), 2, "{counters}");
+    assert!(counter(&counters, "fallback_hold") >= 1, "{counters}");
     assert!(counter(&counters, "unguarded_mode") >= 2, "{counters}");
 }
