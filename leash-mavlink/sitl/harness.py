@@ -72,7 +72,7 @@ def free_port():
 # What every flight shares, and what each one changes.
 BASE = {
     "app": "line", "app_args": [], "l_max": 13.0, "wind": 0.0, "turb": 0.0, "tether": True,
-    "duration": 25.0, "load": False,
+    "duration": 25.0, "load": False, "takeoff": 4.0,
 }
 FLIGHTS = {
     "line-wind5": {"app": "line", "wind": 5.0},
@@ -82,7 +82,8 @@ FLIGHTS = {
     "jumps": {"app": "jumps", "duration": 24.0},
     "dash": {"app": "dash", "app_args": ["--speed", "3.0"]},
     "accel": {"app": "accel"},
-    "line-5m": {"app": "line", "l_max": 5.0, "app_args": ["--speed", "1.0"]},
+    # A 5 m tether leaves a 2.5 m sphere after ArduCopter's margin: take off inside it.
+    "line-5m": {"app": "line", "l_max": 5.0, "app_args": ["--speed", "1.0"], "takeoff": 2.0},
     "line-30m": {"app": "line", "l_max": 30.0, "duration": 30.0},
     "line-wind5-loaded": {"app": "line", "wind": 5.0, "load": True},
     "dash-loaded": {"app": "dash", "app_args": ["--speed", "3.0"], "load": True},
@@ -314,7 +315,7 @@ def fly(f, filtered, out, instance, lag_s, py):
         if f["load"]:
             procs.append(Proc("load", ["sh", "-c", "while :; do :; done"], work))
         app = subprocess.run([py, HERE / "apps.py", f["app"], "--connect", connect, "--duration", str(f["duration"]),
-                              *f["app_args"]], cwd=work, capture_output=True, text=True, timeout=300)
+                              "--takeoff-alt", str(f["takeoff"]), *f["app_args"]], cwd=work, capture_output=True, text=True, timeout=300)
         (work / "app.log").write_text(app.stdout + app.stderr)
         flight_start = truth.rows[0][0] if truth.rows else 0.0
         if filtered:
@@ -350,8 +351,8 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
             app_seen = json.loads(app.stdout.strip().splitlines()[-1])
         except (ValueError, IndexError):
             app_ok = False
-    # The offboard part: from the first time the vehicle is above 3 m.
-    airborne = [r for r in rows if -r[3] > 3.0]
+    # The offboard part: from the first time the vehicle is within 1 m of its takeoff height.
+    airborne = [r for r in rows if -r[3] > f["takeoff"] - 1.0]
     start = airborne[0][0] if airborne else math.inf
     flown = [r for r in rows if r[0] >= start]
     dt = [b[0] - a[0] for a, b in zip(flown, flown[1:])]
@@ -360,9 +361,9 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
     ekf_err = [math.dist(r[1:4], r[7:10]) for r in flown if not math.isnan(r[7])]
     ekf_vel_err = [math.dist(r[4:7], r[10:13]) for r in flown if not math.isnan(r[10])]
     ratio = truth.realtime_ratio(start) if airborne else None
-    # The apps climb to 4 m, wait until their estimate says 3.7 m and 2 s more, then fly: the
-    # height from then on is what an outward push may cost.
-    climbed = [r for r in flown if -r[3] > 3.7]
+    # The apps climb to the takeoff height, wait until their estimate is within 0.3 m of it and
+    # 2 s more, then fly: the height from then on is what an outward push may cost.
+    climbed = [r for r in flown if -r[3] > f["takeoff"] - 0.3]
     offboard = [r for r in flown if climbed and r[0] >= climbed[0][0] + 2.0]
     alt_loss = (-offboard[0][3] - min(-r[3] for r in offboard)) if offboard else None
     bridge = next((p for p in procs if p.name == "bridge"), None)
@@ -441,7 +442,7 @@ def table(results):
             f"{s['max_radius_ekf_m']} | {s['time_outside_s']} s | {s['min_alt_truth_m']} | {s['alt_loss_m']} | {s['max_ekf_error_m']} | "
             f"{s['max_ekf_velocity_error_mps']} | "
             f"{s['realtime_ratio']} | {s['bridge'].get('failsafe', '-')} | "
-            f"{sum(s['daemon_fallbacks'].values()) if s['daemon_fallbacks'] else '-'} | {verdict} |")
+            f"{', '.join(f'{k} {v}' for k, v in sorted(s['daemon_fallbacks'].items())) or '-'} | {verdict} |")
     return head + "\n".join(lines) + "\n"
 
 
@@ -528,7 +529,13 @@ def main():
             results.append(s)
     commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
-    md = f"# SITL flights ({datetime.date.today()}, commit {commit})\n\n" + table(results)
+    md = (f"# SITL flights ({datetime.date.today()}, commit {commit})\n\n"
+          f"`target/py-venv/bin/python leash-mavlink/sitl/harness.py --set {a.set}`"
+          f"{' --flight ' + ' --flight '.join(a.flight) if a.flight else ''}, inner-loop lag {a.inner_loop_lag_s} s. "
+          "Bridge failsafes: setpoints answered with a velocity hold (all of them daemon fallbacks, "
+          "or a stale state or tether at the bridge). Daemon fallbacks by reason, read from "
+          "`filter-daemon stats` as the app stops: the watchdog's come after its last setpoint, "
+          "outside-envelope ones while past a braking curve.\n\n" + table(results))
     (a.out / "summary.md").write_text(md)
     (a.out / "summary.json").write_text(json.dumps(results, indent=1))
     print(md)
