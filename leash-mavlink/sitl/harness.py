@@ -504,6 +504,8 @@ def main():
         print("skipped: no ArduCopter SITL binary. Build ArduPilot's SITL (./waf configure --board sitl && "
               "./waf copter) and point LEASH_ARDUPILOT_DIR at a folder holding `arducopter` and `copter.parm`.")
         sys.exit(SKIP)
+    # Absolute: the daemon and SITL run with their flight's directory as the working one.
+    a.out = a.out.resolve()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.identify:
         identify(a.out, sys.executable)
