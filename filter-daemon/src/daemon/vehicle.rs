@@ -280,6 +280,14 @@ impl VehicleWorker {
                 received_ns
             };
             self.wait.observe(published_ns);
+            // How late it is read, when its stamp is on this clock (earlier, within a second).
+            let late_ns = received_ns.saturating_sub(nominal.stamp_ns);
+            if self.params.clock == super::config::DaemonClock::Monotonic
+                && nominal.stamp_ns <= received_ns
+                && late_ns < 1_000_000_000
+            {
+                self.wait.received(late_ns, received_ns);
+            }
             let refused = if nominal.contract_version != CONTRACT_VERSION {
                 Some(FallbackReason::ContractMismatch)
             } else if !self.nominal_seq.accept(origin, nominal.seq) {

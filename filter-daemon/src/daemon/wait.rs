@@ -17,6 +17,10 @@ const MIN_INTERVAL_NS: f64 = 20_000.0;
 const MAX_INTERVAL_NS: f64 = 200_000_000.0;
 /// A spin that lost its CPU to another thread for longer than this was under CPU pressure.
 pub const PREEMPTION_GAP_NS: u64 = 50_000;
+/// A command read this long after it was published found the daemon off its CPU: asleep on
+/// the event past its wake-up, or runnable but not running. Twenty times an idle machine's
+/// wake-up latency here (DESIGN.md), so that only real pressure counts.
+pub const LATE_RECEIPT_NS: u64 = 1_000_000;
 
 /// A learned command cadence: period and jitter from the arrival times.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -100,6 +104,10 @@ pub struct Hybrid {
     /// The last spins' verdicts: when they degrade the vehicle to event mode, and for how long
     /// (`client_sdk::spin`, shared with the client's own hybrid wait).
     verdicts: SpinVerdicts,
+    /// The last receipts' verdicts, judged like spins: a late one counts as a spin that lost
+    /// its CPU. A starved daemon wakes on the event after its windows have passed, so it
+    /// rarely spins at all, and only its receipts show the pressure.
+    receipts: SpinVerdicts,
     degraded_until_ns: u64,
     /// The counters.
     pub counters: WaitCounters,
@@ -124,6 +132,7 @@ impl Hybrid {
             cadence: Cadence::default(),
             spun_for_ns: 0,
             verdicts: SpinVerdicts::default(),
+            receipts: SpinVerdicts::default(),
             degraded_until_ns: 0,
             counters: WaitCounters::default(),
         }
@@ -187,6 +196,20 @@ impl Hybrid {
         }
         self.counters.preempted += u64::from(preempted);
         if let Some(hold_ns) = self.verdicts.record(miss, preempted) {
+            self.degraded_until_ns = now_ns + hold_ns;
+            self.counters.degradations += 1;
+        }
+    }
+
+    /// Reports a command read `late_ns` after its publication, at `now_ns` (not called when
+    /// its stamp is on another clock). While the vehicle spins, too many late receipts among
+    /// the recent ones degrade it to event mode, as preempted spins do: spinning on a CPU the
+    /// daemon does not get only takes it from the threads that do.
+    pub fn received(&mut self, late_ns: u64, now_ns: u64) {
+        if self.in_force(now_ns) != WaitInForce::Hybrid {
+            return;
+        }
+        if let Some(hold_ns) = self.receipts.record(false, late_ns > LATE_RECEIPT_NS) {
             self.degraded_until_ns = now_ns + hold_ns;
             self.counters.degradations += 1;
         }
@@ -321,6 +344,41 @@ mod tests {
         }
         assert_eq!(m.counters.degradations, 1);
         assert_eq!(m.counters.misses, u64::from(HISTORY));
+    }
+
+    #[test]
+    fn late_receipts_degrade_a_spinning_vehicle_and_on_time_ones_do_not() {
+        // Receipts `late` after publication, one per 1 ms tick from `t`; the time after.
+        fn receive(h: &mut Hybrid, mut t: u64, late: impl Fn(u32) -> u64) -> u64 {
+            for i in 0..HISTORY {
+                h.received(late(i), t);
+                t += 1_000_000;
+                h.observe(t);
+            }
+            t
+        }
+        let mut h = hybrid();
+        let t = feed(&mut h, 1_000_000_000, 1_000_000, &[0], 20);
+        let t = receive(&mut h, t, |i| {
+            if i % 4 == 0 { LATE_RECEIPT_NS } else { 200_000 }
+        });
+        assert_eq!(h.counters.degradations, 0, "at the threshold is not late");
+        assert_eq!(h.in_force(t), WaitInForce::Hybrid);
+        let t = receive(&mut h, t, |i| if i % 4 == 0 { 5_000_000 } else { 200_000 });
+        assert_eq!(h.counters.degradations, 1, "4 of 16 late by 5 ms");
+        assert_eq!(h.in_force(t), WaitInForce::HybridDegraded);
+        assert_eq!(h.window(t), None);
+        // Judged only while spinning: not degraded again during the hold-off, and never in
+        // event mode.
+        receive(&mut h, t, |_| 5_000_000);
+        assert_eq!(h.counters.degradations, 1);
+        let mut e = Hybrid::new(WaitParams {
+            mode: WaitMode::Event,
+            ..WaitParams::default()
+        });
+        let t = feed(&mut e, 1_000_000_000, 1_000_000, &[0], 20);
+        receive(&mut e, t, |_| 5_000_000);
+        assert_eq!(e.counters.degradations, 0);
     }
 
     /// Spins `HISTORY` times from `t` with `outcome`, or until it degrades; returns the time
