@@ -39,6 +39,11 @@
 #define LEASH_COMMAND_FLAG_MAX_BRAKE 8
 
 /*
+ `FilteredCommand.flags`: the speed row was dropped (with it the rows had no solution).
+ */
+#define LEASH_COMMAND_FLAG_SPEED_RELAXED 16
+
+/*
  What a C API call returns.
  */
 enum LeashStatus

@@ -49,6 +49,8 @@ pub const LEASH_COMMAND_FLAG_OBSERVER_TRANSIENT: u16 = 2;
 pub const LEASH_COMMAND_FLAG_PERIOD_WIDENED: u16 = 4;
 /// `FilteredCommand.flags`: the answer is the maximum brake.
 pub const LEASH_COMMAND_FLAG_MAX_BRAKE: u16 = 8;
+/// `FilteredCommand.flags`: the speed row was dropped (with it the rows had no solution).
+pub const LEASH_COMMAND_FLAG_SPEED_RELAXED: u16 = 16;
 
 /// What a C API call returns.
 #[repr(i32)]
@@ -300,6 +302,10 @@ mod tests {
             command_flags::PERIOD_WIDENED
         );
         assert_eq!(LEASH_COMMAND_FLAG_MAX_BRAKE, command_flags::MAX_BRAKE);
+        assert_eq!(
+            LEASH_COMMAND_FLAG_SPEED_RELAXED,
+            command_flags::SPEED_RELAXED
+        );
     }
 
     #[test]

@@ -249,6 +249,8 @@ pub mod constraint_bit {
     pub const THRUST_CONE: u64 = 1 << 3;
     /// Tilt cone is active.
     pub const TILT_CONE: u64 = 1 << 4;
+    /// Speed row (the envelope speed) is active.
+    pub const SPEED: u64 = 1 << 5;
     /// First keep-out sphere; keep-out `i` is `KEEP_OUT_0 << i`, for i < 32.
     pub const KEEP_OUT_0: u64 = 1 << 8;
 }
@@ -330,6 +332,9 @@ pub mod command_flags {
     pub const PERIOD_WIDENED: u16 = 1 << 2;
     /// The answer is the maximum-authority brake along the barrier gradient.
     pub const MAX_BRAKE: u16 = 1 << 3;
+    /// The speed row was dropped: with it, the rows had no common solution. The tether and
+    /// ground rows still hold; the speed may pass the envelope's.
+    pub const SPEED_RELAXED: u16 = 1 << 4;
 }
 
 impl Default for FilteredCommand {

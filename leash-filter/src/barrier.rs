@@ -1,9 +1,9 @@
 //! Barrier functions and the constraint rows they give in the decision variable `u`.
 //!
 //! The plant seen by the filter is `p̈ = u + f(x)` (u: thrust acceleration less gravity, f: drift).
-//! Every barrier here has relative degree two in `u`, so each gives one exponential
+//! Every position barrier here has relative degree two in `u`, so each gives one exponential
 //! (high-order) CBF row `ḧ + 2k·ḣ + k²·h ≥ 0`, i.e. `ψ̇1 + k·ψ1 ≥ 0` with `ψ1 = ḣ + k·h`, which is
-//! affine in `u` and written as `normalᵀ·u ≤ bound`.
+//! affine in `u` and written as `normalᵀ·u ≤ bound`. The speed barrier has relative degree one.
 
 use crate::config::VehicleParams;
 use crate::gains::BrakingCurve;
@@ -170,6 +170,42 @@ impl GroundBarrier {
             bound: drift.z
                 + self.curve.slope(h) * v.z
                 + self.rate_per_s * (self.curve.value(h) + v.z),
+        }
+    }
+}
+
+/// Speeds below this give no speed row (its direction is undefined, and the limit far), m/s.
+pub const SPEED_ROW_FLOOR_MPS: f64 = 1e-3;
+
+/// The envelope speed `h = v_max − ‖v‖ ≥ 0`, the one barrier of relative degree one: the proof
+/// that the other rows are feasible holds only up to `v_max`, so the filter keeps the vehicle
+/// there rather than assuming it. `ḣ = −v̂ᵀ(u + f) ≥ −γ·h`. Its rate is at most `1/(e·s)` for
+/// the loop's delay `s` (period, lag and state age), the largest at which a delayed first-order
+/// approach does not overshoot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpeedBarrier {
+    /// The envelope speed, m/s.
+    pub v_max_mps: f64,
+    /// Rate γ, 1/s.
+    pub rate_per_s: f64,
+}
+
+impl SpeedBarrier {
+    /// h, m/s.
+    pub fn value(&self, v: &Vector3<f64>) -> f64 {
+        self.v_max_mps - v.norm()
+    }
+
+    /// `v̂ᵀu ≤ γ·h − v̂ᵀf`; slack when the vehicle is (nearly) at rest.
+    pub fn row(&self, v: &Vector3<f64>, drift: &Vector3<f64>) -> LinearRow {
+        let speed = v.norm();
+        if speed < SPEED_ROW_FLOOR_MPS {
+            return LinearRow::SLACK;
+        }
+        let dir = v / speed;
+        LinearRow {
+            normal: dir,
+            bound: self.rate_per_s * self.value(v) - dir.dot(drift),
         }
     }
 }

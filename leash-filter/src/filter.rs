@@ -1,14 +1,16 @@
 //! `SafetyFilter`: validation, barrier rows, the QP, and the fallback, with no I/O and no
 //! allocation after construction.
 
-use crate::barrier::{GroundBarrier, KeepOutBarrier, LinearRow, TetherBarrier, drift_accel};
+use crate::barrier::{
+    GroundBarrier, KeepOutBarrier, LinearRow, SpeedBarrier, TetherBarrier, drift_accel,
+};
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
 use crate::gains::{BarrierGains, InputSet, tether_margin, thrust_factor_range};
 use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::qp::{
     ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
-    ROW_MIN_THRUST, ROW_TETHER,
+    ROW_MIN_THRUST, ROW_SPEED, ROW_TETHER,
 };
 use crate::validate::{check_nominal, check_state};
 use leash_contract::{
@@ -56,6 +58,7 @@ pub struct SafetyFilter {
     gains: BarrierGains,
     tether: TetherBarrier,
     ground: GroundBarrier,
+    speed: SpeedBarrier,
     keep_out: [Option<KeepOutBarrier>; MAX_KEEP_OUT_ZONES],
     n_linear: usize,
     cones: InputCones,
@@ -154,6 +157,10 @@ impl SafetyFilter {
                 gains.curve_smoothing_mps,
                 gains.recovery_rate_per_s,
             ),
+            speed: SpeedBarrier {
+                v_max_mps: gains.envelope_speed_mps,
+                rate_per_s: gains.speed_rate_per_s,
+            },
             input_set: InputSet::of(&config),
             thrust_factor: thrust_factor_range(config.robust.mass_error),
             additive_bound_mps2: config.robust.max_disturbance_mps2
@@ -260,6 +267,7 @@ impl SafetyFilter {
         let mut rows = [LinearRow::SLACK; MAX_LINEAR_ROWS];
         rows[ROW_TETHER] = self.tether.row(&p, &v, &drift);
         rows[ROW_GROUND] = self.ground.row(&p, &v, &drift);
+        rows[ROW_SPEED] = self.speed.row(&v, &drift);
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, &drift);
         }
@@ -445,36 +453,18 @@ impl SafetyFilter {
                 0,
             );
         }
-        let u_nom = problem.nominal;
-        let solved = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
-            Ok((CommandStatus::Passthrough, u_nom, 0))
-        } else if let Some(u) = self
-            .config
-            .solver
-            .fast_path
-            .then(|| solve_exact(&problem, &self.weights, &self.cones))
-            .flatten()
+        let mut solved = self.solve(&problem);
+        // The speed row keeps the vehicle where the other rows are proven feasible; it never
+        // makes them infeasible. Where all rows together have no solution, it is dropped, and
+        // the answer is flagged.
+        let mut problem = problem;
+        if matches!(solved, Err((FallbackReason::Infeasible, _)))
+            && problem.rows[ROW_SPEED] != LinearRow::SLACK
         {
-            Ok((CommandStatus::Modified, u, 0))
-        } else {
-            match self.qp.solve(&problem, &self.weights, &self.cones) {
-                QpOutcome::Solved { u, iterations } => Ok((CommandStatus::Modified, u, iterations)),
-                QpOutcome::Infeasible { iterations } => {
-                    Err((FallbackReason::Infeasible, iterations))
-                }
-                QpOutcome::Failed { iterations } => {
-                    Err((FallbackReason::SolverFailure, iterations))
-                }
-            }
-        };
-        // A non-finite answer is a solver failure like any other.
-        let solved = solved.and_then(|(status, u, iterations)| {
-            if u.iter().all(|x| x.is_finite()) {
-                Ok((status, u, iterations))
-            } else {
-                Err((FallbackReason::SolverFailure, iterations))
-            }
-        });
+            problem.rows[ROW_SPEED] = LinearRow::SLACK;
+            flags |= command_flags::SPEED_RELAXED;
+            solved = self.solve(&problem);
+        }
         let (status, u, iterations) = match solved {
             Ok(answer) => answer,
             Err((reason, iterations)) => {
@@ -504,6 +494,44 @@ impl SafetyFilter {
         }
         self.observer.set_applied_at(&u, nominal.stamp_ns);
         out
+    }
+
+    /// The QP's answer: the nominal if it satisfies every row, else the exact path's, else
+    /// Clarabel's, and never a non-finite one.
+    fn solve(
+        &mut self,
+        problem: &QpProblem,
+    ) -> Result<(CommandStatus, Vector3<f64>, u32), (FallbackReason, u32)> {
+        let u_nom = problem.nominal;
+        let solved = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
+            Ok((CommandStatus::Passthrough, u_nom, 0))
+        } else if let Some(u) = self
+            .config
+            .solver
+            .fast_path
+            .then(|| solve_exact(problem, &self.weights, &self.cones))
+            .flatten()
+        {
+            Ok((CommandStatus::Modified, u, 0))
+        } else {
+            match self.qp.solve(problem, &self.weights, &self.cones) {
+                QpOutcome::Solved { u, iterations } => Ok((CommandStatus::Modified, u, iterations)),
+                QpOutcome::Infeasible { iterations } => {
+                    Err((FallbackReason::Infeasible, iterations))
+                }
+                QpOutcome::Failed { iterations } => {
+                    Err((FallbackReason::SolverFailure, iterations))
+                }
+            }
+        };
+        // A non-finite answer is a solver failure like any other.
+        solved.and_then(|(status, u, iterations)| {
+            if u.iter().all(|x| x.is_finite()) {
+                Ok((status, u, iterations))
+            } else {
+                Err((FallbackReason::SolverFailure, iterations))
+            }
+        })
     }
 
     fn flags(&self, info: &RobustInfo) -> u16 {

@@ -108,6 +108,9 @@ pub struct BarrierGains {
     pub braking_accel_mps2: f64,
     /// Rate γ at which the vehicle may close on its braking curve, 1/s.
     pub recovery_rate_per_s: f64,
+    /// Rate at which the vehicle may close on the envelope speed, [`speed_rate`] of the loop's
+    /// delay `T_s + τ + δ`, 1/s.
+    pub speed_rate_per_s: f64,
     /// Smoothing speed of the braking curve at the boundary, m/s.
     pub curve_smoothing_mps: f64,
     /// Sampling and inner-loop-lag margin at the configured period, plus the extra, m.
@@ -137,6 +140,12 @@ pub struct BarrierGains {
 pub fn sampling_margin(speed_mps: f64, thrust_max_mps2: f64, period_s: f64, lag_s: f64) -> f64 {
     let s = period_s + lag_s;
     speed_mps * s + thrust_max_mps2 * s * s
+}
+
+/// The speed row's rate for a loop delay of `delay_s`: `1/(e·s)`, the largest rate at which
+/// `v̇ = γ·(v_max − v(t − s))` approaches `v_max` without overshoot, 1/s.
+pub fn speed_rate(delay_s: f64) -> f64 {
+    1.0 / (std::f64::consts::E * delay_s.max(1e-4))
 }
 
 /// The whole margin of the tether sphere: the sampling and lag margin over `period_s` and
@@ -359,6 +368,7 @@ impl BarrierGains {
             ground_authority_mps2: ground_authority,
             braking_accel_mps2: braking,
             recovery_rate_per_s: rate,
+            speed_rate_per_s: speed_rate(b.sample_period_s + lag),
             curve_smoothing_mps: vs,
             margin_m: margin,
             l_eff_m: l_eff,

@@ -21,8 +21,10 @@ pub const ROW_TETHER: usize = 0;
 pub const ROW_GROUND: usize = 1;
 /// Index of the minimum-thrust row.
 pub const ROW_MIN_THRUST: usize = 2;
+/// Index of the speed row.
+pub const ROW_SPEED: usize = 3;
 /// Index of the first keep-out row.
-pub const ROW_KEEP_OUT_0: usize = 3;
+pub const ROW_KEEP_OUT_0: usize = 4;
 /// Most linear rows.
 pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES;
 
@@ -115,6 +117,7 @@ impl QpProblem {
                     ROW_TETHER => constraint_bit::TETHER,
                     ROW_GROUND => constraint_bit::GROUND,
                     ROW_MIN_THRUST => constraint_bit::MIN_THRUST,
+                    ROW_SPEED => constraint_bit::SPEED,
                     k => constraint_bit::KEEP_OUT_0 << (k - ROW_KEEP_OUT_0),
                 };
             }
@@ -175,7 +178,8 @@ impl std::fmt::Debug for ClarabelQp {
 }
 
 impl ClarabelQp {
-    /// Builds the workspace once. `n_linear` is 3 plus the number of keep-out zones.
+    /// Builds the workspace once. `n_linear` is [`ROW_KEEP_OUT_0`] plus the number of keep-out
+    /// zones.
     pub fn new(
         n_linear: usize,
         weights: &Vector3<f64>,
@@ -195,7 +199,7 @@ impl ClarabelQp {
         let mut a_index = [[usize::MAX; MAX_LINEAR_ROWS]; 3];
         for (col, index) in a_index.iter_mut().enumerate() {
             for (row, slot) in index.iter_mut().enumerate().take(n_linear) {
-                let dense = row == ROW_TETHER || row >= ROW_KEEP_OUT_0;
+                let dense = row == ROW_TETHER || row >= ROW_SPEED;
                 if dense || col == 2 {
                     *slot = nzval.len();
                     rowval.push(row);

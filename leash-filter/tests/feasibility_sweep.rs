@@ -12,12 +12,14 @@ fn sweep(mut config: FilterConfig, seed: u64) -> (usize, usize) {
     config.solver.time_limit_us = 1_000_000;
     let mut filter = SafetyFilter::new(config).unwrap();
     let mut rng = Rng::new(seed);
-    let (mut modified, mut bad) = (0, 0);
+    let (mut modified, mut bad, mut relaxed) = (0, 0, 0);
     let mut first_bad = None;
     for _ in 0..SWEEP_STATES {
         let state = envelope_state(&filter, &mut rng);
         let nominal = nominal_command(&mut rng);
         let out = filter.filter(&state, &nominal);
+        relaxed +=
+            usize::from(out.flags & leash_filter::contract::command_flags::SPEED_RELAXED != 0);
         match FilterOutcome::of(&out) {
             FilterOutcome::Passthrough => {}
             FilterOutcome::Modified => modified += 1,
@@ -31,6 +33,9 @@ fn sweep(mut config: FilterConfig, seed: u64) -> (usize, usize) {
         bad, 0,
         "{bad} of {SWEEP_STATES} envelope states had no solution; first: {first_bad:?}"
     );
+    // Where the speed row gave way, the tether and ground rows were met (BARRIER.md, "The
+    // speed row"); how often is reported, not bounded.
+    eprintln!("{relaxed} of {SWEEP_STATES} envelope states dropped the speed row");
     (modified, bad)
 }
 

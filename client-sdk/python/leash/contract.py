@@ -22,6 +22,7 @@ class command_flags:  # noqa: N801
     OBSERVER_TRANSIENT = 1 << 1
     PERIOD_WIDENED = 1 << 2
     MAX_BRAKE = 1 << 3
+    SPEED_RELAXED = 1 << 4
 
 
 class CommandStatus(enum.IntEnum):
