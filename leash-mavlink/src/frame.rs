@@ -116,3 +116,14 @@ pub fn position_and_velocity_ignored() -> mavlink::dialects::common::PositionTar
         | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
         | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
 }
+
+/// The type-mask bits of a velocity setpoint: position and acceleration ignored.
+pub fn position_and_acceleration_ignored() -> mavlink::dialects::common::PositionTargetTypemask {
+    use mavlink::dialects::common::PositionTargetTypemask as T;
+    T::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+}

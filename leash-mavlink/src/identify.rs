@@ -3,11 +3,15 @@
 //! It flies small horizontal acceleration steps in GUIDED (ArduPilot) or OFFBOARD (PX4), at a
 //! height the operator has already brought the vehicle to, records the velocity the autopilot
 //! reports, and fits what the barrier's margin assumes: the realised acceleration follows
-//! `g·u(t − θ)` through a first-order lag `τ`. The margin's lag is `θ + τ`
-//! (`barrier.inner-loop-lag-s`). The fit also gives the gain `g` (how much of the command the
-//! vehicle realises) and the largest jerk seen.
+//! `g·u(t − θ)` through a first-order lag `τ`, less a linear drag `c·v`. The margin's lag is
+//! `θ + τ` (`barrier.inner-loop-lag-s`). The fit also gives the gain `g` (how much of the
+//! command the vehicle realises), the drag rate `c` and the largest jerk seen. Without the drag
+//! term a vehicle with much drag (PX4's SIH quadrotor: 1 N·s/m on 1 kg) reads as one that
+//! realises half of its command.
 
-use crate::frame::{encode, position_and_velocity_ignored, split};
+use crate::frame::{
+    encode, position_and_acceleration_ignored, position_and_velocity_ignored, split,
+};
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
     COMMAND_LONG_DATA, MavAutopilot, MavCmd, MavFrame, MavMessage, PositionTargetTypemask,
@@ -37,6 +41,8 @@ pub struct Fit {
     pub lag_s: f64,
     /// Share of the commanded acceleration realised, g.
     pub gain: f64,
+    /// Linear drag rate c (drag over mass), 1/s.
+    pub drag_per_s: f64,
     /// RMS velocity error of the fitted model, m/s.
     pub rms_mps: f64,
     /// Largest jerk of the measured acceleration (velocity differenced over 0.1 s), m/s³.
@@ -58,6 +64,14 @@ impl Fit {
             self.margin_lag_s(),
             self.margin_lag_s()
         );
+        if self.drag_per_s > 0.05 {
+            // Drag the filter does not model only slows an outward vehicle further, so it is
+            // reported, not prescribed: vehicle.drag-coeff-nspm may take up to c × mass.
+            out += &format!(
+                "# linear drag {:.2} /s: vehicle.drag-coeff-nspm up to {:.2} × the mass (kg)\n",
+                self.drag_per_s, self.drag_per_s
+            );
+        }
         if (self.gain - 1.0).abs() > 0.05 {
             out += &format!(
                 "\n[filter.robust]\n# the vehicle realised {:.0} % of the commanded acceleration\nmass-error = {:.2}\n",
@@ -69,10 +83,12 @@ impl Fit {
     }
 }
 
-/// The velocity of the model `a_r' = (g·u(t − θ) − a_r)/τ`, `v' = a_r`, from the first sample's
-/// velocity and zero realised acceleration, for unit gain.
-fn unit_response(samples: &[Sample], dead: f64, lag: f64) -> Vec<f64> {
-    let mut out = Vec::with_capacity(samples.len());
+/// The velocity of the model `a_r' = (u(t − θ) − a_r)/τ`, `v' = a_r − c·v`, from zero
+/// velocity and zero realised acceleration (unit gain), and the free decay `e^(−c·t)` of a unit
+/// initial velocity: the measured velocity is `g·response + v₀·decay`.
+fn unit_response(samples: &[Sample], dead: f64, lag: f64, drag: f64) -> (Vec<f64>, Vec<f64>) {
+    let mut response = Vec::with_capacity(samples.len());
+    let mut decay = Vec::with_capacity(samples.len());
     let (mut a, mut v) = (0.0, 0.0);
     let mut j = 0; // the command in force at t − θ
     for (i, s) in samples.iter().enumerate() {
@@ -86,51 +102,98 @@ fn unit_response(samples: &[Sample], dead: f64, lag: f64) -> Vec<f64> {
             } else {
                 0.0
             };
-            // Exact for a command held over the step.
+            // Exact for a command held over the step: a(s) = u + (a − u)·e^(−s/τ), and v
+            // integrates it through e^(−c·(dt − s)).
             let k = (-dt / lag).exp();
-            let a_next = u + (a - u) * k;
-            v += u * dt + (a - u) * lag * (1.0 - k);
-            a = a_next;
+            let kc = (-drag * dt).exp();
+            let forced = if drag > 1e-9 { (1.0 - kc) / drag } else { dt };
+            let rate = drag - 1.0 / lag;
+            let transient = if rate.abs() > 1e-9 {
+                kc * ((dt * rate).exp() - 1.0) / rate
+            } else {
+                dt * kc
+            };
+            v = v * kc + u * forced + (a - u) * transient;
+            a = u + (a - u) * k;
         }
-        out.push(v);
+        response.push(v);
+        decay.push((-drag * (s.t - samples[0].t)).exp());
     }
-    out
+    (response, decay)
 }
 
-/// Fits dead time, lag and gain to a step response by least squares over a grid (dead time 0
-/// to 0.5 s, lag 0.01 to 1 s, both in 5 ms steps; the gain in closed form).
+/// The best gain for `(dead, lag, drag)` in closed form and its squared error.
+fn fit_at(samples: &[Sample], dead: f64, lag: f64, drag: f64) -> Option<(f64, f64)> {
+    let (model, decay) = unit_response(samples, dead, lag, drag);
+    let v0 = samples[0].vel;
+    let meas = samples.iter().zip(&decay).map(|(s, d)| s.vel - v0 * d);
+    let mm: f64 = model.iter().map(|m| m * m).sum();
+    if mm <= 0.0 {
+        return None;
+    }
+    let g = model
+        .iter()
+        .zip(meas.clone())
+        .map(|(m, v)| m * v)
+        .sum::<f64>()
+        / mm;
+    let sse = model
+        .iter()
+        .zip(meas)
+        .map(|(m, v)| (g * m - v).powi(2))
+        .sum();
+    Some((g, sse))
+}
+
+/// Fits dead time, lag, drag and gain to a step response by least squares: a grid (dead time
+/// 0 to 0.5 s and lag 0.01 to 1 s in 10 ms steps, drag 0 to 3 /s in 0.1 steps), then a finer
+/// one about its best (5 ms, 0.02 /s); the gain in closed form.
 pub fn fit(samples: &[Sample]) -> Option<Fit> {
     if samples.len() < 20 || samples.iter().all(|s| s.cmd == 0.0) {
         return None;
     }
-    let v0 = samples[0].vel;
-    let meas: Vec<f64> = samples.iter().map(|s| s.vel - v0).collect();
-    let mut best: Option<(f64, f64, f64, f64)> = None;
-    for di in 0..=100 {
-        let dead = di as f64 * 0.005;
-        for li in 2..=200 {
-            let lag = li as f64 * 0.005;
-            let model = unit_response(samples, dead, lag);
-            let mm: f64 = model.iter().map(|m| m * m).sum();
-            if mm <= 0.0 {
-                continue;
-            }
-            let g = model.iter().zip(&meas).map(|(m, v)| m * v).sum::<f64>() / mm;
-            let sse: f64 = model
-                .iter()
-                .zip(&meas)
-                .map(|(m, v)| (g * m - v).powi(2))
-                .sum();
-            if best.is_none_or(|b| sse < b.3) {
-                best = Some((dead, lag, g, sse));
+    type Best = Option<(f64, f64, f64, f64, f64)>;
+    let try_at = |best: &mut Best, dead: f64, lag: f64, drag: f64| {
+        if let Some((g, sse)) = fit_at(samples, dead, lag, drag)
+            && best.is_none_or(|b| sse < b.4)
+        {
+            *best = Some((dead, lag, drag, g, sse));
+        }
+    };
+    let mut best: Best = None;
+    for di in 0..=50 {
+        for li in 1..=100 {
+            for ci in 0..=30 {
+                try_at(
+                    &mut best,
+                    di as f64 * 0.01,
+                    li as f64 * 0.01,
+                    ci as f64 * 0.1,
+                );
             }
         }
     }
-    let (dead, lag, gain, sse) = best?;
+    let (d0, l0, c0, _, _) = best?;
+    for di in -2..=2 {
+        for li in -2..=2 {
+            for ci in -5..=5 {
+                let (dead, lag, drag) = (
+                    d0 + di as f64 * 0.005,
+                    l0 + li as f64 * 0.005,
+                    c0 + ci as f64 * 0.02,
+                );
+                if dead >= 0.0 && lag >= 0.005 && drag >= 0.0 {
+                    try_at(&mut best, dead, lag, drag);
+                }
+            }
+        }
+    }
+    let (dead, lag, drag, gain, sse) = best?;
     Some(Fit {
         dead_time_s: dead,
         lag_s: lag,
         gain,
+        drag_per_s: drag,
         rms_mps: (sse / samples.len() as f64).sqrt(),
         peak_jerk_mps3: peak_jerk(samples),
     })
@@ -202,7 +265,12 @@ pub fn run(cfg: &IdentifyConfig) -> anyhow::Result<(Fit, Vec<Sample>)> {
                     mode: &mut Option<(MavAutopilot, u32)>,
                     vel: &mut Option<(Instant, [f64; 3])>,
                     alt: &mut Option<f64>| {
-        while let Ok((n, from)) = sock.recv_from(&mut buf) {
+        // Drains what has come, for at most 10 ms: PX4 streams some 400 frames a second on its
+        // offboard link, more often than the read timeout, so "until nothing comes" never ends.
+        let until = Instant::now() + Duration::from_millis(10);
+        while Instant::now() < until
+            && let Ok((n, from)) = sock.recv_from(&mut buf)
+        {
             let Ok(frames) = split(&buf[..n]) else {
                 continue;
             };
@@ -235,11 +303,27 @@ pub fn run(cfg: &IdentifyConfig) -> anyhow::Result<(Fit, Vec<Sample>)> {
         };
         (guided, alt.unwrap_or(0.0) >= cfg.min_alt_m)
     };
+    // Hold: zero velocity, the autopilot's own loop.
+    use PositionTargetTypemask as T;
+    let hold = SET_POSITION_TARGET_LOCAL_NED_DATA {
+        target_system: sys,
+        target_component: comp,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: position_and_acceleration_ignored()
+            | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+    };
     loop {
         read(&mut peer, &mut mode, &mut vel, &mut alt);
         let (guided, high) = ready(mode, alt);
         if guided && high && vel.is_some() {
             break;
+        }
+        // PX4 enters OFFBOARD only over a setpoint stream that is already running: while the
+        // vehicle is up but not yet there, stream the zero-velocity hold it will fly.
+        if let (Some(p), Some((MavAutopilot::MAV_AUTOPILOT_PX4, _)), true) = (peer, mode, high) {
+            send(p, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(hold.clone()));
         }
         if start.elapsed() > wait {
             anyhow::ensure!(
@@ -289,7 +373,6 @@ pub fn run(cfg: &IdentifyConfig) -> anyhow::Result<(Fit, Vec<Sample>)> {
     for (duration, a) in plan {
         let until = Instant::now() + Duration::from_secs_f64(duration);
         while Instant::now() < until {
-            use PositionTargetTypemask as T;
             let sp = SET_POSITION_TARGET_LOCAL_NED_DATA {
                 target_system: sys,
                 target_component: comp,
@@ -318,23 +401,10 @@ pub fn run(cfg: &IdentifyConfig) -> anyhow::Result<(Fit, Vec<Sample>)> {
             }
         }
     }
-    // Hold: zero velocity, the autopilot's own loop.
-    use PositionTargetTypemask as T;
-    let hold = SET_POSITION_TARGET_LOCAL_NED_DATA {
-        target_system: sys,
-        target_component: comp,
-        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        type_mask: T::POSITION_TARGET_TYPEMASK_X_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
-        ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
-    };
-    send(peer, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(hold));
+    send(
+        peer,
+        &MavMessage::SET_POSITION_TARGET_LOCAL_NED(hold.clone()),
+    );
     let fit = fit(&samples).ok_or_else(|| anyhow::anyhow!("too few velocity samples to fit"))?;
     Ok((fit, samples))
 }
@@ -345,6 +415,16 @@ mod tests {
 
     /// Steps through a known path, sampled at 50 Hz with the command held 20 ms.
     fn synthetic(dead: f64, lag: f64, gain: f64, jerk: Option<f64>) -> Vec<Sample> {
+        synthetic_with_drag(dead, lag, gain, jerk, 0.0)
+    }
+
+    fn synthetic_with_drag(
+        dead: f64,
+        lag: f64,
+        gain: f64,
+        jerk: Option<f64>,
+        drag: f64,
+    ) -> Vec<Sample> {
         let (mut a, mut v) = (0.0f64, 0.0f64);
         let dt = 0.001;
         let mut out = Vec::new();
@@ -363,7 +443,7 @@ mod tests {
                 da = da.clamp(-j * dt, j * dt);
             }
             a += da;
-            v += a * dt;
+            v += (a - drag * v) * dt;
             if i % 20 == 0 {
                 out.push(Sample {
                     t,
@@ -398,6 +478,21 @@ mod tests {
         assert!(f.margin_lag_s() >= 0.15, "{f:?}");
         assert!(f.peak_jerk_mps3 < 7.0 && f.peak_jerk_mps3 > 3.0, "{f:?}");
         assert!((f.gain - 1.0).abs() < 0.15, "{f:?}");
+    }
+
+    #[test]
+    fn drag_is_fitted_as_drag_not_as_a_lost_gain() {
+        // PX4's SIH quadrotor: 1 N·s/m of drag on 1 kg. The velocity of a 2 s step saturates
+        // toward u/c, which a fit without drag reads as a gain near one half.
+        let f = fit(&synthetic_with_drag(0.1, 0.05, 1.0, None, 1.0)).unwrap();
+        assert!((f.drag_per_s - 1.0).abs() < 0.1, "{f:?}");
+        assert!((f.gain - 1.0).abs() < 0.1, "{f:?}");
+        assert!((f.margin_lag_s() - 0.15).abs() < 0.03, "{f:?}");
+        assert!(!f.keys().contains("mass-error"), "{}", f.keys());
+        assert!(f.keys().contains("linear drag 1.0"), "{}", f.keys());
+        // And a vehicle without drag is fitted with none.
+        let f = fit(&synthetic(0.1, 0.05, 1.0, None)).unwrap();
+        assert!(f.drag_per_s < 0.05, "{f:?}");
     }
 
     #[test]
