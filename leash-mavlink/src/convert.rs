@@ -219,7 +219,11 @@ impl SetpointParts {
 /// Then clamped to `max_accel` in norm, the vertical part first (the horizontal part gets what
 /// is left), so that a far horizontal target does not starve the height hold, and its change
 /// limited to `max_jerk` (from hover when a stream starts). The integrals (anti-windup) run only
-/// near the setpoint (`integral_band`, 1 m; `velocity_integral_band`, 0.5 m/s), never while the result is clamped or the filter limits the command; they restart
+/// near the setpoint (`integral_band`, 1 m; `velocity_integral_band`, 0.5 m/s), and on an axis
+/// only while its part of the result is not clamped and the filter does not limit it. The jerk
+/// limit does not stop them: an estimate whose velocity is noisy (PX4's on SIH, ±0.3 m/s) keeps
+/// the command jerk-limited nearly every tick, and a height hold whose integral never ran let
+/// the vehicle sink 2 m in a dash. They restart
 /// when the setpoint's kind changes or after a gap, and each contributes at most
 /// `max_integral_accel`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -342,7 +346,7 @@ impl Tracker {
         let z = a[2].clamp(-max, max);
         let room = (max * max - z * z).sqrt();
         let h = a[0].hypot(a[1]);
-        let clamped = z != a[2] || h > room;
+        let clamped = [h > room, h > room, z != a[2]];
         a[2] = z;
         if h > room {
             a[0] *= room / h;
@@ -353,14 +357,13 @@ impl Tracker {
         let step = gains.max_jerk * dt.unwrap_or(0.02);
         let change = [0, 1, 2].map(|i| a[i] - self.last[i]);
         let n = (change[0] * change[0] + change[1] * change[1] + change[2] * change[2]).sqrt();
-        let shaped = n > step;
-        if shaped {
+        if n > step {
             a = [0, 1, 2].map(|i| self.last[i] + change[i] * step / n);
         }
         self.last = a;
-        if let Some(dt) = dt.filter(|_| !clamped && !shaped) {
+        if let Some(dt) = dt {
             for i in 0..3 {
-                if ki[i] > 0.0 && !hold[i] && error[i].abs() <= band[i] {
+                if ki[i] > 0.0 && !clamped[i] && !hold[i] && error[i].abs() <= band[i] {
                     let bound = gains.max_integral_accel / ki[i];
                     self.integral[i] = (self.integral[i] + error[i] * dt).clamp(-bound, bound);
                 }
@@ -641,6 +644,40 @@ mod tests {
             "{}",
             xs.last().unwrap()
         );
+    }
+
+    #[test]
+    fn a_noisy_velocity_keeps_the_command_jerk_limited_and_the_height_integral_still_runs() {
+        // A velocity-only dash: 3 m/s out, no climb. The estimate's horizontal velocity jumps
+        // ±0.3 m/s from tick to tick, so the horizontal command jumps ±0.6 m/s² and the jerk
+        // limit (0.08 m/s² a tick) shapes every command; the autopilot realises 0.5 m/s² less
+        // than asked upward. The height must still come back.
+        let l = OuterLoop::default();
+        let mut t = Tracker::default();
+        let sp = Setpoint {
+            parts: parts(false, true, false),
+            v: [3.0, 0.0, 0.0],
+            ..Setpoint::default()
+        };
+        let (mut z, mut vz, dt) = (0.0f64, 0.0f64, 0.02);
+        let mut lowest = 0.0f64;
+        for k in 0..(60.0 / dt) as usize {
+            let noise = if k % 2 == 0 { 0.3 } else { -0.3 };
+            let a = t.accel(
+                &l,
+                ([0.0, 0.0, z], [2.9 + noise, 0.0, vz]),
+                &sp,
+                (k > 0).then_some(dt),
+                [false; 3],
+            );
+            vz += (a[2] + 0.5) * dt;
+            z += vz * dt;
+            lowest = lowest.max(z);
+        }
+        // Down is +z: damping alone would settle at 0.25 m/s of sink; the integral brings the
+        // sink to zero and the height back within the band's reach.
+        assert!(vz.abs() < 0.02, "still sinking at {vz} m/s");
+        assert!(lowest < 1.0, "sank {lowest} m");
     }
 
     #[test]
