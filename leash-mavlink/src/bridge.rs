@@ -14,7 +14,10 @@ use crate::convert::{
     Frames, MaskRule, OuterLoop, Setpoint, SetpointParts, Tracker, euler_to_leash, odometry_to_ned,
     vector_to_leash, vector_to_ned,
 };
-use crate::frame::{Frame, FrameError, encode, position_and_velocity_ignored, split};
+use crate::frame::{
+    Frame, FrameError, encode, position_and_acceleration_ignored, position_and_velocity_ignored,
+    split,
+};
 use client_sdk::prelude::*;
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
@@ -776,6 +779,33 @@ impl Bridge {
                     self.counters.fallback_hold += 1;
                     v = back;
                 }
+                let hold = if self.link.mask_rule() == MaskRule::ArduPilot {
+                    // ArduCopter with GUIDED_OPTIONS bits 4 and 5 (what a filtered acceleration
+                    // interface needs) zeroes its velocity error every cycle, so a velocity
+                    // setpoint is only shaped, not closed: from the target it had integrated
+                    // from the accelerations, a zero-velocity "hold" swung a SITL vehicle from
+                    // rest at 9.9 m to 13.9 m. So the bridge closes the hold itself, on a fresh
+                    // estimate only: `a = kv·(v_hold − v)`. Without a fresh one it falls silent
+                    // at once and GUID_TIMEOUT stops the vehicle; it never holds an
+                    // acceleration computed from a stale velocity.
+                    let Some(fix) = self
+                        .vehicle
+                        .fix
+                        .filter(|f| f.at.elapsed() <= self.cfg.max_state_age)
+                    else {
+                        self.counters.silent += 1;
+                        return;
+                    };
+                    let kv = self.cfg.outer.kv;
+                    let mut a = [0, 1, 2].map(|i| kv * (v[i] - fix.v[i]));
+                    let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+                    if n > self.cfg.outer.max_accel {
+                        a = a.map(|x| x * self.cfg.outer.max_accel / n);
+                    }
+                    accel_setpoint(sp, vector_to_ned(a))
+                } else {
+                    hold_setpoint(sp, vector_to_ned(v), -self.vehicle.rpy[2])
+                };
                 self.counters.failsafe += 1;
                 self.tell(
                     header,
@@ -783,7 +813,7 @@ impl Bridge {
                     why.text(),
                     Told::Failsafe,
                 );
-                hold_setpoint(sp, vector_to_ned(v), -self.vehicle.rpy[2])
+                hold
             }
         };
         let _ = self.autopilot.send_to(
@@ -853,12 +883,7 @@ fn hold_setpoint(
 ) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
     use PositionTargetTypemask as T;
     SET_POSITION_TARGET_LOCAL_NED_DATA {
-        type_mask: T::POSITION_TARGET_TYPEMASK_X_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        type_mask: position_and_acceleration_ignored()
             | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
         x: 0.0,
         y: 0.0,

@@ -521,6 +521,19 @@ fn setpoint(mask: PositionTargetTypemask, p: [f32; 3], a: [f32; 3]) -> Vec<u8> {
     )
 }
 
+/// A fresh state at `n_m` north moving `vn` outward, then the app's 1 m/s² outward push: what
+/// reaches the autopilot.
+fn push(rig: &Rig, n_m: f32, vn: f32) -> Option<SET_POSITION_TARGET_LOCAL_NED_DATA> {
+    use PositionTargetTypemask as T;
+    let acc_only = position_and_velocity_ignored() | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    rig.ap.send(&state_frames(n_m, vn)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    rig.app
+        .send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
+        .unwrap();
+    first_setpoint(&recv_all(&rig.ap, Duration::from_millis(200)))
+}
+
 #[test]
 fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
     let mut rig = Rig::start("ardupilot", &["--failsafe-hold-s", "0.4"]);
@@ -570,11 +583,7 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
 
     // In GUIDED (4) the warning stops.
     ap.send(&ardupilot_heartbeat(4)).unwrap();
-    ap.send(&state_frames(5.0, 0.0)).unwrap();
-    std::thread::sleep(Duration::from_millis(10));
-    app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
-        .unwrap();
-    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(200))).expect("filtered");
+    let sp = push(&rig, 5.0, 0.0).expect("filtered");
     assert!(
         (sp.afx - 1.0).abs() < 0.05,
         "an inward-safe push passes: {sp:?}"
@@ -601,25 +610,24 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
     assert!(all.afy > 1.0, "east toward the position: {all:?}");
 
     // At rest past the enforced sphere (12.95 m of 13, beyond the margin), the daemon falls
-    // back outside its envelope; the bridge asks for a slow return along the gradient, a
-    // velocity the autopilot closes its loop on, not the instantaneous maximum brake.
-    ap.send(&state_frames(12.95, 0.0)).unwrap();
-    std::thread::sleep(Duration::from_millis(10));
-    app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
-        .unwrap();
-    let back = first_setpoint(&recv_all(ap, Duration::from_millis(200))).expect("a setpoint");
+    // back outside its envelope; the bridge asks for a slow return along the gradient, not the
+    // instantaneous maximum brake. ArduCopter (GUIDED_OPTIONS 48) does not close a velocity
+    // setpoint, so the bridge closes it on the fresh estimate: kv·(−0.5 − 0) = −1 m/s² north.
+    let back = push(&rig, 12.95, 0.0).expect("a setpoint");
     assert!(
-        back.type_mask
-            .contains(T::POSITION_TARGET_TYPEMASK_AX_IGNORE)
-            && !back
-                .type_mask
-                .contains(T::POSITION_TARGET_TYPEMASK_VX_IGNORE),
-        "{back:?}"
+        back.type_mask.contains(position_and_velocity_ignored()),
+        "an acceleration: {back:?}"
     );
-    let speed = (back.vx.powi(2) + back.vy.powi(2) + back.vz.powi(2)).sqrt();
+    let kv = leash_mavlink::convert::OuterLoop::default().kv as f32;
     assert!(
-        back.vx < -0.4 && (speed - 0.5).abs() < 1e-3,
-        "inward at 0.5 m/s: {back:?}"
+        (back.afx + 0.5 * kv).abs() < 0.05 && back.afy.abs() < 0.05,
+        "toward a 0.5 m/s return: {back:?}"
+    );
+    // Moving outward at 1 m/s there, the same hold brakes harder: it is closed on the state.
+    let brake = push(&rig, 12.95, 1.0).expect("a setpoint");
+    assert!(
+        (brake.afx + 1.5 * kv).abs() < 0.05,
+        "kv·(−0.5 − 1): {brake:?}"
     );
 
     // FORCE is refused with a reason, and nothing reaches the autopilot.
@@ -655,15 +663,32 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
     );
 
     // Back inside, filtered again (which also ends the failsafe streak of the return).
-    ap.send(&state_frames(5.0, 0.0)).unwrap();
-    std::thread::sleep(Duration::from_millis(10));
-    app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
-        .unwrap();
-    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(200))).expect("filtered");
+    let sp = push(&rig, 5.0, 0.0).expect("filtered");
     assert!((sp.afx - 1.0).abs() < 0.05, "{sp:?}");
 
-    // Without the daemon: the hold at the current yaw, then, past --failsafe-hold-s, silence
-    // so that the autopilot's own failsafe takes over.
+    // A state older than --max-state-age-ms (100) at the start of a failing streak: no
+    // acceleration from a velocity that old, and no velocity "hold" ArduCopter would not
+    // close either; silence at once, and GUID_TIMEOUT stops the vehicle.
+    let silent_before = counter(&rig.counters(), "silent");
+    std::thread::sleep(Duration::from_millis(150));
+    app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
+        .unwrap();
+    assert!(
+        first_setpoint(&recv_all(ap, Duration::from_millis(200))).is_none(),
+        "nothing from a stale state"
+    );
+    assert_eq!(
+        counter(&rig.counters(), "silent"),
+        silent_before + 1,
+        "{}",
+        rig.counters()
+    );
+    // Fresh again: filtered, which ends the streak.
+    let sp = push(&rig, 5.0, 0.0).expect("filtered");
+    assert!((sp.afx - 1.0).abs() < 0.05, "{sp:?}");
+
+    // Without the daemon: the hold (here at rest: no acceleration), then, past
+    // --failsafe-hold-s, silence so that the autopilot's own failsafe takes over.
     let _ = rig.daemon.0.kill();
     let _ = rig.daemon.0.wait();
     let mut holds = 0;
@@ -673,7 +698,11 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
         app.send(&setpoint(acc_only, [0.0; 3], [1.0, 0.0, 0.0]))
             .unwrap();
         if let Some(sp) = first_setpoint(&recv_all(ap, Duration::from_millis(40))) {
-            assert_hold(&sp);
+            assert!(
+                sp.type_mask.contains(position_and_velocity_ignored())
+                    && [sp.afx, sp.afy, sp.afz] == [0.0; 3],
+                "a hold at rest: {sp:?}"
+            );
             assert!(
                 start.elapsed() < Duration::from_millis(600),
                 "silent after the hold"
