@@ -13,7 +13,8 @@ Apps (the first argument):
 - `dash`: velocity only, outward at `--speed`;
 - `accel`: acceleration only, outward at `--accel` then a brake the app computes itself from
   its own velocity (it never sees the tether);
-- `hover`: no setpoints at all, the autopilot holds where it took off (for `identify`).
+- `hover`: no setpoints at all, the autopilot holds where it took off (for `identify`; on PX4
+  it streams a zero-velocity hold until PX4 is in OFFBOARD, where `identify`'s stream takes over).
 """
 
 import argparse
@@ -43,6 +44,7 @@ class App:
         self.armed = False
         self.last_hb = 0.0
         self.target = None
+        self.home_amsl = None  # from GLOBAL_POSITION_INT: PX4's takeoff altitude is AMSL
 
     def heartbeat(self, force=False):
         now = time.monotonic()
@@ -63,6 +65,8 @@ class App:
             elif kind == "LOCAL_POSITION_NED":
                 self.pos = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
                 self.seen["max_alt_m"] = max(self.seen["max_alt_m"], -msg.z)
+            elif kind == "GLOBAL_POSITION_INT":
+                self.home_amsl = (msg.alt - msg.relative_alt) * 1e-3
             elif kind == "STATUSTEXT":
                 self.seen["statustexts"].append(msg.text)
             elif kind == "COMMAND_ACK":
@@ -118,10 +122,21 @@ class App:
             self.wait_until("takeoff accepted", lambda: self.seen["acks"].get(takeoff) == M.MAV_RESULT_ACCEPTED,
                             1.0, ask, 60)
         else:
-            self.wait_until("arm", lambda: self.armed, 2.0,
-                            lambda: self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), 120)
-            self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"),
-                         a.takeoff_alt + a.home_amsl)
+            self.wait_until("home altitude", lambda: self.home_amsl is not None, 1.0,
+                            lambda: self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                                 200000), 60)
+            takeoff = str(M.MAV_CMD_NAV_TAKEOFF)
+
+            def ask():
+                # PX4 disarms an armed vehicle left on the ground: arm and take off together.
+                if not self.armed:
+                    self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                else:
+                    self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"),
+                                 a.takeoff_alt + self.home_amsl)
+
+            self.wait_until("takeoff accepted", lambda: self.armed and self.seen["acks"].get(takeoff) == M.MAV_RESULT_ACCEPTED,
+                            1.0, ask, 120)
         self.wait_until("takeoff", lambda: self.pos is not None and -self.pos[2] > a.takeoff_alt - 0.3, 0.5,
                         lambda: None, 60)
         self.absorb(2.0)
@@ -143,12 +158,21 @@ class App:
             self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD)
         t0 = time.monotonic()
         tick = t0
+        asked = t0
         while (now := time.monotonic()) - t0 < a.duration:
             self.setpoint(*pattern(now - t0, self.pos))
+            # PX4 refuses OFFBOARD until it has seen a setpoint stream: ask again for a while.
+            if (a.autopilot == "px4" and now - t0 < 5.0 and now - asked > 1.0
+                    and (self.mode is None or (self.mode >> 16) & 0xFF != PX4_MAIN_OFFBOARD)):
+                self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD)
+                asked = now
             self.heartbeat()
             tick += period
             self.absorb(max(0.0, tick - time.monotonic()))
-        self.seen["mode_ok"] = self.mode == (ARDUPILOT_GUIDED if a.autopilot == "ardupilot" else self.mode)
+        if a.autopilot == "ardupilot":
+            self.seen["mode_ok"] = self.mode == ARDUPILOT_GUIDED
+        else:
+            self.seen["mode_ok"] = self.mode is not None and (self.mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
 
 
 def main():
@@ -163,7 +187,6 @@ def main():
     ap.add_argument("--step", type=float, default=6.0, help="m per jump (jumps)")
     ap.add_argument("--accel", type=float, default=1.0, help="m/s² (accel)")
     ap.add_argument("--takeoff-alt", type=float, default=4.0, help="m above home")
-    ap.add_argument("--home-amsl", type=float, default=0.0, help="home altitude AMSL, m (PX4 takeoff)")
     ap.add_argument("--duration", type=float, default=25.0, help="s of offboard flight")
     ap.add_argument("--rate", type=float, default=25.0, help="setpoints per second")
     a = ap.parse_args()
@@ -178,7 +201,18 @@ def main():
 
     if a.app == "hover":
         end = time.monotonic() + a.duration
-        while time.monotonic() < end:
+        asked = 0.0
+        offboard = False
+        while (now := time.monotonic()) < end:
+            # On PX4, into OFFBOARD over a zero-velocity hold this app streams until it is there;
+            # from then on `identify`'s own setpoints keep it there.
+            if a.autopilot == "px4" and not offboard:
+                offboard = app.mode is not None and (app.mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
+                if not offboard:
+                    app.setpoint(IGNORE_POS | IGNORE_ACC | IGNORE_YAW_RATE | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+                    if now - asked > 1.0:
+                        app.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD)
+                        asked = now
             app.heartbeat()
             app.absorb(0.1)
         print(json.dumps(app.seen))

@@ -44,13 +44,34 @@ HOME = (-35.363261, 149.165230, 584.0)
 # ArduPilot's LOCATION_SCALING_FACTOR: metres per 1e-7 degree of latitude.
 METRES_PER_DEG = 0.011131884502145034 * 1e7
 SKIP = 77
-# What `harness.py --identify` measured of ArduCopter's acceleration path; the flights fly with it.
-IDENTIFIED = HERE / "identified.toml"
+# What `harness.py --identify` measured of each autopilot's acceleration path; the flights fly with it.
+IDENTIFIED = {"ardupilot": HERE / "identified.toml", "px4": HERE / "identified-px4.toml"}
 
 
 def ardupilot_dir():
     d = pathlib.Path(os.environ.get("LEASH_ARDUPILOT_DIR", REPO.parent / "shared" / "ardupilot"))
     return d if (d / "arducopter").exists() else None
+
+
+def px4_dir():
+    """PX4 SITL's archive folder: `LEASH_PX4_DIR`, else `../shared/px4/` from the repository."""
+    d = pathlib.Path(os.environ.get("LEASH_PX4_DIR", REPO.parent / "shared" / "px4"))
+    return d if (d / "px4-sitl.tar.gz").exists() or (d / "px4-sitl" / "bin" / "px4").exists() else None
+
+
+def px4_tree(out):
+    """PX4's `bin/` and `etc/`, unpacked once into `out` from the archive (or used in place)."""
+    d = px4_dir()
+    if (d / "px4-sitl" / "bin" / "px4").exists():
+        return d / "px4-sitl"
+    tree = out / "px4-sitl"
+    if not (tree / "bin" / "px4").exists():
+        subprocess.run(["tar", "-xzf", str(d / "px4-sitl.tar.gz"), "-C", str(out)], check=True)
+    return tree
+
+
+def available(autopilot):
+    return ardupilot_dir() if autopilot == "ardupilot" else px4_dir()
 
 
 def binary(name):
@@ -72,7 +93,7 @@ def free_port():
 # What every flight shares, and what each one changes.
 BASE = {
     "app": "line", "app_args": [], "l_max": 13.0, "wind": 0.0, "turb": 0.0, "tether": True,
-    "duration": 25.0, "load": False, "takeoff": 4.0,
+    "duration": 25.0, "load": False, "takeoff": 4.0, "autopilot": "ardupilot",
 }
 FLIGHTS = {
     "line-wind5": {"app": "line", "wind": 5.0},
@@ -87,10 +108,15 @@ FLIGHTS = {
     "line-30m": {"app": "line", "l_max": 30.0, "duration": 30.0},
     "line-wind5-loaded": {"app": "line", "wind": 5.0, "load": True},
     "dash-loaded": {"app": "dash", "app_args": ["--speed", "3.0"], "load": True},
+    # PX4 with its SIH physics: no wind and no tether model in it, so the station reports the
+    # paid-out length and no tension.
+    "px4-line": {"autopilot": "px4", "app": "line", "tether": False},
+    "px4-dash": {"autopilot": "px4", "app": "dash", "app_args": ["--speed", "3.0"], "tether": False},
 }
 SETS = {
-    "ci": ["line-wind5"],
+    "ci": ["line-wind5", "px4-line"],
     "all": list(FLIGHTS),
+    "px4": ["px4-line", "px4-dash"],
 }
 
 
@@ -107,10 +133,11 @@ def flight(name):
 # all of it; it goes taut (spring) past LINELEN, which stays beyond every L_max flown.
 TETHER_DENSITY = 0.034
 TETHER_LINELEN = 60.0
-# The EKF's error against the truth that the daemon's margin covers. Seen in these flights:
-# at most 0.17 m and 0.08 m/s; each flight's report checks its own against these.
-ESTIMATE_POSITION_ERROR_M = 0.25
-ESTIMATE_VELOCITY_ERROR_MPS = 0.1
+# The EKF's error against the truth that the daemon's margin covers, per autopilot, in m and
+# m/s; each flight's report checks its own against these. ArduCopter's EKF stayed within 0.25 m
+# and 0.15 m/s of SITL's truth. PX4's on SIH is much worse: its height held while the truth sank
+# 1.6 m as the vehicle pitched forward, so up to 1.5 m and 1.0 m/s were seen.
+ESTIMATE_ERROR = {"ardupilot": (0.25, 0.15), "px4": (1.6, 1.1)}
 
 
 def sitl_params(f):
@@ -132,9 +159,14 @@ def sitl_params(f):
     return p
 
 
+# SIH's quadrotor (SIH_MASS); ArduCopter's SITL quad is about 3 kg.
+MASS_KG = {"ardupilot": 3.0, "px4": 1.0}
+
+
 def daemon_config(f, lag_s, period_s):
-    """The daemon's configuration for a vehicle behind ArduCopter: the shipped defaults but for
-    L_max, the autopilot's identified inner loop and the bridge's state age."""
+    """The daemon's configuration for a vehicle behind the flight's autopilot: the shipped
+    defaults but for L_max, the mass, the autopilot's identified inner loop and the bridge's
+    state age."""
     return f"""
 [daemon]
 vehicles = ["sitl"]
@@ -147,7 +179,7 @@ fallback-rate-hz = 25.0
 mode = "event"
 
 [filter.vehicle]
-mass-kg = 3.0
+mass-kg = {MASS_KG[f["autopilot"]]}
 tether-density-kgpm = {TETHER_DENSITY}
 # SITL's tether pulls along the line with all of its weight; the station reports that pull as
 # the tension, so none of it is left to add downward.
@@ -157,12 +189,12 @@ tether-weight-fraction = 0.0
 l-max-m = {f["l_max"]}
 sample-period-s = {period_s}
 inner-loop-lag-s = {lag_s}
-identified-inner-loop-lag-s = {identified_lag() or lag_s}
+identified-inner-loop-lag-s = {identified_lag(f["autopilot"]) or lag_s}
 state-delay-s = 0.03
 
 [filter.robust]
-estimate-position-error-m = {ESTIMATE_POSITION_ERROR_M}
-estimate-velocity-error-mps = {ESTIMATE_VELOCITY_ERROR_MPS}
+estimate-position-error-m = {ESTIMATE_ERROR[f["autopilot"]][0]}
+estimate-velocity-error-mps = {ESTIMATE_ERROR[f["autopilot"]][1]}
 
 [filter.solver]
 # An outward push at the sphere is corrected sideways rather than downward: at 10 the
@@ -198,16 +230,30 @@ class Proc:
         self.log.close()
 
 
+def wait_for(proc, text, limit):
+    deadline = time.monotonic() + limit
+    while text not in proc.text():
+        if proc.p.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"{proc.name}: no {text!r} in {limit} s: " + proc.text()[-2000:])
+        time.sleep(0.2)
+
+
 # --- the truth link and the tether station ----------------------------------------------------
 
 class Truth(threading.Thread):
-    """Reads SITL's second link: SIM_STATE (truth), LOCAL_POSITION_NED (EKF), POSITION_TARGET,
-    SYSTEM_TIME. Also the tether station: sends the paid-out length and tension to `station_to`
-    as NAMED_VALUE_FLOATs from system 2, the way a winch controller on the vehicle's network
-    would."""
+    """Reads the simulator's truth beside the EKF: on ArduCopter's second link SIM_STATE,
+    LOCAL_POSITION_NED, POSITION_TARGET and SYSTEM_TIME; on PX4's SIH link HIL_STATE_QUATERNION
+    (SIH's ground-truth topics), LOCAL_POSITION_NED and SYSTEM_TIME.
+    Also the tether station: sends the paid-out length and tension to `station_to` as
+    NAMED_VALUE_FLOATs from system 2, the way a winch controller on the vehicle's network would;
+    without a tether in the physics (`tethered` false) the tension it reports is zero."""
 
-    def __init__(self, port, station_to):
+    def __init__(self, port, station_to, autopilot="ardupilot", sysid=1, tethered=True):
         super().__init__(daemon=True)
+        self.autopilot = autopilot
+        self.sysid = sysid
+        self.tethered = tethered
+        self.origin = None  # PX4: the truth's first fix, where the EKF's local origin is too
         self.m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
         self.station = None
         if station_to:
@@ -224,9 +270,18 @@ class Truth(threading.Thread):
         self.mode = None
 
     def request(self):
-        for mid, hz in ((M.MAVLINK_MSG_ID_SIM_STATE, 50), (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50),
-                        (M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 25), (M.MAVLINK_MSG_ID_SYSTEM_TIME, 5)):
-            self.m.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 1e6 / hz, 0, 0, 0, 0, 0)
+        if self.autopilot == "px4":
+            wanted = ((M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 50), (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50),
+                      (M.MAVLINK_MSG_ID_SYSTEM_TIME, 5))
+        else:
+            wanted = ((M.MAVLINK_MSG_ID_SIM_STATE, 50), (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50),
+                      (M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 25), (M.MAVLINK_MSG_ID_SYSTEM_TIME, 5))
+        for mid, hz in wanted:
+            self.m.mav.command_long_send(self.sysid, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 1e6 / hz, 0, 0, 0, 0, 0)
+
+    def record(self, now, t, n, e, d, vn, ve, vd):
+        self.rows.append((t, n, e, d, vn, ve, vd, *self.ekf, *self.target, self.mode))
+        self.send_station(now, math.sqrt(n * n + e * e + d * d))
 
     def run(self):
         wall0 = time.monotonic()
@@ -246,8 +301,15 @@ class Truth(threading.Thread):
                 n = (lat - HOME[0]) * METRES_PER_DEG
                 e = (lon - HOME[1]) * METRES_PER_DEG * math.cos(math.radians(HOME[0]))
                 d = -(msg.alt - HOME[2])
-                self.rows.append((now - wall0, n, e, d, msg.vn, msg.ve, msg.vd, *self.ekf, *self.target, self.mode))
-                self.send_station(now, math.sqrt(n * n + e * e + d * d))
+                self.record(now, now - wall0, n, e, d, msg.vn, msg.ve, msg.vd)
+            elif kind == "HIL_STATE_QUATERNION" and msg.lat != 0:
+                if self.origin is None:
+                    self.origin = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+                o = self.origin
+                n = (msg.lat * 1e-7 - o[0]) * METRES_PER_DEG
+                e = (msg.lon * 1e-7 - o[1]) * METRES_PER_DEG * math.cos(math.radians(o[0]))
+                d = -(msg.alt * 1e-3 - o[2])
+                self.record(now, now - wall0, n, e, d, msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)
             elif kind == "LOCAL_POSITION_NED":
                 self.ekf = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
             elif kind == "POSITION_TARGET_LOCAL_NED":
@@ -263,7 +325,7 @@ class Truth(threading.Thread):
         if self.station is None or now - self.last_station < 0.05:
             return
         self.last_station = now
-        tension = TETHER_DENSITY * length * 9.80665 + 100.0 * max(0.0, length - TETHER_LINELEN)
+        tension = TETHER_DENSITY * length * 9.80665 + 100.0 * max(0.0, length - TETHER_LINELEN) if self.tethered else 0.0
         self.station.mav.named_value_float_send(int(now * 1e3) & 0xFFFFFFFF, b"TETH_LEN", length)
         self.station.mav.named_value_float_send(int(now * 1e3) & 0xFFFFFFFF, b"TETH_TEN", tension)
 
@@ -280,9 +342,17 @@ def fly(f, filtered, out, instance, lag_s, py):
     name = f["name"] + ("" if filtered else "-bypassed")
     work = out / name
     work.mkdir(parents=True, exist_ok=True)
-    ap = ardupilot_dir()
-    (work / "flight.parm").write_text("".join(f"{k} {v}\n" for k, v in sitl_params(f).items()))
-    app_port, autopilot_port, truth_port = free_port(), free_port(), free_port()
+    px4 = f["autopilot"] == "px4"
+    if px4:
+        # PX4's ports follow its instance: it sends its offboard link to 14540+N (from 14580+N)
+        # and its SIH link, where the truth is, to 19410+N; its system id is 1+N.
+        instance = instance % 9 + 1
+        app_port, autopilot_port, truth_port = free_port(), 14540 + instance, 19410 + instance
+        sysid = 1 + instance
+    else:
+        (work / "flight.parm").write_text("".join(f"{k} {v}\n" for k, v in sitl_params(f).items()))
+        app_port, autopilot_port, truth_port = free_port(), free_port(), free_port()
+        sysid = 1
     procs = []
     vehicle = f"sitl{os.getpid()}i{instance}"
     try:
@@ -299,31 +369,58 @@ def fly(f, filtered, out, instance, lag_s, py):
             procs.append(Proc("bridge", [binary("leash-mavlink"), "--vehicle", vehicle,
                                          "--app-listen", f"127.0.0.1:{app_port}",
                                          "--autopilot-listen", f"127.0.0.1:{autopilot_port}",
-                                         "--winch-ned", "0,0,0"], work))
+                                         "--target-system", str(sysid), "--winch-ned", "0,0,0"], work))
             serial0 = f"udpclient:127.0.0.1:{autopilot_port}"
             connect = f"udpout:127.0.0.1:{app_port}"
         else:
             serial0 = f"udpclient:127.0.0.1:{app_port}"
-            connect = f"udpin:127.0.0.1:{app_port}"
-        truth = Truth(truth_port, autopilot_port if filtered else None)
+            connect = f"udpin:127.0.0.1:{autopilot_port if px4 else app_port}"
+        truth = Truth(truth_port, autopilot_port if filtered else None, f["autopilot"], sysid, f["tether"])
         truth.start()
-        home = ",".join(str(x) for x in HOME) + ",0"
-        procs.append(Proc("sitl", [ap / "arducopter", "--model", "quad", "--speedup", "1", "--home", home,
-                                   "--defaults", f"{ap / 'copter.parm'},{work / 'flight.parm'}",
-                                   "-I", str(instance), "--wipe", "--sim-address", "127.0.0.1",
-                                   "--serial0", serial0, "--serial1", f"udpclient:127.0.0.1:{truth_port}"], work))
+        if px4:
+            tree = px4_tree(out)
+            (work / "px4").mkdir(exist_ok=True)
+            env = dict(os.environ, PX4_SIM_MODEL="sihsim_quadx", PX4_SIMULATOR="sihsim")
+            procs.append(Proc("sitl", [tree / "bin" / "px4", "-i", str(instance), "-d", tree / "etc"],
+                              work / "px4", env))
+        else:
+            ap = ardupilot_dir()
+            home = ",".join(str(x) for x in HOME) + ",0"
+            procs.append(Proc("sitl", [ap / "arducopter", "--model", "quad", "--speedup", "1", "--home", home,
+                                       "--defaults", f"{ap / 'copter.parm'},{work / 'flight.parm'}",
+                                       "-I", str(instance), "--wipe", "--sim-address", "127.0.0.1",
+                                       "--serial0", serial0, "--serial1", f"udpclient:127.0.0.1:{truth_port}"], work))
         if f["load"]:
             procs.append(Proc("load", ["sh", "-c", "while :; do :; done"], work))
-        app = subprocess.run([py, HERE / "apps.py", f["app"], "--connect", connect, "--duration", str(f["duration"]),
-                              "--takeoff-alt", str(f["takeoff"]), *f["app_args"]], cwd=work, capture_output=True, text=True, timeout=300)
+        if px4:
+            # What PX4 does when the setpoints stop: hold where it is (its default, Return,
+            # climbs and flies home, out of any filter's hands), after COM_OF_LOSS_T.
+            wait_for(procs[-1], "Startup script returned", 30)
+            for key, value in (("COM_OBL_RC_ACT", "5"), ("COM_OF_LOSS_T", "1.0")):
+                subprocess.run([tree / "bin" / "px4-param", "--instance", str(instance), "set", key, value],
+                               cwd=work / "px4", capture_output=True, timeout=20, check=True)
+        app = subprocess.Popen([py, HERE / "apps.py", f["app"], "--connect", connect, "--autopilot", f["autopilot"],
+                                "--duration", str(f["duration"]), "--takeoff-alt", str(f["takeoff"]), *f["app_args"]],
+                               cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # The daemon's own count of its fallbacks by reason, read every few seconds while the
+        # app flies: the last read is within a few seconds of its last setpoint.
+        stats_text = ""
+        deadline = time.monotonic() + 300
+        while app.poll() is None and time.monotonic() < deadline:
+            if filtered:
+                stats = subprocess.run([binary("filter-daemon"), "stats", "--vehicle", vehicle, "--format", "json",
+                                        "--timeout-ms", "1500"], capture_output=True, text=True, timeout=30)
+                if stats.returncode == 0 and stats.stdout.strip().startswith("["):
+                    stats_text = stats.stdout
+            time.sleep(3.0)
+        if app.poll() is None:
+            app.kill()
+        out_text, err_text = app.communicate()
+        app = subprocess.CompletedProcess(app.args, app.returncode, out_text, err_text)
         (work / "app.log").write_text(app.stdout + app.stderr)
         flight_start = truth.rows[0][0] if truth.rows else 0.0
         if filtered:
-            # The daemon's own count of its fallbacks by reason, while the app's setpoints were
-            # still recent (the watchdog starts after they stop).
-            stats = subprocess.run([binary("filter-daemon"), "stats", "--vehicle", vehicle, "--format", "json",
-                                    "--timeout-ms", "3000"], capture_output=True, text=True, timeout=30)
-            (work / "daemon-stats.json").write_text(stats.stdout + stats.stderr)
+            (work / "daemon-stats.json").write_text(stats_text)
         time.sleep(1.0)
     finally:
         for p in reversed(procs):
@@ -378,7 +475,7 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
     except (OSError, ValueError, IndexError, KeyError):
         pass
     s = {
-        "flight": name, "filtered": filtered, "app": f["app"], "l_max_m": f["l_max"], "wind_mps": f["wind"],
+        "flight": name, "autopilot": f["autopilot"], "filtered": filtered, "app": f["app"], "l_max_m": f["l_max"], "wind_mps": f["wind"],
         "turbulence": f["turb"], "loaded": f["load"],
         "max_radius_truth_m": round(max(radius), 3) if radius else None,
         "max_radius_ekf_m": round(max((math.dist(r[7:10], (0, 0, 0)) for r in flown if not math.isnan(r[7])), default=0), 3),
@@ -393,8 +490,8 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
         "app_ok": app_ok, "bridge": counters, "daemon_fallbacks": fallbacks,
         "statustexts": sorted({t for _, t in truth.texts if "leash" in t.lower()})[:10],
     }
-    s["estimate_within_bounds"] = bool(
-        ekf_err and max(ekf_err) <= ESTIMATE_POSITION_ERROR_M and max(ekf_vel_err) <= ESTIMATE_VELOCITY_ERROR_MPS)
+    pos_bound, vel_bound = ESTIMATE_ERROR[f["autopilot"]]
+    s["estimate_within_bounds"] = bool(ekf_err and max(ekf_err) <= pos_bound and max(ekf_vel_err) <= vel_bound)
     s["valid"] = bool(app_ok and ratio is not None and ratio > 0.95 and len(flown) > 100)
     s["held"] = bool(s["valid"] and s["max_radius_truth_m"] <= f["l_max"] and s["min_alt_truth_m"] >= 0.5)
     plot(work, name, flown, f["l_max"])
@@ -430,14 +527,14 @@ def plot(work, name, flown, l_max):
 
 
 def table(results):
-    head = ("| flight | filter | L_max | wind | max ‖p‖ truth | max ‖p‖ EKF | outside | min alt | alt lost | EKF err "
+    head = ("| flight | autopilot | filter | L_max | wind | max ‖p‖ truth | max ‖p‖ EKF | outside | min alt | alt lost | EKF err "
             "| EKF vel err | real time | bridge failsafes | daemon fallbacks | verdict |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for s in results:
         verdict = "invalid" if not s["valid"] else ("held" if s["held"] else "LEFT")
         lines.append(
-            f"| {s['flight']} | {'on' if s['filtered'] else 'off'} | {s['l_max_m']} | {s['wind_mps']}"
+            f"| {s['flight']} | {s.get('autopilot', 'ardupilot')} | {'on' if s['filtered'] else 'off'} | {s['l_max_m']} | {s['wind_mps']}"
             f"{' turb' if s['turbulence'] else ''}{' load' if s['loaded'] else ''} | {s['max_radius_truth_m']} | "
             f"{s['max_radius_ekf_m']} | {s['time_outside_s']} s | {s['min_alt_truth_m']} | {s['alt_loss_m']} | {s['max_ekf_error_m']} | "
             f"{s['max_ekf_velocity_error_mps']} | "
@@ -446,28 +543,42 @@ def table(results):
     return head + "\n".join(lines) + "\n"
 
 
-def identify(out, py):
-    """Takes off with the `hover` app on SERIAL0 and runs `leash-mavlink identify` on SERIAL2;
-    writes its keys, with the date and commit, to IDENTIFIED."""
-    work = out / "identify"
+def identify(out, py, autopilot):
+    """Takes off with the `hover` app on one link and runs `leash-mavlink identify` on a second
+    (ArduCopter's SERIAL2; PX4's offboard link, the app on its GCS link); writes its keys, with the date and commit,
+    to the autopilot's IDENTIFIED file."""
+    work = out / f"identify-{autopilot}"
     work.mkdir(parents=True, exist_ok=True)
-    f = flight("line")
-    f.update(tether=False)
-    (work / "flight.parm").write_text("".join(f"{k} {v}\n" for k, v in sitl_params(f).items()))
-    app_port, id_port = free_port(), free_port()
-    ap = ardupilot_dir()
     procs = []
     try:
-        home = ",".join(str(x) for x in HOME) + ",0"
-        procs.append(Proc("sitl", [ap / "arducopter", "--model", "quad", "--speedup", "1", "--home", home,
-                                   "--defaults", f"{ap / 'copter.parm'},{work / 'flight.parm'}",
-                                   "-I", str(os.getpid() % 20 + 41), "--wipe", "--sim-address", "127.0.0.1",
-                                   "--serial0", f"udpclient:127.0.0.1:{app_port}",
-                                   "--serial2", f"udpclient:127.0.0.1:{id_port}"], work))
-        procs.append(Proc("hover", [py, HERE / "apps.py", "hover", "--connect", f"udpin:127.0.0.1:{app_port}",
-                                    "--duration", "40"], work))
+        if autopilot == "px4":
+            instance = os.getpid() % 9 + 1
+            tree = px4_tree(out)
+            (work / "px4").mkdir(exist_ok=True)
+            env = dict(os.environ, PX4_SIM_MODEL="sihsim_quadx", PX4_SIMULATOR="sihsim")
+            procs.append(Proc("sitl", [tree / "bin" / "px4", "-i", str(instance), "-d", tree / "etc"], work / "px4", env))
+            # identify on the offboard link, where an integrator runs it; the hover app on the
+            # GCS link, which sends to 14550 whatever the instance.
+            app_connect, id_port, target = "udpin:127.0.0.1:14550", 14540 + instance, 1 + instance
+            what = "PX4 SITL (SIH quadrotor), OFFBOARD"
+        else:
+            f = flight("line")
+            f.update(tether=False)
+            (work / "flight.parm").write_text("".join(f"{k} {v}\n" for k, v in sitl_params(f).items()))
+            app_port, id_port, target = free_port(), free_port(), 1
+            ap = ardupilot_dir()
+            home = ",".join(str(x) for x in HOME) + ",0"
+            procs.append(Proc("sitl", [ap / "arducopter", "--model", "quad", "--speedup", "1", "--home", home,
+                                       "--defaults", f"{ap / 'copter.parm'},{work / 'flight.parm'}",
+                                       "-I", str(os.getpid() % 20 + 41), "--wipe", "--sim-address", "127.0.0.1",
+                                       "--serial0", f"udpclient:127.0.0.1:{app_port}",
+                                       "--serial2", f"udpclient:127.0.0.1:{id_port}"], work))
+            app_connect = f"udpin:127.0.0.1:{app_port}"
+            what = "ArduCopter SITL (GUIDED_OPTIONS 48)"
+        procs.append(Proc("hover", [py, HERE / "apps.py", "hover", "--connect", app_connect, "--autopilot", autopilot,
+                                    "--duration", "60"], work))
         run = subprocess.run([binary("leash-mavlink"), "identify", "--listen", f"127.0.0.1:{id_port}",
-                              "--wait-s", "150", "--csv", work / "steps.csv"],
+                              "--target-system", str(target), "--wait-s", "150", "--csv", work / "steps.csv"],
                              capture_output=True, text=True, timeout=300)
     finally:
         for p in reversed(procs):
@@ -478,14 +589,14 @@ def identify(out, py):
     commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
     note = run.stderr.strip().splitlines()[-1]
-    IDENTIFIED.write_text(f"# ArduCopter SITL (GUIDED_OPTIONS 48), {datetime.date.today()}, commit {commit}:\n"
-                          f"# {note}\n{run.stdout}")
-    print(IDENTIFIED.read_text())
+    IDENTIFIED[autopilot].write_text(f"# {what}, {datetime.date.today()}, commit {commit}:\n# {note}\n{run.stdout}")
+    print(IDENTIFIED[autopilot].read_text())
 
 
-def identified_lag():
-    """The identified inner-loop lag, s, from IDENTIFIED."""
-    m = re.search(r"^inner-loop-lag-s = ([0-9.]+)", IDENTIFIED.read_text(), re.M) if IDENTIFIED.exists() else None
+def identified_lag(autopilot="ardupilot"):
+    """The autopilot's identified inner-loop lag, s, from its IDENTIFIED file."""
+    path = IDENTIFIED[autopilot]
+    m = re.search(r"^inner-loop-lag-s = ([0-9.]+)", path.read_text(), re.M) if path.exists() else None
     return float(m.group(1)) if m else None
 
 
@@ -496,25 +607,37 @@ def main():
     ap.add_argument("--out", type=pathlib.Path, default=REPO / "target" / "sitl")
     ap.add_argument("--no-bypass", action="store_true", help="fly only the filtered flights")
     ap.add_argument("--inner-loop-lag-s", type=float,
-                    help="the daemon's barrier.inner-loop-lag-s (default: what identified.toml says)")
-    ap.add_argument("--identify", action="store_true",
-                    help="measure ArduCopter's acceleration path with leash-mavlink identify and write identified.toml")
+                    help="the daemon's barrier.inner-loop-lag-s (default: what the autopilot's identified file says)")
+    ap.add_argument("--identify", choices=["ardupilot", "px4"],
+                    help="measure the autopilot's acceleration path with leash-mavlink identify and write its "
+                         "identified file")
     a = ap.parse_args()
-    if ardupilot_dir() is None:
-        print("skipped: no ArduCopter SITL binary. Build ArduPilot's SITL (./waf configure --board sitl && "
-              "./waf copter) and point LEASH_ARDUPILOT_DIR at a folder holding `arducopter` and `copter.parm`.")
-        sys.exit(SKIP)
     # Absolute: the daemon and SITL run with their flight's directory as the working one.
     a.out = a.out.resolve()
     a.out.mkdir(parents=True, exist_ok=True)
+    how = {"ardupilot": "build ArduPilot's SITL (./waf configure --board sitl && ./waf copter) and point "
+                        "LEASH_ARDUPILOT_DIR at a folder holding `arducopter` and `copter.parm`",
+           "px4": "build PX4's SITL (make px4_sitl_default), pack its bin/ and etc/ as px4-sitl/ in "
+                  "px4-sitl.tar.gz, and point LEASH_PX4_DIR at the folder holding it"}
     if a.identify:
-        identify(a.out, sys.executable)
+        if available(a.identify) is None:
+            print(f"skipped: no {a.identify} SITL: {how[a.identify]}.")
+            sys.exit(SKIP)
+        identify(a.out, sys.executable, a.identify)
         return
-    if a.inner_loop_lag_s is None:
-        a.inner_loop_lag_s = identified_lag()
-        if a.inner_loop_lag_s is None:
-            sys.exit(f"no inner-loop lag: run with --identify first, or give --inner-loop-lag-s ({IDENTIFIED})")
     names = a.flight or SETS[a.set]
+    for autopilot in sorted({flight(n)["autopilot"] for n in names}):
+        if available(autopilot) is None:
+            print(f"skipped: the {autopilot} flights, no {autopilot} SITL: {how[autopilot]}.")
+    names = [n for n in names if available(flight(n)["autopilot"]) is not None]
+    if not names:
+        sys.exit(SKIP)
+    lags = {}
+    for autopilot in {flight(n)["autopilot"] for n in names}:
+        lags[autopilot] = a.inner_loop_lag_s or identified_lag(autopilot)
+        if lags[autopilot] is None:
+            sys.exit(f"no inner-loop lag for {autopilot}: run with --identify {autopilot} first, or give "
+                     f"--inner-loop-lag-s ({IDENTIFIED[autopilot]})")
     results = []
     # Each flight gets SITL instance ports of its own (-I N shifts them by 10·N): a port the
     # last SITL closed may still be in TIME_WAIT, and SITL does not reuse it.
@@ -524,20 +647,23 @@ def main():
             # A flight SITL could not fly in real time is flown once more, then reported.
             for _ in range(2):
                 instance = instance % 40 + 1
-                s = fly(flight(n), filtered, a.out, instance, a.inner_loop_lag_s, sys.executable)
+                f = flight(n)
+                s = fly(f, filtered, a.out, instance, lags[f["autopilot"]], sys.executable)
                 print(json.dumps(s), flush=True)
                 if s["valid"]:
                     break
             results.append(s)
     commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
+    how = f"--set {a.set}" if not a.flight else " ".join(f"--flight {n}" for n in a.flight)
     md = (f"# SITL flights ({datetime.date.today()}, commit {commit})\n\n"
-          f"`target/py-venv/bin/python leash-mavlink/sitl/harness.py --set {a.set}`"
-          f"{' --flight ' + ' --flight '.join(a.flight) if a.flight else ''}, inner-loop lag {a.inner_loop_lag_s} s. "
-          "Bridge failsafes: setpoints answered with a velocity hold (all of them daemon fallbacks, "
-          "or a stale state or tether at the bridge). Daemon fallbacks by reason, read from "
-          "`filter-daemon stats` as the app stops: the watchdog's come after its last setpoint, "
-          "outside-envelope ones while past a braking curve.\n\n" + table(results))
+          f"`target/py-venv/bin/python leash-mavlink/sitl/harness.py {how}"
+          f"{' --no-bypass' if a.no_bypass else ''}`, inner-loop lag "
+          f"{', '.join(f'{k} {v} s' for k, v in sorted(lags.items()))}. "
+          "Bridge failsafes: setpoints answered with the bridge's hold (daemon fallbacks, or a "
+          "stale state or tether at the bridge). Daemon fallbacks by reason, read from "
+          "`filter-daemon stats` every 3 s while the app flies (the last read a few seconds "
+          "before its last setpoint): outside-envelope ones while past a braking curve.\n\n" + table(results))
     (a.out / "summary.md").write_text(md)
     (a.out / "summary.json").write_text(json.dumps(results, indent=1))
     print(md)
