@@ -16,15 +16,14 @@ import json
 import os
 import pathlib
 import signal
-import socket
 import subprocess
 import sys
 import time
 
 import pytest
+from mavtest import binary, free_port
 
 HERE = pathlib.Path(__file__).resolve().parent
-REPO = HERE.parents[1]
 SCENARIO = HERE.parent / "sitl" / "offboard.toml"
 SCRIPT = HERE.parent / "examples" / "offboard_line.py"
 L_MAX_M = 13.0
@@ -33,18 +32,6 @@ Z_MIN_M = 0.5
 FLIGHT_S = 15.0
 
 
-def binary(name):
-    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
-    path = pathlib.Path(os.environ.get("LEASH_BIN_DIR", target / "debug")) / name
-    if not path.exists():
-        pytest.fail(f"{path} missing: cargo build -p plant-sim -p leash-mavlink -p filter-daemon")
-    return path
-
-
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Vehicle:
