@@ -180,7 +180,13 @@ proptest! {
                     let cost = |x: &Vector3<f64>| 0.5 * (x - problem.nominal).norm_squared();
                     prop_assert!(cost(&exact) <= cost(&u) + 1e-7 * (1.0 + cost(&u)),
                         "exact cost {} above Clarabel's {}", cost(&exact), cost(&u));
-                    prop_assert!((u - exact).norm() <= 1e-3, "exact {exact} vs Clarabel {u}");
+                    // The cost is 1-strongly convex (unit weights), so for the optimum x* and any
+                    // feasible x, cost(x) − cost(x*) ≥ ½‖x − x*‖²: the two may lie apart by no
+                    // more than Clarabel's own excess cost explains (or 1e-3, its tolerance).
+                    let explained = (2.0 * (cost(&u) - cost(&exact)).max(0.0)).sqrt() + 1e-6;
+                    prop_assert!((u - exact).norm() <= explained.max(1e-3),
+                        "exact {exact} vs Clarabel {u}: {} apart, {explained} explained by the costs",
+                        (u - exact).norm());
                 }
                 other => prop_assert!(false, "Clarabel failed where the exact path solved: {other:?}"),
             }
