@@ -136,6 +136,12 @@ pub struct BarrierParams {
     pub state_delay_s: f64,
     /// Extra margin on top of the sampling and lag margin, m.
     pub extra_margin_m: f64,
+    /// Apply the tether, ground and speed rows to the state predicted over the loop's delay
+    /// (the state's age plus `inner-loop-lag-s`, read as a dead time) from the commands
+    /// already sent, instead of widening the sphere by the worst motion over the delay
+    /// (BARRIER.md, "Prediction over the delay"). What the dead time reads wrong is declared
+    /// as `robust.inner-loop-error-mps2`.
+    pub predict_delay: bool,
 }
 
 impl Default for BarrierParams {
@@ -152,6 +158,7 @@ impl Default for BarrierParams {
             identified_inner_loop_lag_s: None,
             state_delay_s: 0.0,
             extra_margin_m: 0.0,
+            predict_delay: false,
         }
     }
 }
@@ -186,6 +193,11 @@ pub struct RobustParams {
     /// `velocity-noise-mps`). The margin grows by the extra distance it takes to stop:
     /// `e_v·(T_s + τ + δ) + e_v²/(2·a_b)`.
     pub estimate_velocity_error_mps: f64,
+    /// With `barrier.predict-delay`: the largest difference between the acceleration the
+    /// inner loop realises and the command it was sent `inner-loop-lag-s` earlier (a lag's
+    /// or a jerk limit's shape, a gain), m/s². The prediction is pushed by it, with the
+    /// observer's error bound, in each barrier's worst direction.
+    pub inner_loop_error_mps2: f64,
 }
 
 impl Default for RobustParams {
@@ -202,6 +214,7 @@ impl Default for RobustParams {
             ground_contact_z_m: 0.1,
             estimate_position_error_m: 0.0,
             estimate_velocity_error_mps: 0.0,
+            inner_loop_error_mps2: 1.0,
         }
     }
 }
@@ -512,6 +525,13 @@ impl FilterConfig {
             0.0,
             2.0,
             "m/s",
+        )?;
+        check(
+            "robust.inner-loop-error-mps2",
+            r.inner_loop_error_mps2,
+            0.0,
+            50.0,
+            "m/s²",
         )?;
         let e = &self.envelope;
         check_open(

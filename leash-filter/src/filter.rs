@@ -8,6 +8,7 @@ use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
 use crate::gains::{BarrierGains, InputSet, tether_margin, thrust_factor_range};
 use crate::observer::{DisturbanceObserver, ObserverStep};
+use crate::predictor::{CommandHistory, Prediction, PredictionCheck, PredictionStats};
 use crate::qp::{
     ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
     ROW_MIN_THRUST, ROW_SPEED, ROW_TETHER,
@@ -76,6 +77,18 @@ pub struct SafetyFilter {
     /// that decays like the period's, s.
     delay_peak_s: f64,
     margin_m: f64,
+    /// The margin without a prediction in force, m (equal to `margin_m` without
+    /// `barrier.predict-delay`), and its sphere.
+    lag_margin_m: f64,
+    tether_lag: TetherBarrier,
+    /// The commands sent, for the prediction over the delay.
+    history: CommandHistory,
+    /// Ticks whose rows saw the predicted state, and ticks that could not (the history did
+    /// not reach back over the delay), with `barrier.predict-delay`.
+    predicted_ticks: u64,
+    unpredicted_ticks: u64,
+    /// The prediction checked against the states that come.
+    check: PredictionCheck,
     /// The velocity carried forward from the last usable state while states are stale.
     carried: Option<Carried>,
 }
@@ -97,6 +110,15 @@ struct Carried {
 /// Longest a velocity is carried forward from its state, s; past it the stale fallback holds
 /// (`u = −f − d̂`) as without a velocity.
 pub const CARRY_LIMIT_S: f64 = 5.0;
+
+/// The position and velocity each row of one tick sees (the state, or its prediction).
+#[derive(Debug, Clone, Copy)]
+struct Views {
+    tether: (Vector3<f64>, Vector3<f64>),
+    ground: (Vector3<f64>, Vector3<f64>),
+    speed: Vector3<f64>,
+    predicted: bool,
+}
 
 /// What the robust layer found while building one tick's rows.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -122,7 +144,7 @@ impl SafetyFilter {
         for (slot, zone) in keep_out.iter_mut().zip(&config.keep_out) {
             *slot = Some(KeepOutBarrier::new(
                 Vector3::from(zone.center_m),
-                zone.radius_m + gains.margin_m,
+                zone.radius_m + gains.lag_margin_m,
                 gains.braking_accel_mps2,
                 gains.curve_smoothing_mps,
                 gains.recovery_rate_per_s,
@@ -151,6 +173,17 @@ impl SafetyFilter {
                 gains.curve_smoothing_mps,
                 gains.recovery_rate_per_s,
             ),
+            tether_lag: TetherBarrier::new(
+                b.l_max_m - gains.lag_margin_m,
+                gains.braking_accel_mps2,
+                gains.curve_smoothing_mps,
+                gains.recovery_rate_per_s,
+            ),
+            lag_margin_m: gains.lag_margin_m,
+            history: CommandHistory::new(),
+            predicted_ticks: 0,
+            unpredicted_ticks: 0,
+            check: PredictionCheck::default(),
             ground: GroundBarrier::new(
                 b.ground_z_min_m,
                 gains.braking_accel_mps2,
@@ -208,6 +241,21 @@ impl SafetyFilter {
         self.delay_peak_s
     }
 
+    /// With `barrier.predict-delay`: the ticks predicted and not, and the prediction checked
+    /// against the states that came, since construction; `None` without it.
+    pub fn prediction_stats(&self) -> Option<PredictionStats> {
+        self.config
+            .barrier
+            .predict_delay
+            .then_some(PredictionStats {
+                predicted: self.predicted_ticks,
+                unpredicted: self.unpredicted_ticks,
+                checks: self.check.checks,
+                exceeded: self.check.exceeded,
+                peak_error_mps2: self.check.peak_mps2,
+            })
+    }
+
     /// The sampling and lag margin in force, m: at the configured period, or wider when the
     /// measured period is longer.
     pub fn margin_m(&self) -> f64 {
@@ -253,21 +301,88 @@ impl SafetyFilter {
     /// Builds the QP of a validated state and nominal command with the observer as it stands
     /// (it does not advance the observer).
     pub fn problem(&self, state: &VehicleState, nominal: &NominalCommand) -> QpProblem {
-        self.problem_with_info(state, nominal).0
+        let views = self.views(state, nominal.stamp_ns);
+        self.problem_with_info(state, &views, nominal).0
+    }
+
+    /// The states each row sees: the state itself, or with `barrier.predict-delay` the state
+    /// predicted over the delay (from `state`'s stamp to the command's `stamp_ns` plus the
+    /// inner-loop lag, the lag read as a dead time), pushed by the observer's error bound and
+    /// `robust.inner-loop-error-mps2` outward for the tether row and downward for the ground
+    /// row.
+    fn views(&self, state: &VehicleState, stamp_ns: u64) -> Views {
+        let p = Vector3::from(state.position_m);
+        let v = Vector3::from(state.velocity_mps);
+        let now = Views {
+            tether: (p, v),
+            ground: (p, v),
+            speed: v,
+            predicted: false,
+        };
+        let b = &self.config.barrier;
+        if !b.predict_delay {
+            return now;
+        }
+        // The state's age when its command was stamped: as measured, where the stamps allow.
+        let age_ns = stamp_ns
+            .checked_sub(state.stamp_ns)
+            .filter(|&a| a as f64 * 1e-9 <= self.config.robust.observer_max_gap_s)
+            .unwrap_or((b.state_delay_s * 1e9) as u64);
+        let lag_ns = (b.inner_loop_lag_s * 1e9).round() as u64;
+        let extra = self.drift(state) + self.observer.estimate();
+        let Some(pr) = self.history.predict(
+            &p,
+            &v,
+            state.stamp_ns,
+            state.stamp_ns.saturating_add(age_ns).saturating_add(lag_ns),
+            b.inner_loop_lag_s,
+            &extra,
+        ) else {
+            return now;
+        };
+        if !(pr.p.iter().chain(pr.v.iter()).all(|x| x.is_finite())) {
+            return now;
+        }
+        let w = self.observer.error_bound() + self.config.robust.inner_loop_error_mps2;
+        let out = if pr.p.norm() > 1e-9 {
+            pr.p.normalize()
+        } else {
+            Vector3::zeros()
+        };
+        let at = |q: Prediction| (q.p, q.v);
+        Views {
+            tether: at(pr.pushed(&(out * w))),
+            ground: at(pr.pushed(&(-Vector3::z() * w))),
+            speed: pr.v,
+            predicted: true,
+        }
+    }
+
+    /// The tether barrier of a tick: the sphere around the predicted state, or the full lag
+    /// margin's.
+    fn tether_for(&self, views: &Views) -> &TetherBarrier {
+        if views.predicted || !self.config.barrier.predict_delay {
+            &self.tether
+        } else {
+            &self.tether_lag
+        }
     }
 
     fn problem_with_info(
         &self,
         state: &VehicleState,
+        views: &Views,
         nominal: &NominalCommand,
     ) -> (QpProblem, RobustInfo) {
         let p = Vector3::from(state.position_m);
         let v = Vector3::from(state.velocity_mps);
         let drift = self.drift(state);
         let mut rows = [LinearRow::SLACK; MAX_LINEAR_ROWS];
-        rows[ROW_TETHER] = self.tether.row(&p, &v, &drift);
-        rows[ROW_GROUND] = self.ground.row(&p, &v, &drift);
-        rows[ROW_SPEED] = self.speed.row(&v, &drift);
+        let (pt, vt) = views.tether;
+        let (pg, vg) = views.ground;
+        rows[ROW_TETHER] = self.tether_for(views).row(&pt, &vt, &drift);
+        rows[ROW_GROUND] = self.ground.row(&pg, &vg, &drift);
+        rows[ROW_SPEED] = self.speed.row(&views.speed, &drift);
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, &drift);
         }
@@ -369,24 +484,41 @@ impl SafetyFilter {
         let b = &self.config.barrier;
         let period = b.sample_period_s.max(self.period_peak_s);
         let delay = b.state_delay_s.max(self.delay_peak_s);
-        let margin = tether_margin(
-            &self.config,
-            self.gains.envelope_speed_mps,
-            self.input_set.thrust_max_mps2,
-            self.gains.braking_accel_mps2,
-            period,
-            b.inner_loop_lag_s + delay,
-        )
-        .min(0.5 * b.l_max_m);
-        if margin != self.margin_m {
-            self.margin_m = margin;
-            self.tether = TetherBarrier::new(
+        let margin_of = |predicted| {
+            tether_margin(
+                &self.config,
+                self.gains.envelope_speed_mps,
+                self.input_set.thrust_max_mps2,
+                self.gains.braking_accel_mps2,
+                period,
+                b.inner_loop_lag_s + delay,
+                predicted,
+            )
+            .min(0.5 * b.l_max_m)
+        };
+        let (margin, lag_margin) = (margin_of(b.predict_delay), margin_of(false));
+        let sphere = |margin: f64| {
+            TetherBarrier::new(
                 b.l_max_m - margin,
                 self.gains.braking_accel_mps2,
                 self.gains.curve_smoothing_mps,
                 self.gains.recovery_rate_per_s,
-            );
+            )
+        };
+        if margin != self.margin_m {
+            self.margin_m = margin;
+            self.tether = sphere(margin);
         }
+        if lag_margin != self.lag_margin_m {
+            self.lag_margin_m = lag_margin;
+            self.tether_lag = sphere(lag_margin);
+        }
+    }
+
+    /// Records a command applied from `at_ns`: for the observer, and for the prediction.
+    fn applied(&mut self, u: &Vector3<f64>, at_ns: u64) {
+        self.observer.set_applied_at(u, at_ns);
+        self.history.record(u, at_ns);
     }
 
     /// Restarts the disturbance observer (a restarted state stream): its estimate is forgotten
@@ -399,8 +531,7 @@ impl SafetyFilter {
     /// for a refused nominal, a watchdog), applied from `at_ns` on the state stamps' clock, so
     /// that the observer knows what was applied and since when.
     pub fn note_applied(&mut self, cmd: &FilteredCommand, at_ns: u64) {
-        self.observer
-            .set_applied_at(&Vector3::from(cmd.accel_mps2), at_ns);
+        self.applied(&Vector3::from(cmd.accel_mps2), at_ns);
     }
 
     /// Solves `problem` with Clarabel only (no fast path); for cross-checks and benchmarks.
@@ -430,19 +561,44 @@ impl SafetyFilter {
         if let Err(reason) = check_nominal(nominal, &self.config.envelope) {
             // The state is valid (not yet seen by the observer): the fallback applies from it.
             let out = self.fallback(state, nominal, reason);
-            self.observer
-                .set_applied_at(&Vector3::from(out.accel_mps2), state.stamp_ns);
+            self.applied(&Vector3::from(out.accel_mps2), state.stamp_ns);
             return out;
         }
         self.track_timing(state.stamp_ns, nominal.stamp_ns);
         let drift = self.drift(state);
         let step = self.observer.update(state, &drift);
-        let (problem, info) = self.problem_with_info(state, nominal);
+        if step == ObserverStep::Reset {
+            // A restarted stream or a gap: what was flown before it is not this stream's.
+            self.history.clear();
+            self.check.clear();
+        }
+        if self.config.barrier.predict_delay && step == ObserverStep::Updated {
+            let b = &self.config.barrier;
+            self.check.observe(
+                &self.history,
+                state.stamp_ns,
+                &Vector3::from(state.velocity_mps),
+                &(drift + self.observer.estimate()),
+                self.observer.error_bound(),
+                b.inner_loop_lag_s,
+                b.inner_loop_lag_s + self.config.robust.observer_max_gap_s,
+                self.config.robust.inner_loop_error_mps2,
+            );
+        }
+        let views = self.views(state, nominal.stamp_ns);
+        if self.config.barrier.predict_delay {
+            if views.predicted {
+                self.predicted_ticks += 1;
+            } else {
+                self.unpredicted_ticks += 1;
+            }
+        }
+        let (problem, info) = self.problem_with_info(state, &views, nominal);
         let mut flags = self.flags(&info);
         if step == ObserverStep::OutOfOrder {
             flags |= command_flags::OBSERVER_TRANSIENT;
         }
-        let exit = self.envelope_exit(state);
+        let exit = self.envelope_exit(&views);
         if exit.norm() > 0.0 {
             return self.brake_along(
                 state,
@@ -492,7 +648,7 @@ impl SafetyFilter {
                 0,
             );
         }
-        self.observer.set_applied_at(&u, nominal.stamp_ns);
+        self.applied(&u, nominal.stamp_ns);
         out
     }
 
@@ -554,13 +710,13 @@ impl SafetyFilter {
     /// How far the state is past each barrier's braking curve, as a push against the barrier
     /// gradients (zero inside the envelope). The curve margin must be short by more than the
     /// declared velocity noise (plus 0.05 m/s), so that noise at rest never trips it.
-    fn envelope_exit(&self, state: &VehicleState) -> Vector3<f64> {
-        let p = Vector3::from(state.position_m);
-        let v = Vector3::from(state.velocity_mps);
+    fn envelope_exit(&self, views: &Views) -> Vector3<f64> {
+        let (p, v) = views.tether;
+        let (pg, vg) = views.ground;
         let slack = self.config.robust.velocity_noise_mps + 0.05;
         let r = p.norm().max(crate::barrier::ROW_SCALE_FLOOR_M);
-        let tether_short = -self.tether.curve_margin(&p, &v) / (2.0 * r) - slack;
-        let ground_short = -self.ground.curve_margin(&p, &v) - slack;
+        let tether_short = -self.tether_for(views).curve_margin(&p, &v) / (2.0 * r) - slack;
+        let ground_short = -self.ground.curve_margin(&pg, &vg) - slack;
         let mut push = Vector3::zeros();
         if tether_short > 0.0 {
             push -= p / r * tether_short;
@@ -613,8 +769,7 @@ impl SafetyFilter {
             let mut fb = self.fallback(state, nominal, reason);
             fb.flags = flags;
             fb.iterations = iterations;
-            self.observer
-                .set_applied_at(&Vector3::from(fb.accel_mps2), nominal.stamp_ns);
+            self.applied(&Vector3::from(fb.accel_mps2), nominal.stamp_ns);
             return fb;
         }
         let u = self.input_set.furthest_along(&push);
@@ -630,7 +785,7 @@ impl SafetyFilter {
         if !is_finite_command(&out) {
             return self.fallback(state, nominal, reason);
         }
-        self.observer.set_applied_at(&u, nominal.stamp_ns);
+        self.applied(&u, nominal.stamp_ns);
         out
     }
 

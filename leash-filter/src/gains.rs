@@ -113,8 +113,13 @@ pub struct BarrierGains {
     pub speed_rate_per_s: f64,
     /// Smoothing speed of the braking curve at the boundary, m/s.
     pub curve_smoothing_mps: f64,
-    /// Sampling and inner-loop-lag margin at the configured period, plus the extra, m.
+    /// Sampling and inner-loop-lag margin at the configured period, plus the extra, m. With
+    /// `barrier.predict-delay`, the margin around the predicted state.
     pub margin_m: f64,
+    /// The margin without a prediction (worst motion over the lag), m: the keep-out spheres'
+    /// and, with `barrier.predict-delay`, the tether's on a tick whose prediction the command
+    /// history cannot make. Equal to `margin_m` without the prediction.
+    pub lag_margin_m: f64,
     /// The sphere the barrier enforces at the configured period: L_max less the margin, m.
     pub l_eff_m: f64,
     /// Envelope speed, m/s.
@@ -151,7 +156,9 @@ pub fn speed_rate(delay_s: f64) -> f64 {
 /// The whole margin of the tether sphere: the sampling and lag margin over `period_s` and
 /// `lag_s` (lag plus state age), the configured extra, and the estimate's declared errors (the
 /// position error as it is, the velocity error as the distance it adds to a stop at
-/// `braking_mps2`).
+/// `braking_mps2`). With `predicted`, the barriers see the state predicted over `lag_s` (its
+/// errors pushed into the prediction), so the motion over the lag leaves the sampling margin:
+/// only one period `period_s` remains.
 pub fn tether_margin(
     cfg: &FilterConfig,
     speed_mps: f64,
@@ -159,10 +166,12 @@ pub fn tether_margin(
     braking_mps2: f64,
     period_s: f64,
     lag_s: f64,
+    predicted: bool,
 ) -> f64 {
     let r = &cfg.robust;
     let e_v = r.estimate_velocity_error_mps;
-    sampling_margin(speed_mps, thrust_max_mps2, period_s, lag_s)
+    let sampled_over = if predicted { 0.0 } else { lag_s };
+    sampling_margin(speed_mps, thrust_max_mps2, period_s, sampled_over)
         + cfg.barrier.extra_margin_m
         + r.estimate_position_error_m
         + e_v * (period_s + lag_s)
@@ -304,14 +313,35 @@ impl BarrierGains {
         let thrust_max = set.thrust_max_mps2;
         // Speed and L_eff depend on each other through the margin; iterate (converges in a few
         // steps: the margin grows slowly with speed).
+        // With the prediction, the sphere of a tick without one (the full lag margin) must be
+        // feasible too.
+        let margin_at = |speed: f64, predicted: bool| {
+            tether_margin(
+                cfg,
+                speed,
+                thrust_max,
+                braking,
+                b.sample_period_s,
+                lag,
+                predicted,
+            )
+        };
         let feasible_at = |speed: f64| -> Option<f64> {
-            let margin = tether_margin(cfg, speed, thrust_max, braking, b.sample_period_s, lag);
-            let l_eff = b.l_max_m - margin;
-            if l_eff < 0.5 * b.l_max_m {
-                return None;
+            let sphere = |predicted| {
+                let margin = margin_at(speed, predicted);
+                let l_eff = b.l_max_m - margin;
+                if l_eff < 0.5 * b.l_max_m {
+                    return None;
+                }
+                let curve = BrakingCurve::tether(braking, l_eff, b.curve_smoothing_mps);
+                (tether_demand(&curve, l_eff, speed, rate, drag_max) <= authority).then_some(l_eff)
+            };
+            let without = sphere(false)?;
+            if b.predict_delay {
+                sphere(true)
+            } else {
+                Some(without)
             }
-            let curve = BrakingCurve::tether(braking, l_eff, b.curve_smoothing_mps);
-            (tether_demand(&curve, l_eff, speed, rate, drag_max) <= authority).then_some(l_eff)
         };
         let max_speed = {
             let (mut lo, mut hi) = (0.0, 50.0);
@@ -337,6 +367,7 @@ impl BarrierGains {
             });
         };
         let margin = b.l_max_m - l_eff;
+        let lag_margin = margin_at(speed, false);
         // Ground row: braking curve, drag, tether weight and measured tension all pull down.
         let ground_left = ground_authority - braking - drag_max * speed - tether_weight / m;
         if ground_left <= 0.0 {
@@ -371,6 +402,7 @@ impl BarrierGains {
             speed_rate_per_s: speed_rate(b.sample_period_s + lag),
             curve_smoothing_mps: vs,
             margin_m: margin,
+            lag_margin_m: lag_margin,
             l_eff_m: l_eff,
             envelope_speed_mps: speed,
             max_envelope_speed_mps: max_speed,

@@ -31,6 +31,7 @@ pub mod exact;
 pub mod filter;
 pub mod gains;
 pub mod observer;
+pub mod predictor;
 pub mod qp;
 pub mod validate;
 

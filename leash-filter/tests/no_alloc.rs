@@ -140,4 +140,18 @@ fn steady_state_filter_does_not_allocate() {
         allocs, 0,
         "{allocs} allocations in {clarabel_ticks} Clarabel ticks"
     );
+    // With the prediction over the delay: the command history's ring is the filter's own.
+    let mut predicted = FilterConfig::default();
+    predicted.barrier.predict_delay = true;
+    let mut filter = SafetyFilter::new(predicted.clone()).unwrap();
+    for (s, n) in &inputs(&filter) {
+        filter.filter(s, n);
+    }
+    assert!(
+        filter.prediction_stats().unwrap().predicted > 1000,
+        "{:?}",
+        filter.prediction_stats()
+    );
+    let (allocs, _) = count_steady_state_allocations(predicted);
+    assert_eq!(allocs, 0, "{allocs} allocations with the prediction on");
 }

@@ -1,0 +1,387 @@
+//! The state over the loop's delay, predicted from the commands already sent (BARRIER.md,
+//! "Prediction over the delay").
+//!
+//! A command stamped at `t_c` acts through the inner loop `τ` later, and the state it answers
+//! was sampled at `t_s ≤ t_c`. Until `t_c + τ` the vehicle flies commands the filter has
+//! already sent: with the inner loop read as a dead time `τ`, the acceleration realised at
+//! `t' ∈ [t_s, t_c + τ]` is the command in force at `t' − τ`, plus the drift and the
+//! disturbance. So the state at `t_c + τ`, when the new command takes over, is known up to
+//! bounded errors, and the barriers are applied there. What the dead time reads wrong (a lag,
+//! a jerk limit, the gain) is declared as `robust.inner-loop-error-mps2` and pushed into the
+//! prediction in each barrier's worst direction, with the observer's error bound.
+//!
+//! The history is a fixed ring: no allocation after construction. A prediction whose window
+//! reaches before the oldest command kept (the first `τ` after a start, or a ring too short
+//! for the command rate) is not made, and the filter uses the full lag margin for that tick.
+
+use nalgebra::Vector3;
+
+/// Commands kept: 0.5 s at 1 kHz.
+pub const HISTORY: usize = 512;
+
+/// The commands sent, each with the time from which it is in force (the state stamps' clock).
+#[derive(Debug, Clone)]
+pub struct CommandHistory {
+    ring: Box<[(u64, Vector3<f64>); HISTORY]>,
+    /// Index of the oldest entry.
+    head: usize,
+    len: usize,
+}
+
+/// A state carried over the delay: position and velocity, and the horizon, s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prediction {
+    /// Position at the end of the horizon, m.
+    pub p: Vector3<f64>,
+    /// Velocity at the end of the horizon, m/s.
+    pub v: Vector3<f64>,
+    /// The horizon, s.
+    pub horizon_s: f64,
+}
+
+impl Prediction {
+    /// The same prediction with an extra acceleration `a` acting over the whole horizon (a
+    /// worst-case error along one barrier's direction).
+    pub fn pushed(&self, a: &Vector3<f64>) -> Self {
+        let h = self.horizon_s;
+        Self {
+            p: self.p + a * (0.5 * h * h),
+            v: self.v + a * h,
+            ..*self
+        }
+    }
+}
+
+impl Default for CommandHistory {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl CommandHistory {
+    /// An empty history (allocates its ring once).
+    pub fn new() -> Self {
+        Self {
+            ring: Box::new([(0, Vector3::zeros()); HISTORY]),
+            head: 0,
+            len: 0,
+        }
+    }
+
+    /// Forgets every command.
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// Commands kept.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when no command is kept.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    fn at(&self, i: usize) -> (u64, Vector3<f64>) {
+        self.ring[(self.head + i) % HISTORY]
+    }
+
+    /// Records `u`, in force from `at_ns`. A time before the newest entry's counts as the
+    /// newest's (the newer command replaces it from then); a non-finite command is ignored.
+    pub fn record(&mut self, u: &Vector3<f64>, at_ns: u64) {
+        if !u.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        if self.len > 0 {
+            let newest = (self.head + self.len - 1) % HISTORY;
+            if at_ns <= self.ring[newest].0 {
+                self.ring[newest].1 = *u;
+                return;
+            }
+        }
+        if self.len == HISTORY {
+            self.head = (self.head + 1) % HISTORY;
+            self.len -= 1;
+        }
+        self.ring[(self.head + self.len) % HISTORY] = (at_ns, *u);
+        self.len += 1;
+    }
+
+    /// The state at `until_ns` from the state `(p, v)` sampled at `state_ns`, when the
+    /// realised acceleration at `t'` is the command in force at `t' − dead_s` plus `extra`
+    /// (drift and disturbance, held). `None` when the window `[state_ns − dead_s, until_ns −
+    /// dead_s]` starts before the oldest command kept, or the times are inconsistent.
+    pub fn predict(
+        &self,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+        state_ns: u64,
+        until_ns: u64,
+        dead_s: f64,
+        extra: &Vector3<f64>,
+    ) -> Option<Prediction> {
+        if self.len == 0 || until_ns < state_ns || dead_s.is_nan() || dead_s < 0.0 {
+            return None;
+        }
+        let dead_ns = (dead_s * 1e9).round() as u64;
+        let from = state_ns.checked_sub(dead_ns)?;
+        let to = until_ns.checked_sub(dead_ns)?;
+        let horizon = (until_ns - state_ns) as f64 * 1e-9;
+        // The command in force at `from`: the newest entry at or before it.
+        let first = (0..self.len).rev().find(|&i| self.at(i).0 <= from)?;
+        let (mut dp, mut dv) = (Vector3::zeros(), Vector3::zeros());
+        let mut t = from;
+        for i in first..self.len {
+            let (_, u) = self.at(i);
+            let end = if i + 1 < self.len {
+                self.at(i + 1).0.min(to)
+            } else {
+                to
+            };
+            if end <= t {
+                continue;
+            }
+            // Over [t, end] of the window (σ from its start), u acts; its share of the position
+            // at the horizon is u·(Δ·(H − σ_end) + Δ²/2).
+            let d = (end - t) as f64 * 1e-9;
+            let left = (to - end) as f64 * 1e-9;
+            dp += u * (d * left + 0.5 * d * d);
+            dv += u * d;
+            t = end;
+            if t >= to {
+                break;
+            }
+        }
+        Some(Prediction {
+            p: p + v * horizon + dp + extra * (0.5 * horizon * horizon),
+            v: v + dv + extra * horizon,
+            horizon_s: horizon,
+        })
+    }
+}
+
+/// What the prediction did since the filter was built (`SafetyFilter::prediction_stats`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PredictionStats {
+    /// Ticks whose rows saw the predicted state.
+    pub predicted: u64,
+    /// Ticks without a prediction (the history did not reach back over the delay): the full
+    /// lag margin applied.
+    pub unpredicted: u64,
+    /// States the prediction was checked against ([`PredictionCheck`]).
+    pub checks: u64,
+    /// Checks over `robust.inner-loop-error-mps2` plus the observer's bound.
+    pub exceeded: u64,
+    /// The largest error seen, m/s².
+    pub peak_error_mps2: f64,
+}
+
+/// States kept for [`PredictionCheck`].
+const CHECKED: usize = 64;
+
+/// Checks the prediction against the states that come: for each new state, the velocity
+/// predicted from an earlier state at least the dead time before it, over the commands sent
+/// since, against the velocity the state reports. The error over the horizon, as an
+/// acceleration (`|v − ṽ|/h`), is what `robust.inner-loop-error-mps2` plus the observer's bound
+/// declare it to stay within; a larger one is counted. It measures the estimate's velocity
+/// noise too.
+#[derive(Debug, Clone)]
+pub struct PredictionCheck {
+    /// (stamp, velocity, drift plus disturbance estimate, observer error bound).
+    past: [(u64, Vector3<f64>, Vector3<f64>, f64); CHECKED],
+    head: usize,
+    len: usize,
+    /// Checks made, and those over the declared bound.
+    pub checks: u64,
+    /// Checks whose error was over the declared bound.
+    pub exceeded: u64,
+    /// Largest error seen, m/s².
+    pub peak_mps2: f64,
+}
+
+impl Default for PredictionCheck {
+    fn default() -> Self {
+        Self {
+            past: [(0, Vector3::zeros(), Vector3::zeros(), 0.0); CHECKED],
+            head: 0,
+            len: 0,
+            checks: 0,
+            exceeded: 0,
+            peak_mps2: 0.0,
+        }
+    }
+}
+
+impl PredictionCheck {
+    /// Forgets the states kept (the counters stay).
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// Checks the state `(stamp_ns, v)` against the prediction from the newest kept state at
+    /// least `dead_s` older (and at most `max_horizon_s`), then keeps it with `extra` (drift and
+    /// disturbance estimate) and the observer's `error_bound`. `declared` is
+    /// `robust.inner-loop-error-mps2`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        history: &CommandHistory,
+        stamp_ns: u64,
+        v: &Vector3<f64>,
+        extra: &Vector3<f64>,
+        error_bound: f64,
+        dead_s: f64,
+        max_horizon_s: f64,
+        declared: f64,
+    ) {
+        let dead_ns = (dead_s * 1e9).round() as u64;
+        let from = (0..self.len)
+            .rev()
+            .map(|i| self.past[(self.head + i) % CHECKED])
+            .find(|e| e.0 + dead_ns <= stamp_ns);
+        if let Some((t0, v0, extra0, e0)) = from {
+            let h = (stamp_ns - t0) as f64 * 1e-9;
+            if h > 0.0
+                && h <= max_horizon_s
+                && let Some(pr) =
+                    history.predict(&Vector3::zeros(), &v0, t0, stamp_ns, dead_s, &extra0)
+            {
+                let err = (v - pr.v).norm() / h;
+                if err.is_finite() {
+                    self.checks += 1;
+                    self.peak_mps2 = self.peak_mps2.max(err);
+                    if err > declared + e0 {
+                        self.exceeded += 1;
+                    }
+                }
+            }
+        }
+        if !(v.iter().chain(extra.iter()).all(|x| x.is_finite())) {
+            return;
+        }
+        if self.len == CHECKED {
+            self.head = (self.head + 1) % CHECKED;
+            self.len -= 1;
+        }
+        self.past[(self.head + self.len) % CHECKED] = (stamp_ns, *v, *extra, error_bound);
+        self.len += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn a_held_command_integrates_as_a_constant_acceleration() {
+        let mut h = CommandHistory::new();
+        h.record(&Vector3::new(2.0, 0.0, 0.0), 0);
+        let p = Vector3::new(1.0, 0.0, 0.0);
+        let v = Vector3::new(0.5, 0.0, 0.0);
+        let pr = h
+            .predict(&p, &v, 1000 * MS, 1300 * MS, 0.25, &Vector3::zeros())
+            .unwrap();
+        assert!((pr.horizon_s - 0.3).abs() < 1e-12);
+        assert!(
+            (pr.p.x - (1.0 + 0.5 * 0.3 + 0.5 * 2.0 * 0.09)).abs() < 1e-12,
+            "{pr:?}"
+        );
+        assert!((pr.v.x - (0.5 + 2.0 * 0.3)).abs() < 1e-12, "{pr:?}");
+    }
+
+    #[test]
+    fn a_step_inside_the_window_is_flown_from_its_dead_time_on() {
+        // 0 until 900 ms, then 1 m/s²; state at 1000 ms, horizon 1200 ms, dead time 0.2 s: the
+        // window [800, 1000] ms holds 0 for 0.1 s then 1 for 0.1 s.
+        let mut h = CommandHistory::new();
+        h.record(&Vector3::zeros(), 0);
+        h.record(&Vector3::new(1.0, 0.0, 0.0), 900 * MS);
+        // A newer command than the window: not flown yet.
+        h.record(&Vector3::new(-5.0, 0.0, 0.0), 1100 * MS);
+        let pr = h
+            .predict(
+                &Vector3::zeros(),
+                &Vector3::zeros(),
+                1000 * MS,
+                1200 * MS,
+                0.2,
+                &Vector3::zeros(),
+            )
+            .unwrap();
+        assert!((pr.v.x - 0.1).abs() < 1e-12, "{pr:?}");
+        assert!((pr.p.x - 0.5 * 0.1 * 0.1).abs() < 1e-12, "{pr:?}");
+    }
+
+    /// Whether `h` can predict from a state at `state_ms` to `until_ms` over `dead_s`.
+    fn reaches(h: &CommandHistory, state_ms: u64, until_ms: u64, dead_s: f64) -> bool {
+        let z = Vector3::zeros();
+        h.predict(&z, &z, state_ms * MS, until_ms * MS, dead_s, &z)
+            .is_some()
+    }
+
+    #[test]
+    fn no_prediction_before_the_history_reaches_back() {
+        let mut h = CommandHistory::new();
+        assert!(!reaches(&h, 1000, 1100, 0.2));
+        h.record(&Vector3::zeros(), 900 * MS);
+        assert!(!reaches(&h, 1000, 1100, 0.2));
+        assert!(reaches(&h, 1100, 1200, 0.2));
+        // A full ring forgets its oldest: 600 commands 1 ms apart keep the last 512.
+        for i in 0..600u64 {
+            h.record(&Vector3::zeros(), 2000 * MS + i * MS);
+        }
+        assert_eq!(h.len(), HISTORY);
+        assert!(!reaches(&h, 2700, 2700, 0.65));
+        assert!(reaches(&h, 2700, 2700, 0.3));
+    }
+
+    #[test]
+    fn the_check_counts_a_vehicle_that_does_not_fly_its_commands() {
+        let mut h = CommandHistory::new();
+        let mut c = PredictionCheck::default();
+        let u = Vector3::new(1.0, 0.0, 0.0);
+        h.record(&u, 0);
+        // A vehicle that flies the command exactly (v = t·u from 0 after the 0.2 s dead time).
+        for k in 0..40u64 {
+            let t = k as f64 * 0.02;
+            let v = u * (t - 0.2).max(0.0);
+            c.observe(&h, k * 20 * MS, &v, &Vector3::zeros(), 0.1, 0.2, 0.5, 0.3);
+        }
+        assert!(
+            c.checks >= 20 && c.exceeded == 0 && c.peak_mps2 < 1e-9,
+            "{c:?}"
+        );
+        // One that does not fly it at all.
+        let mut c = PredictionCheck::default();
+        for k in 0..40u64 {
+            c.observe(
+                &h,
+                k * 20 * MS,
+                &Vector3::zeros(),
+                &Vector3::zeros(),
+                0.1,
+                0.2,
+                0.5,
+                0.3,
+            );
+        }
+        assert!(c.exceeded > 10 && c.peak_mps2 > 0.9, "{c:?}");
+    }
+
+    #[test]
+    fn a_pushed_prediction_adds_the_acceleration_over_the_horizon() {
+        let pr = Prediction {
+            p: Vector3::zeros(),
+            v: Vector3::zeros(),
+            horizon_s: 0.2,
+        };
+        let w = pr.pushed(&Vector3::new(0.0, 3.0, 0.0));
+        assert!(
+            (w.p.y - 0.06).abs() < 1e-12 && (w.v.y - 0.6).abs() < 1e-12,
+            "{w:?}"
+        );
+    }
+}

@@ -1,0 +1,148 @@
+//! The prediction over the delay (`barrier.predict-delay`): through an inner loop that flies
+//! each command a dead time late, and one that also limits its jerk as ArduCopter's GUIDED
+//! does, an app driving 30 m out on a 13 m tether is held inside L_max, and comes to rest
+//! about 1 m short of it (the declared inner-loop error and the observer's bound, pushed over
+//! the 0.28 s horizon), where the worst-motion margin of the same delay rests it 3 m short.
+
+use leash_contract::prelude::*;
+use leash_filter::predictor::PredictionStats;
+use leash_filter::{FilterConfig, FilterOutcome, SafetyFilter};
+use nalgebra::Vector3;
+
+const DT_S: f64 = 0.001;
+/// The filter's period (a 25 Hz telemetry bridge), and the state's age at each command.
+const PERIOD_MS: u64 = 40;
+const AGE_MS: u64 = 30;
+
+/// The inner loop: the command `dead_s` late, its change limited to `jerk` (m/s³, infinite for
+/// none).
+struct InnerLoop {
+    dead_s: f64,
+    jerk: f64,
+}
+
+struct Flight {
+    max_r: f64,
+    rest_r: f64,
+    fallbacks: usize,
+    prediction: Option<PredictionStats>,
+}
+
+fn config(predict: bool) -> FilterConfig {
+    let mut cfg = FilterConfig::default();
+    cfg.solver.time_limit_us = 1_000_000;
+    cfg.barrier.sample_period_s = PERIOD_MS as f64 * 1e-3;
+    cfg.barrier.inner_loop_lag_s = 0.25;
+    cfg.barrier.state_delay_s = AGE_MS as f64 * 1e-3;
+    cfg.barrier.predict_delay = predict;
+    cfg
+}
+
+/// A point mass 3 m up, driven by an app toward 30 m north (PD, 4 m/s² at most) through the
+/// filter and `inner`, for `duration_s`.
+fn fly(cfg: FilterConfig, inner: &InnerLoop, duration_s: f64) -> Flight {
+    let mut filter = SafetyFilter::new(cfg).unwrap();
+    let (mut p, mut v, mut a) = (
+        Vector3::new(0.0, 0.0, 3.0),
+        Vector3::zeros(),
+        Vector3::zeros(),
+    );
+    let dead = (inner.dead_s / DT_S).round() as usize;
+    let mut sent: Vec<Vector3<f64>> = vec![Vector3::zeros(); dead + 1];
+    let mut samples: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::new();
+    let (mut cmd, mut max_r, mut fallbacks) = (Vector3::zeros(), 0.0f64, 0);
+    let steps = (duration_s / DT_S) as usize;
+    for k in 0..steps {
+        let t_ms = 1000 + k as u64;
+        samples.push((p, v));
+        if (k as u64).is_multiple_of(PERIOD_MS) && k as u64 >= AGE_MS {
+            let (ps, vs) = samples[k - AGE_MS as usize];
+            let state = VehicleState {
+                stamp_ns: (t_ms - AGE_MS) * 1_000_000,
+                position_m: ps.into(),
+                velocity_mps: vs.into(),
+                tether_length_m: ps.norm(),
+                ..VehicleState::default()
+            };
+            let target = Vector3::new(30.0, 0.0, 3.0);
+            let mut nom = (target - ps) - vs * 2.0;
+            if nom.norm() > 4.0 {
+                nom *= 4.0 / nom.norm();
+            }
+            let nominal = NominalCommand {
+                stamp_ns: t_ms * 1_000_000,
+                accel_mps2: nom.into(),
+                ..NominalCommand::default()
+            };
+            let out = filter.filter(&state, &nominal);
+            fallbacks += usize::from(matches!(
+                FilterOutcome::of(&out),
+                FilterOutcome::Fallback(_)
+            ));
+            cmd = Vector3::from(out.accel_mps2);
+        }
+        sent.push(cmd);
+        let due = sent[sent.len() - 1 - dead];
+        let step = due - a;
+        let most = inner.jerk * DT_S;
+        a += if step.norm() > most {
+            step * (most / step.norm())
+        } else {
+            step
+        };
+        v += a * DT_S;
+        p += v * DT_S;
+        max_r = max_r.max(p.norm());
+    }
+    eprintln!(
+        "max {max_r:.3} m, rest {:.3} m, {fallbacks} fallbacks, {:?}",
+        p.norm(),
+        filter.prediction_stats()
+    );
+    Flight {
+        max_r,
+        rest_r: p.norm(),
+        fallbacks,
+        prediction: filter.prediction_stats(),
+    }
+}
+
+const DEAD: InnerLoop = InnerLoop {
+    dead_s: 0.25,
+    jerk: f64::INFINITY,
+};
+// A shorter dead time and PSC_JERK_XY's 5 m/s³, as ArduCopter's GUIDED acceleration path
+// (which `leash-mavlink identify` reads as about 0.24 s of dead time).
+const JERK_LIMITED: InnerLoop = InnerLoop {
+    dead_s: 0.15,
+    jerk: 5.0,
+};
+
+#[test]
+fn through_a_dead_time_the_predicted_filter_holds_the_tether_and_rests_near_it() {
+    let f = fly(config(true), &DEAD, 40.0);
+    assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
+    assert!(f.rest_r > 11.8, "rests at {:.3} m of 13", f.rest_r);
+    assert_eq!(f.fallbacks, 0);
+    let p = f.prediction.unwrap();
+    assert!(p.predicted > 900 && p.unpredicted <= 8, "{p:?}");
+    // A dead time is what the prediction reads: it checks out against every state (the
+    // observer's bound covers its own lag model's transients).
+    assert!(p.checks > 900 && p.exceeded == 0, "{p:?}");
+}
+
+#[test]
+fn through_a_jerk_limited_loop_too() {
+    let f = fly(config(true), &JERK_LIMITED, 40.0);
+    assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
+    assert!(f.rest_r > 11.8, "rests at {:.3} m of 13", f.rest_r);
+    assert_eq!(f.fallbacks, 0);
+}
+
+#[test]
+fn the_worst_motion_margin_of_the_same_delay_rests_three_metres_short() {
+    let f = fly(config(false), &DEAD, 40.0);
+    assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
+    assert!(f.rest_r < 10.5, "rests at {:.3} m of 13", f.rest_r);
+    assert_eq!(f.prediction, None);
+}
