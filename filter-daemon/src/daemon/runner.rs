@@ -460,6 +460,18 @@ impl Daemon {
         for w in self.workers.iter_mut() {
             w.publish_diagnostics(DaemonState::Stopping);
             log_summary(w, "final latency summary");
+            if let Some(p) = w.prediction() {
+                tracing::info!(
+                    vehicle = %w.id(),
+                    predicted = p.predicted,
+                    unpredicted = p.unpredicted,
+                    checks = p.checks,
+                    exceeded = p.exceeded,
+                    peak_error_mps2 = p.peak_error_mps2,
+                    declared_mps2 = w.filter_config().robust.inner_loop_error_mps2,
+                    "prediction over the delay"
+                );
+            }
         }
         if let Some(out) = self.histogram_log.as_mut() {
             let _ = out.flush();

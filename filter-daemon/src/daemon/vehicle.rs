@@ -456,6 +456,16 @@ impl VehicleWorker {
                 >= (self.params.watchdog_timeout_ms * 1e6) as u64
     }
 
+    /// The filter's configuration.
+    pub fn filter_config(&self) -> &leash_filter::FilterConfig {
+        self.filter.config()
+    }
+
+    /// With `barrier.predict-delay`: what the prediction did, and how it checked out.
+    pub fn prediction(&self) -> Option<leash_filter::predictor::PredictionStats> {
+        self.filter.prediction_stats()
+    }
+
     /// The diagnostics sample of this vehicle now.
     pub fn diagnostics(&self, state: DaemonState) -> Diagnostics {
         let now = monotonic_ns();
