@@ -47,6 +47,13 @@ pub struct Fit {
     pub rms_mps: f64,
     /// Largest jerk of the measured acceleration (velocity differenced over 0.1 s), m/s³.
     pub peak_jerk_mps3: f64,
+    /// What `barrier.predict-delay` would have missed: over a horizon of the margin's lag, the
+    /// largest error of the velocity predicted with the commands read as a dead time of that
+    /// lag (with the fitted gain and drag), divided by the horizon, m/s². For steps of the
+    /// size flown; larger command steps miss more.
+    pub prediction_error_mps2: f64,
+    /// The largest change of the command flown, m/s².
+    pub largest_step_mps2: f64,
 }
 
 impl Fit {
@@ -72,13 +79,24 @@ impl Fit {
                 self.drag_per_s, self.drag_per_s
             );
         }
+        out += &format!(
+            "# barrier.predict-delay: read as a dead time of {:.2} s, the commands' prediction missed by up to {:.2} m/s² over it, for command steps of {:.1} m/s²\n\n[filter.robust]\n",
+            self.margin_lag_s(),
+            self.prediction_error_mps2,
+            self.largest_step_mps2
+        );
         if (self.gain - 1.0).abs() > 0.05 {
             out += &format!(
-                "\n[filter.robust]\n# the vehicle realised {:.0} % of the commanded acceleration\nmass-error = {:.2}\n",
+                "# the vehicle realised {:.0} % of the commanded acceleration\nmass-error = {:.2}\n",
                 self.gain * 100.0,
                 (1.0 - self.gain.min(1.0 / self.gain)).abs().max(0.2)
             );
         }
+        out += &format!(
+            "# with barrier.predict-delay: the error measured, rounded up to 0.1 m/s² (steps larger than {:.1} m/s² miss more)\ninner-loop-error-mps2 = {:.1}\n",
+            self.largest_step_mps2,
+            (self.prediction_error_mps2 * 10.0).ceil() / 10.0
+        );
         out
     }
 }
@@ -189,14 +207,52 @@ pub fn fit(samples: &[Sample]) -> Option<Fit> {
         }
     }
     let (dead, lag, drag, gain, sse) = best?;
-    Some(Fit {
+    let mut fit = Fit {
         dead_time_s: dead,
         lag_s: lag,
         gain,
         drag_per_s: drag,
         rms_mps: (sse / samples.len() as f64).sqrt(),
         peak_jerk_mps3: peak_jerk(samples),
-    })
+        prediction_error_mps2: 0.0,
+        largest_step_mps2: samples
+            .windows(2)
+            .map(|w| (w[1].cmd - w[0].cmd).abs())
+            .fold(0.0, f64::max),
+    };
+    fit.prediction_error_mps2 = prediction_error(samples, fit.margin_lag_s(), gain, drag);
+    Some(fit)
+}
+
+/// The largest error of the velocity predicted over a horizon `dead` from each sample, with
+/// the command read as a dead time `dead` (times `gain`, less the drag `c·v` at the measured
+/// velocity), divided by the horizon, m/s².
+fn prediction_error(samples: &[Sample], dead: f64, gain: f64, drag: f64) -> f64 {
+    let cmd_at = |t: f64| {
+        let i = samples.partition_point(|s| s.t <= t);
+        if i == 0 { 0.0 } else { samples[i - 1].cmd }
+    };
+    let end = samples.last().map_or(0.0, |s| s.t);
+    let horizon = dead.max(0.02);
+    let mut worst = 0.0f64;
+    for (i, s0) in samples.iter().enumerate() {
+        if s0.t < dead || s0.t + horizon > end {
+            continue;
+        }
+        let mut v = s0.vel;
+        let mut j = i;
+        while j + 1 < samples.len() && samples[j + 1].t <= s0.t + horizon {
+            let (a, b) = (samples[j], samples[j + 1]);
+            v += (gain * cmd_at(a.t - dead) - drag * a.vel) * (b.t - a.t);
+            j += 1;
+        }
+        let last = samples[j];
+        let err = (samples[j].vel - v).abs() / (last.t - s0.t).max(1e-3);
+        if last.t - s0.t > 0.5 * horizon {
+            worst = worst.max(err);
+        }
+    }
+    worst
 }
 
 /// The largest jerk of the acceleration measured by differencing the velocity over 0.1 s.
@@ -493,6 +549,58 @@ mod tests {
         // And a vehicle without drag is fitted with none.
         let f = fit(&synthetic(0.1, 0.05, 1.0, None)).unwrap();
         assert!(f.drag_per_s < 0.05, "{f:?}");
+    }
+
+    #[test]
+    fn the_prediction_error_is_small_through_a_dead_time_and_grows_with_a_jerk_limit() {
+        // Nearly a dead time (a 5 ms lag): the commands' prediction is all but exact.
+        let dead = fit(&synthetic(0.2, 0.005, 1.0, None)).unwrap();
+        assert!(dead.prediction_error_mps2 < 0.15, "{dead:?}");
+        assert!((dead.largest_step_mps2 - 2.0).abs() < 1e-9, "{dead:?}");
+        // A 5 m/s³ jerk limit behind it: a 2 m/s² reversal takes 0.4 s, which a dead time
+        // reads wrong by a good part of the step.
+        let jerk = fit(&synthetic(0.1, 0.02, 1.0, Some(5.0))).unwrap();
+        assert!(
+            jerk.prediction_error_mps2 > 0.3 && jerk.prediction_error_mps2 < 2.0,
+            "{jerk:?}"
+        );
+        assert!(
+            jerk.keys().contains("inner-loop-error-mps2 = "),
+            "{}",
+            jerk.keys()
+        );
+    }
+
+    #[test]
+    fn the_committed_ardupilot_samples_refit_to_the_committed_keys() {
+        let samples: Vec<Sample> = include_str!("../sitl/identify-steps.csv")
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+                Sample {
+                    t: f[0],
+                    cmd: f[1],
+                    vel: f[2],
+                }
+            })
+            .collect();
+        let fit = fit(&samples).unwrap();
+        // These samples are an earlier run's than the committed keys' (0.25 s): the lag the
+        // flights declare covers them.
+        let committed: f64 = include_str!("../sitl/identified.toml")
+            .lines()
+            .find_map(|l| l.strip_prefix("inner-loop-lag-s = "))
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(fit.margin_lag_s() <= committed, "{fit:?}");
+        // What the SITL flights declare for the prediction covers what these steps show.
+        eprintln!("{}", fit.keys());
+        assert!(
+            fit.prediction_error_mps2 > 0.1 && fit.prediction_error_mps2 <= 1.0,
+            "{fit:?}"
+        );
     }
 
     #[test]
