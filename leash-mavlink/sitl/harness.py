@@ -138,6 +138,12 @@ TETHER_LINELEN = 60.0
 # and 0.15 m/s of SITL's truth. PX4's on SIH is much worse: its height held while the truth sank
 # 1.6 m as the vehicle pitched forward, so up to 1.5 m and 1.0 m/s were seen.
 ESTIMATE_ERROR = {"ardupilot": (0.25, 0.15), "px4": (1.6, 1.1)}
+# The prediction over the delay (barrier.predict-delay), per autopilot: the declared error of
+# its inner loop against a dead time of the identified lag, m/s² (robust.inner-loop-error-mps2),
+# or None to fly the worst-motion margin. ArduCopter: `identify` measures 0.64 m/s² on its
+# committed samples (steps up to 2 m/s²); 1.0 leaves room for somewhat larger steps. PX4's is
+# not measured: its flights keep the worst-motion margin.
+PREDICTION_ERROR = {"ardupilot": 1.0, "px4": None}
 
 
 def sitl_params(f):
@@ -191,10 +197,12 @@ sample-period-s = {period_s}
 inner-loop-lag-s = {lag_s}
 identified-inner-loop-lag-s = {identified_lag(f["autopilot"]) or lag_s}
 state-delay-s = 0.03
+predict-delay = {"false" if PREDICTION_ERROR[f["autopilot"]] is None else "true"}
 
 [filter.robust]
 estimate-position-error-m = {ESTIMATE_ERROR[f["autopilot"]][0]}
 estimate-velocity-error-mps = {ESTIMATE_ERROR[f["autopilot"]][1]}
+inner-loop-error-mps2 = {PREDICTION_ERROR[f["autopilot"]] or 1.0}
 
 [filter.solver]
 # An outward push at the sphere is corrected sideways rather than downward: at 10 the
@@ -490,6 +498,13 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
         "app_ok": app_ok, "bridge": counters, "daemon_fallbacks": fallbacks,
         "statustexts": sorted({t for _, t in truth.texts if "leash" in t.lower()})[:10],
     }
+    # The daemon's check of its prediction over the delay against the states that came.
+    daemon = next((p for p in procs if p.name == "daemon"), None)
+    m = re.search(r"prediction over the delay.*?predicted=(\d+) unpredicted=(\d+) checks=(\d+) exceeded=(\d+) "
+                  r"peak_error_mps2=([0-9.eE+-]+) declared_mps2=([0-9.eE+-]+)", daemon.text()) if daemon else None
+    s["prediction"] = dict(zip(("predicted", "unpredicted", "checks", "exceeded", "peak_error_mps2", "declared_mps2"),
+                               (int(m[1]), int(m[2]), int(m[3]), int(m[4]), round(float(m[5]), 3),
+                                float(m[6])))) if m else None
     pos_bound, vel_bound = ESTIMATE_ERROR[f["autopilot"]]
     s["estimate_within_bounds"] = bool(ekf_err and max(ekf_err) <= pos_bound and max(ekf_vel_err) <= vel_bound)
     s["valid"] = bool(app_ok and ratio is not None and ratio > 0.95 and len(flown) > 100)
@@ -526,18 +541,26 @@ def plot(work, name, flown, l_max):
     plt.close(fig)
 
 
+def prediction(p):
+    """The prediction check's cell: the largest error seen against the declared bound (m/s²),
+    and how many checks were over the declared bound plus the observer's."""
+    if not p:
+        return "-"
+    return f"{p['peak_error_mps2']} of {p['declared_mps2']} ({p['exceeded']}/{p['checks']} over)"
+
+
 def table(results):
-    head = ("| flight | autopilot | filter | L_max | wind | max ‖p‖ truth | max ‖p‖ EKF | outside | min alt | alt lost | EKF err "
-            "| EKF vel err | real time | bridge failsafes | daemon fallbacks | verdict |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| flight | autopilot | filter | L_max | wind | max ‖p‖ truth | max ‖p‖ EKF | last 1 s ‖p‖ truth | outside | min alt | alt lost | EKF err "
+            "| EKF vel err | prediction error | real time | bridge failsafes | daemon fallbacks | verdict |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for s in results:
         verdict = "invalid" if not s["valid"] else ("held" if s["held"] else "LEFT")
         lines.append(
             f"| {s['flight']} | {s.get('autopilot', 'ardupilot')} | {'on' if s['filtered'] else 'off'} | {s['l_max_m']} | {s['wind_mps']}"
             f"{' turb' if s['turbulence'] else ''}{' load' if s['loaded'] else ''} | {s['max_radius_truth_m']} | "
-            f"{s['max_radius_ekf_m']} | {s['time_outside_s']} s | {s['min_alt_truth_m']} | {s['alt_loss_m']} | {s['max_ekf_error_m']} | "
-            f"{s['max_ekf_velocity_error_mps']} | "
+            f"{s['max_radius_ekf_m']} | {s['final_radius_truth_m']} | {s['time_outside_s']} s | {s['min_alt_truth_m']} | {s['alt_loss_m']} | {s['max_ekf_error_m']} | "
+            f"{s['max_ekf_velocity_error_mps']} | {prediction(s.get('prediction'))} | "
             f"{s['realtime_ratio']} | {s['bridge'].get('failsafe', '-')} | "
             f"{', '.join(f'{k} {v}' for k, v in sorted(s['daemon_fallbacks'].items())) or '-'} | {verdict} |")
     return head + "\n".join(lines) + "\n"
@@ -606,6 +629,10 @@ def main():
     ap.add_argument("--flight", action="append", help="fly only these (names of FLIGHTS)")
     ap.add_argument("--out", type=pathlib.Path, default=REPO / "target" / "sitl")
     ap.add_argument("--no-bypass", action="store_true", help="fly only the filtered flights")
+    ap.add_argument("--allow-unjudged", action="store_true",
+                    help="exit 0 when every flight judged passed, at least one filtered flight and its "
+                         "bypassed twin were judged, and the rest could not be (SITL behind real time); "
+                         "they are still reported as NOT JUDGED")
     ap.add_argument("--inner-loop-lag-s", type=float,
                     help="the daemon's barrier.inner-loop-lag-s (default: what the autopilot's identified file says)")
     ap.add_argument("--identify", choices=["ardupilot", "px4"],
@@ -644,8 +671,8 @@ def main():
     instance = os.getpid() % 20
     for n in names:
         for filtered in (True, False) if not a.no_bypass else (True,):
-            # A flight SITL could not fly in real time is flown once more, then reported.
-            for _ in range(2):
+            # A flight SITL could not fly in real time is flown up to twice more, then reported.
+            for _ in range(3):
                 instance = instance % 40 + 1
                 f = flight(n)
                 s = fly(f, filtered, a.out, instance, lags[f["autopilot"]], sys.executable)
@@ -672,11 +699,17 @@ def main():
     # A bypassed twin that stays inside would make its filtered flight prove nothing.
     idle = [s["flight"] for s in results if s["valid"] and not s["filtered"]
             and s["max_radius_truth_m"] <= s["l_max_m"]]
-    for what, names in (("left L_max or went below z_min", left), ("could not be judged", invalid),
-                        ("stayed inside although bypassed", idle)):
+    for what, names in (("left L_max or went below z_min", left), ("stayed inside although bypassed", idle)):
         if names:
             print(f"FAILED: {', '.join(names)} {what}")
-    sys.exit(1 if left or idle else 2 if invalid else 0)
+    # A pair judged whole: a filtered flight and its bypassed twin, both valid.
+    valid = {(s["flight"].removesuffix("-bypassed"), s["filtered"]) for s in results if s["valid"]}
+    pairs = [n for n, filtered in valid if filtered and (n, False) in valid]
+    if invalid:
+        print(f"NOT JUDGED: {', '.join(invalid)} (SITL fell behind real time in every attempt: "
+              f"steal or load on this machine); judged pairs: {', '.join(pairs) or 'none'}")
+    unjudged_ok = a.allow_unjudged and (pairs or a.no_bypass and len(valid) > 0)
+    sys.exit(1 if left or idle else 2 if invalid and not unjudged_ok else 0)
 
 
 if __name__ == "__main__":
