@@ -301,8 +301,9 @@ impl SafetyFilter {
     /// Builds the QP of a validated state and nominal command with the observer as it stands
     /// (it does not advance the observer).
     pub fn problem(&self, state: &VehicleState, nominal: &NominalCommand) -> QpProblem {
-        let views = self.views(state, nominal.stamp_ns);
-        self.problem_with_info(state, &views, nominal).0
+        let drift = self.drift(state);
+        let views = self.views(state, nominal.stamp_ns, &drift);
+        self.problem_with_info(state, &views, &drift, nominal).0
     }
 
     /// The states each row sees: the state itself, or with `barrier.predict-delay` the state
@@ -310,7 +311,7 @@ impl SafetyFilter {
     /// inner-loop lag, the lag read as a dead time), pushed by the observer's error bound and
     /// `robust.inner-loop-error-mps2` outward for the tether row and downward for the ground
     /// row.
-    fn views(&self, state: &VehicleState, stamp_ns: u64) -> Views {
+    fn views(&self, state: &VehicleState, stamp_ns: u64, drift: &Vector3<f64>) -> Views {
         let p = Vector3::from(state.position_m);
         let v = Vector3::from(state.velocity_mps);
         let now = Views {
@@ -329,7 +330,7 @@ impl SafetyFilter {
             .filter(|&a| a as f64 * 1e-9 <= self.config.robust.observer_max_gap_s)
             .unwrap_or((b.state_delay_s * 1e9) as u64);
         let lag_ns = (b.inner_loop_lag_s * 1e9).round() as u64;
-        let extra = self.drift(state) + self.observer.estimate();
+        let extra = drift + self.observer.estimate();
         let Some(pr) = self.history.predict(
             &p,
             &v,
@@ -359,9 +360,9 @@ impl SafetyFilter {
     }
 
     /// The tether barrier of a tick: the sphere around the predicted state, or the full lag
-    /// margin's.
+    /// margin's (the same sphere without `barrier.predict-delay`).
     fn tether_for(&self, views: &Views) -> &TetherBarrier {
-        if views.predicted || !self.config.barrier.predict_delay {
+        if views.predicted {
             &self.tether
         } else {
             &self.tether_lag
@@ -372,19 +373,19 @@ impl SafetyFilter {
         &self,
         state: &VehicleState,
         views: &Views,
+        drift: &Vector3<f64>,
         nominal: &NominalCommand,
     ) -> (QpProblem, RobustInfo) {
         let p = Vector3::from(state.position_m);
         let v = Vector3::from(state.velocity_mps);
-        let drift = self.drift(state);
         let mut rows = [LinearRow::SLACK; MAX_LINEAR_ROWS];
         let (pt, vt) = views.tether;
         let (pg, vg) = views.ground;
-        rows[ROW_TETHER] = self.tether_for(views).row(&pt, &vt, &drift);
-        rows[ROW_GROUND] = self.ground.row(&pg, &vg, &drift);
-        rows[ROW_SPEED] = self.speed.row(&views.speed, &drift);
+        rows[ROW_TETHER] = self.tether_for(views).row(&pt, &vt, drift);
+        rows[ROW_GROUND] = self.ground.row(&pg, &vg, drift);
+        rows[ROW_SPEED] = self.speed.row(&views.speed, drift);
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
-            rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, &drift);
+            rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
         }
         let mut info = RobustInfo {
             observer_error_mps2: self.observer.error_bound(),
@@ -585,7 +586,7 @@ impl SafetyFilter {
                 self.config.robust.inner_loop_error_mps2,
             );
         }
-        let views = self.views(state, nominal.stamp_ns);
+        let views = self.views(state, nominal.stamp_ns, &drift);
         if self.config.barrier.predict_delay {
             if views.predicted {
                 self.predicted_ticks += 1;
@@ -593,7 +594,7 @@ impl SafetyFilter {
                 self.unpredicted_ticks += 1;
             }
         }
-        let (problem, info) = self.problem_with_info(state, &views, nominal);
+        let (problem, info) = self.problem_with_info(state, &views, &drift, nominal);
         let mut flags = self.flags(&info);
         if step == ObserverStep::OutOfOrder {
             flags |= command_flags::OBSERVER_TRANSIENT;

@@ -3,6 +3,7 @@
 import os
 import pathlib
 import socket
+import time
 
 import pytest
 
@@ -23,3 +24,10 @@ def free_port():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def bridge_counters(log_path):
+    """The counters the bridge printed last (it prints them once a second), as integers."""
+    time.sleep(1.1)
+    last = log_path.read_text().strip().splitlines()[-1]
+    return {k: int(v) for k, v in (kv.split("=") for kv in last.split(": ", 1)[1].split())}

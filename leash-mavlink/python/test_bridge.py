@@ -25,7 +25,7 @@ import time
 os.environ.setdefault("MAVLINK20", "1")
 
 import pytest  # noqa: E402
-from mavtest import binary, free_port  # noqa: E402
+from mavtest import binary, bridge_counters, free_port  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 M = mavutil.mavlink
@@ -114,8 +114,8 @@ class Rig:
             0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, yaw, 0.0)
 
     def drain(self, link, within):
-        """Every message `link` receives within `within` s, but for the bridge's own heartbeats
-        and stream requests when `link` is the autopilot."""
+        """Every message `link` receives within `within` s (the bridge's own heartbeats and
+        stream requests included)."""
         out, end = [], time.monotonic() + within
         while time.monotonic() < end:
             m = link.recv_match(blocking=True, timeout=max(0.0, end - time.monotonic()))
@@ -141,9 +141,7 @@ class Rig:
         return self.forwarded()
 
     def counters(self):
-        time.sleep(1.1)  # the bridge prints them once a second
-        last = self.bridge_log.read_text().strip().splitlines()[-1]
-        return {k: int(v) for k, v in (kv.split("=") for kv in last.split(": ", 1)[1].split())}
+        return bridge_counters(self.bridge_log)
 
 
 @pytest.fixture

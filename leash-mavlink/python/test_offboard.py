@@ -21,7 +21,7 @@ import sys
 import time
 
 import pytest
-from mavtest import binary, free_port
+from mavtest import binary, bridge_counters, free_port
 
 HERE = pathlib.Path(__file__).resolve().parent
 SCENARIO = HERE.parent / "sitl" / "offboard.toml"
@@ -84,9 +84,7 @@ class Bridge:
         assert self.proc.poll() is None, self.log_path.read_text()
 
     def counters(self):
-        time.sleep(1.1)  # it prints once a second
-        last = self.log_path.read_text().strip().splitlines()[-1]
-        return dict(kv.split("=") for kv in last.split(": ", 1)[1].split())
+        return bridge_counters(self.log_path)
 
     def kill(self):
         self.proc.kill()

@@ -247,7 +247,7 @@ fn prediction_error(samples: &[Sample], dead: f64, gain: f64, drag: f64) -> f64 
             j += 1;
         }
         let last = samples[j];
-        let err = (samples[j].vel - v).abs() / (last.t - s0.t).max(1e-3);
+        let err = (last.vel - v).abs() / (last.t - s0.t).max(1e-3);
         if last.t - s0.t > 0.5 * horizon {
             worst = worst.max(err);
         }
