@@ -118,11 +118,37 @@ impl TetherBarrier {
     /// `ḣ_b + γ·h_b ≥ 0` with `ḣ_b = s'(h)·ḣ + ḧ` and `ḧ = −2‖v‖² − 2pᵀ(u + f)`, as
     /// `normalᵀu ≤ bound`, normalised by ‖p‖.
     pub fn row(&self, p: &Vector3<f64>, v: &Vector3<f64>, drift: &Vector3<f64>) -> LinearRow {
+        self.row_of_tube(p, v, v, 0.0, drift)
+    }
+
+    /// The row of the worst point `(p, v)` of a tube around a moving centre: `p` is the centre
+    /// pushed `push_m` outward along `p̂`, `v` its velocity pushed outward by a constant amount,
+    /// and the centre moves at `motion` (BARRIER.md, "Prediction over the delay"). The push is
+    /// constant, so the worst point moves with the centre: `ḣ = −2pᵀ·motion`, and
+    /// `d(pᵀv)/dt = motionᵀv + push·‖motion_⊥‖²/r_c + pᵀ(u + f)` (the push turns with `p̂`, at
+    /// `motion_⊥/r_c`, `r_c = ‖p‖ − push`). With `motion = v` and no push it is [`Self::row`].
+    pub fn row_of_tube(
+        &self,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+        motion: &Vector3<f64>,
+        push_m: f64,
+        drift: &Vector3<f64>,
+    ) -> LinearRow {
         let h = self.value(p);
-        let hdot = self.rate(p, v);
-        let bound = -v.norm_squared() - p.dot(drift)
-            + 0.5 * (self.curve.slope(h) * hdot + self.rate_per_s * (self.curve.value(h) + hdot));
-        LinearRow::scaled(*p, bound, p.norm().max(ROW_SCALE_FLOOR_M))
+        let r = p.norm();
+        let turn = if push_m > 0.0 && r > 0.0 {
+            let n = p / r;
+            let across = motion - n * n.dot(motion);
+            push_m * across.norm_squared() / (r - push_m).max(ROW_SCALE_FLOOR_M)
+        } else {
+            0.0
+        };
+        let bound = -motion.dot(v) - turn - p.dot(drift)
+            + 0.5
+                * (self.curve.slope(h) * self.rate(p, motion)
+                    + self.rate_per_s * self.curve_margin(p, v));
+        LinearRow::scaled(*p, bound, r.max(ROW_SCALE_FLOOR_M))
     }
 }
 
@@ -164,12 +190,25 @@ impl GroundBarrier {
 
     /// `s'(h)·ż + ḧ + γ·h_b ≥ 0` with `ḧ = u_z + f_z`, as `−u_z ≤ bound`.
     pub fn row(&self, p: &Vector3<f64>, v: &Vector3<f64>, drift: &Vector3<f64>) -> LinearRow {
+        self.row_of_tube(p, v, v, drift)
+    }
+
+    /// The row of the worst point `(p, v)` of a tube whose centre moves at `motion` (`p` and
+    /// `v` pushed down by constant amounts): `ḣ = motion_z`, `ḧ = u_z + f_z`. With
+    /// `motion = v` it is [`Self::row`].
+    pub fn row_of_tube(
+        &self,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+        motion: &Vector3<f64>,
+        drift: &Vector3<f64>,
+    ) -> LinearRow {
         let h = self.value(p);
         LinearRow {
             normal: -Vector3::z(),
             bound: drift.z
-                + self.curve.slope(h) * v.z
-                + self.rate_per_s * (self.curve.value(h) + v.z),
+                + self.curve.slope(h) * motion.z
+                + self.rate_per_s * self.curve_margin(p, v),
         }
     }
 }
@@ -368,6 +407,77 @@ mod tests {
             let row = b.row(&p, &v, &f);
             let cond = fd_condition(|x, y| b.curve_margin(x, y), b.rate_per_s, p, v, u + f);
             assert!(((row.bound - row.normal.dot(&u)) - cond).abs() < 1e-4 * (1.0 + cond.abs()));
+        }
+    }
+
+    /// ψ̇1 + kψ1 of `psi1` at the worst point of a tube (the centre pushed by `push` along
+    /// `dir(centre)` in position and `push_v` in velocity), the centre moving under `acc`.
+    fn fd_tube_condition(
+        psi1: impl Fn(&Vector3<f64>, &Vector3<f64>) -> f64,
+        dir: impl Fn(&Vector3<f64>) -> Vector3<f64>,
+        k: f64,
+        (p, v): (Vector3<f64>, Vector3<f64>),
+        (push, push_v): (f64, f64),
+        acc: Vector3<f64>,
+    ) -> f64 {
+        let worst = |t: f64| {
+            let (pc, vc) = (p + v * t + 0.5 * acc * t * t, v + acc * t);
+            let n = dir(&pc);
+            psi1(&(pc + n * push), &(vc + n * push_v))
+        };
+        let dt = 1e-5;
+        (worst(dt) - worst(-dt)) / (2.0 * dt) + k * worst(0.0)
+    }
+
+    #[test]
+    fn tube_rows_are_the_condition_at_the_tubes_worst_point() {
+        let t = TetherBarrier::new(12.7, 1.5, 0.5, 2.0);
+        let g = GroundBarrier::new(0.5, 1.5, 0.5, 2.0);
+        let (push, push_v) = (0.07, 0.49);
+        // Within ROW_SCALE_FLOOR_M of the winch the push's turning rate is floored (the row
+        // is slack there by orders of magnitude); the samples beyond it are exact.
+        for (p, v, u, f) in samples()
+            .into_iter()
+            .filter(|s| s.0.norm() > ROW_SCALE_FLOOR_M)
+        {
+            let n = p.normalize();
+            let (pw, vw) = (p + n * push, v + n * push_v);
+            let row = t.row_of_tube(&pw, &vw, &v, push, &f);
+            let cond = fd_tube_condition(
+                |x, y| t.curve_margin(x, y),
+                |c| c.normalize(),
+                t.rate_per_s,
+                (p, v),
+                (push, push_v),
+                u + f,
+            );
+            let scale = 2.0 * pw.norm().max(ROW_SCALE_FLOOR_M);
+            let slack = (row.bound - row.normal.dot(&u)) * scale;
+            assert!(
+                (slack - cond).abs() < 1e-4 * (1.0 + cond.abs()),
+                "{slack} vs {cond}"
+            );
+            // The row of the worst point as if it moved at its own (pushed) velocity is not
+            // this condition: the test tells the two apart.
+            let still = (t.row(&pw, &vw, &f).bound - row.normal.dot(&u)) * scale;
+            assert!((still - cond).abs() > 0.1, "{still} vs {cond}");
+
+            let down = -Vector3::z();
+            let (pg, vg) = (p + down * push, v + down * push_v);
+            let row = g.row_of_tube(&pg, &vg, &v, &f);
+            let cond = fd_tube_condition(
+                |x, y| g.curve_margin(x, y),
+                |_| down,
+                g.rate_per_s,
+                (p, v),
+                (push, push_v),
+                u + f,
+            );
+            let slack = row.bound - row.normal.dot(&u);
+            assert!(
+                (slack - cond).abs() < 1e-4 * (1.0 + cond.abs()),
+                "{slack} vs {cond}"
+            );
         }
     }
 

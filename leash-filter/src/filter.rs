@@ -117,6 +117,11 @@ struct Views {
     tether: (Vector3<f64>, Vector3<f64>),
     ground: (Vector3<f64>, Vector3<f64>),
     speed: Vector3<f64>,
+    /// The velocity the views move at: the state's, or the prediction's (the tube's pushes
+    /// are constant, so its worst points move with its centre).
+    motion: Vector3<f64>,
+    /// How far the tether view is pushed outward from the prediction, m (0 without one).
+    push_m: f64,
     predicted: bool,
 }
 
@@ -318,6 +323,8 @@ impl SafetyFilter {
             tether: (p, v),
             ground: (p, v),
             speed: v,
+            motion: v,
+            push_m: 0.0,
             predicted: false,
         };
         let b = &self.config.barrier;
@@ -355,6 +362,8 @@ impl SafetyFilter {
             tether: at(pr.pushed(&(out * w))),
             ground: at(pr.pushed(&(-Vector3::z() * w))),
             speed: pr.v,
+            motion: pr.v,
+            push_m: 0.5 * w * pr.horizon_s * pr.horizon_s * out.norm(),
             predicted: true,
         }
     }
@@ -381,8 +390,10 @@ impl SafetyFilter {
         let mut rows = [LinearRow::SLACK; MAX_LINEAR_ROWS];
         let (pt, vt) = views.tether;
         let (pg, vg) = views.ground;
-        rows[ROW_TETHER] = self.tether_for(views).row(&pt, &vt, drift);
-        rows[ROW_GROUND] = self.ground.row(&pg, &vg, drift);
+        rows[ROW_TETHER] =
+            self.tether_for(views)
+                .row_of_tube(&pt, &vt, &views.motion, views.push_m, drift);
+        rows[ROW_GROUND] = self.ground.row_of_tube(&pg, &vg, &views.motion, drift);
         rows[ROW_SPEED] = self.speed.row(&views.speed, drift);
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);

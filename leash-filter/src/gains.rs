@@ -1,6 +1,7 @@
 //! The gain rule: the braking curve, the robust margins and the operating envelope, derived once
 //! from the input limits and the declared disturbance bounds. The derivation is in BARRIER.md.
 
+use crate::barrier::ROW_SCALE_FLOOR_M;
 use crate::config::{ConfigError, FilterConfig};
 use nalgebra::Vector3;
 
@@ -135,7 +136,8 @@ pub struct BarrierGains {
     /// Initial error of the observer after a reset: the largest disturbance at hover, m/s².
     pub observer_initial_error_mps2: f64,
     /// Distance from L_eff at which a vehicle pushed outward comes to rest when the observer is
-    /// at its steady error bound, m (BARRIER.md, "Use of the tether").
+    /// at its steady error bound (with `barrier.predict-delay`, at the worst point of the tube
+    /// over the usual horizon), m (BARRIER.md, "Use of the tether").
     pub rest_offset_m: f64,
 }
 
@@ -217,21 +219,55 @@ impl BrakingCurve {
     }
 }
 
+/// The tube around a predicted state that the rows see with `barrier.predict-delay`: its
+/// worst point is pushed `push_m` outward and `push_mps` faster outward than the prediction,
+/// which moves at the prediction's velocity (BARRIER.md, "Prediction over the delay").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tube {
+    /// Position push, m.
+    pub push_m: f64,
+    /// Velocity push, m/s.
+    pub push_mps: f64,
+}
+
+impl Tube {
+    /// No tube: the rows see the state itself.
+    pub const NONE: Tube = Tube {
+        push_m: 0.0,
+        push_mps: 0.0,
+    };
+
+    /// The tube of an error `w` m/s² over a horizon `horizon_s`.
+    pub fn of(w_mps2: f64, horizon_s: f64) -> Self {
+        Self {
+            push_m: 0.5 * w_mps2 * horizon_s * horizon_s,
+            push_mps: w_mps2 * horizon_s,
+        }
+    }
+}
+
 /// Largest braking demand of the tether row over the envelope states at speed `speed`
 /// (radius in (0, L], every split of the speed into radial and tangential parts, inside the
-/// braking curve), m/s². BARRIER.md, "Feasibility".
+/// braking curve), m/s², for the worst point of `tube` (the state itself with
+/// [`Tube::NONE`]). BARRIER.md, "Feasibility".
 pub fn tether_demand(
     curve: &BrakingCurve,
     l: f64,
     speed: f64,
     rate: f64,
     drag_per_mps: f64,
+    tube: Tube,
 ) -> f64 {
     let mut worst = f64::NEG_INFINITY;
     let n_r = 400;
     let n_v = 60;
+    let (dp, dv) = (tube.push_m, tube.push_mps);
     for i in 1..=n_r {
         let r = l * (i as f64 / n_r as f64);
+        if r <= dp {
+            // The worst point is at least the push from the winch.
+            continue;
+        }
         let h = l * l - r * r;
         let s = curve.value(h);
         let slope = curve.slope(h);
@@ -242,8 +278,12 @@ pub fn tether_demand(
             if hb < 0.0 {
                 continue;
             }
-            // Row: t̂ᵀu ≤ [−2‖v‖² + s'·ḣ + γ·h_b]/(2r) − t̂ᵀf − D; demand = −(first part) + drag.
-            let bound = (-2.0 * speed * speed + slope * hdot + rate * hb) / (2.0 * r);
+            // Row: t̂ᵀu ≤ [−2·v_cᵀv − 2·δ·‖v_⊥‖²/r_c + s'·ḣ_c + γ·h_b]/(2r) − t̂ᵀf − D, the
+            // centre moving at v_c = v − δv·t̂ (ḣ_c = ḣ + 2·r·δv); demand = −(first part) + drag.
+            let along = speed * speed - dv * vr;
+            let turn = dp * (speed * speed - vr * vr) / (r - dp).max(ROW_SCALE_FLOOR_M);
+            let bound =
+                (-2.0 * (along + turn) + slope * (hdot + 2.0 * r * dv) + rate * hb) / (2.0 * r);
             worst = worst.max(-bound + drag_per_mps * speed);
         }
     }
@@ -310,6 +350,20 @@ impl BarrierGains {
         let rate = b.recovery_rate_per_s;
         // The state's age is a delay in the loop like the inner loop's lag.
         let lag = b.inner_loop_lag_s + b.state_delay_s;
+        let lambda = r.observer_bandwidth_per_s;
+        let observer_error =
+            r.max_disturbance_rate_mps3 / lambda + 2.0 * lambda * r.velocity_noise_mps;
+        let initial = r.max_disturbance_mps2
+            + r.tension_error_n / m
+            + (k_hi - 1.0).max(1.0 - k_lo) * g
+            + tether_weight / m;
+        // With the prediction, the rows see the worst point of the tube `w = e + ε` spans over
+        // the horizon: the state's age (as measured, at most the observer's gap) plus the
+        // inner loop's dead time. The observer's bound `e` falls from its initial value after
+        // a reset (whose first τ is not predicted) to its steady value; both ends are checked.
+        let horizon = b.inner_loop_lag_s + b.state_delay_s.max(r.observer_max_gap_s);
+        let tubes =
+            [observer_error, initial].map(|e| Tube::of(e + r.inner_loop_error_mps2, horizon));
         let thrust_max = set.thrust_max_mps2;
         // Speed and L_eff depend on each other through the margin; iterate (converges in a few
         // steps: the margin grows slowly with speed).
@@ -334,7 +388,11 @@ impl BarrierGains {
                     return None;
                 }
                 let curve = BrakingCurve::tether(braking, l_eff, b.curve_smoothing_mps);
-                (tether_demand(&curve, l_eff, speed, rate, drag_max) <= authority).then_some(l_eff)
+                let tubes: &[Tube] = if predicted { &tubes } else { &[Tube::NONE] };
+                tubes
+                    .iter()
+                    .all(|t| tether_demand(&curve, l_eff, speed, rate, drag_max, *t) <= authority)
+                    .then_some(l_eff)
             };
             let without = sphere(false)?;
             if b.predict_delay {
@@ -382,17 +440,19 @@ impl BarrierGains {
                 ),
             });
         }
-        let lambda = r.observer_bandwidth_per_s;
-        let observer_error =
-            r.max_disturbance_rate_mps3 / lambda + 2.0 * lambda * r.velocity_noise_mps;
-        let initial = r.max_disturbance_mps2
-            + r.tension_error_n / m
-            + (k_hi - 1.0).max(1.0 - k_lo) * g
-            + tether_weight / m;
-        // Rest point when pushed outward: γ·s(h) = 2·r·e with the steady error e.
+        // Rest point when pushed outward: γ·s(h) = 2·r·e with the steady error e; with the
+        // prediction, at the worst point of the steady tube over the usual horizon (its
+        // velocity push must still be stoppable): s(h)/(2r) = δv + e/γ, a further δ inside.
         let e = observer_error;
         let vs = b.curve_smoothing_mps;
-        let rest_offset = ((vs + e / rate).powi(2) - vs * vs) / (2.0 * braking);
+        let rest_tube = if b.predict_delay {
+            Tube::of(e + r.inner_loop_error_mps2, lag)
+        } else {
+            Tube::NONE
+        };
+        let rest_offset = ((vs + rest_tube.push_mps + e / rate).powi(2) - vs * vs)
+            / (2.0 * braking)
+            + rest_tube.push_m;
         Ok(Self {
             hover_ball_mps2: set.hover_ball(),
             authority_mps2: authority,
@@ -456,6 +516,23 @@ mod tests {
         let u = set.furthest_along(&-Vector3::x());
         assert!((u.x + 19.62 * 35f64.to_radians().sin()).abs() < 1e-6, "{u}");
         assert!(u.z > 6.0, "climbs while braking: {u}");
+    }
+
+    #[test]
+    fn the_tube_lowers_the_demand_where_the_row_binds() {
+        // At the braking curve's edge, moving outward, the worst point of a tube moves with
+        // its centre (slower outward than itself), so the row asks less braking of it than of
+        // a state with the worst point's own velocity; the feasibility check sees both.
+        let (l, speed, rate) = (12.5, 2.8, 2.0);
+        let curve = BrakingCurve::tether(1.5, l, 0.5);
+        let plain = tether_demand(&curve, l, speed, rate, 0.1, Tube::NONE);
+        let tube = tether_demand(&curve, l, speed, rate, 0.1, Tube::of(1.74, 0.28));
+        eprintln!("demand {plain:.3} plain, {tube:.3} with the tube");
+        assert!(plain.is_finite() && tube.is_finite());
+        assert!(tube < plain, "{tube} vs {plain}");
+        // A wide tube (the observer's bound right after a reset) stays bounded too.
+        let wide = tether_demand(&curve, l, speed, rate, 0.1, Tube::of(6.1, 0.35));
+        assert!(wide.is_finite() && wide < plain + 1.0, "{wide} vs {plain}");
     }
 
     #[test]

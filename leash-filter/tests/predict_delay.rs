@@ -1,10 +1,12 @@
 //! The prediction over the delay (`barrier.predict-delay`): through an inner loop that flies
 //! each command a dead time late, and one that also limits its jerk as ArduCopter's GUIDED
 //! does, an app driving 30 m out on a 13 m tether is held inside L_max, and comes to rest
-//! about 1 m short of it (the declared inner-loop error and the observer's bound, pushed over
-//! the 0.28 s horizon), where the worst-motion margin of the same delay rests it 3 m short.
+//! 0.8 m short of it, where the derivation says (the margin, and the tube of the declared
+//! inner-loop error and the observer's bound over the 0.28 s horizon); the worst-motion margin
+//! of the same delay rests it 3 m short.
 
 use leash_contract::prelude::*;
+use leash_filter::gains::BarrierGains;
 use leash_filter::predictor::PredictionStats;
 use leash_filter::{FilterConfig, FilterOutcome, SafetyFilter};
 use nalgebra::Vector3;
@@ -118,11 +120,27 @@ const JERK_LIMITED: InnerLoop = InnerLoop {
     jerk: 5.0,
 };
 
+/// Where `check-config` says a vehicle pushed outward comes to rest: L_eff less the rest
+/// offset of the steady tube.
+fn derived_rest(cfg: &FilterConfig) -> f64 {
+    let g = BarrierGains::derive(cfg).unwrap();
+    g.l_eff_m - g.rest_offset_m
+}
+
 #[test]
 fn through_a_dead_time_the_predicted_filter_holds_the_tether_and_rests_near_it() {
     let f = fly(config(true), &DEAD, 40.0);
     assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
-    assert!(f.rest_r > 11.8, "rests at {:.3} m of 13", f.rest_r);
+    // The rows of the tube's worst point let it rest 0.8 m short (written for a worst point
+    // moving at its own pushed velocity, they rested it at 11.95 m), where the derivation
+    // says within 0.15 m.
+    assert!(f.rest_r > 12.1, "rests at {:.3} m of 13", f.rest_r);
+    let derived = derived_rest(&config(true));
+    assert!(
+        (f.rest_r - derived).abs() < 0.15,
+        "rests at {:.3} m, derived {derived:.3} m",
+        f.rest_r
+    );
     assert_eq!(f.fallbacks, 0);
     let p = f.prediction.unwrap();
     assert!(p.predicted > 900 && p.unpredicted <= 8, "{p:?}");
@@ -135,7 +153,7 @@ fn through_a_dead_time_the_predicted_filter_holds_the_tether_and_rests_near_it()
 fn through_a_jerk_limited_loop_too() {
     let f = fly(config(true), &JERK_LIMITED, 40.0);
     assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
-    assert!(f.rest_r > 11.8, "rests at {:.3} m of 13", f.rest_r);
+    assert!(f.rest_r > 12.1, "rests at {:.3} m of 13", f.rest_r);
     assert_eq!(f.fallbacks, 0);
 }
 
