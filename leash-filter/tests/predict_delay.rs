@@ -40,9 +40,31 @@ fn config(predict: bool) -> FilterConfig {
     cfg
 }
 
-/// A point mass 3 m up, driven by an app toward 30 m north (PD, 4 m/s² at most) through the
-/// filter and `inner`, for `duration_s`.
+/// The app: a PD pull toward 30 m north with this damping, 1/s, and at most this acceleration,
+/// m/s².
+struct App {
+    damping_per_s: f64,
+    max_accel_mps2: f64,
+}
+
+const GENTLE: App = App {
+    damping_per_s: 2.0,
+    max_accel_mps2: 4.0,
+};
+/// Undamped and twice as hard: it reaches the sphere as fast as the filter lets it.
+const PUSHY: App = App {
+    damping_per_s: 0.0,
+    max_accel_mps2: 8.0,
+};
+
+/// A point mass 3 m up, driven by the gentle app through the filter and `inner`.
 fn fly(cfg: FilterConfig, inner: &InnerLoop, duration_s: f64) -> Flight {
+    fly_app(cfg, inner, &GENTLE, duration_s)
+}
+
+/// A point mass 3 m up, driven by `app` toward 30 m north through the filter and `inner`, for
+/// `duration_s`.
+fn fly_app(cfg: FilterConfig, inner: &InnerLoop, app: &App, duration_s: f64) -> Flight {
     let mut filter = SafetyFilter::new(cfg).unwrap();
     let (mut p, mut v, mut a) = (
         Vector3::new(0.0, 0.0, 3.0),
@@ -67,9 +89,9 @@ fn fly(cfg: FilterConfig, inner: &InnerLoop, duration_s: f64) -> Flight {
                 ..VehicleState::default()
             };
             let target = Vector3::new(30.0, 0.0, 3.0);
-            let mut nom = (target - ps) - vs * 2.0;
-            if nom.norm() > 4.0 {
-                nom *= 4.0 / nom.norm();
+            let mut nom = (target - ps) - vs * app.damping_per_s;
+            if nom.norm() > app.max_accel_mps2 {
+                nom *= app.max_accel_mps2 / nom.norm();
             }
             let nominal = NominalCommand {
                 stamp_ns: t_ms * 1_000_000,
@@ -155,6 +177,32 @@ fn through_a_jerk_limited_loop_too() {
     assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
     assert!(f.rest_r > 12.1, "rests at {:.3} m of 13", f.rest_r);
     assert_eq!(f.fallbacks, 0);
+}
+
+// ArduCopter's GUIDED acceleration path as `identify` measures it: 0.24 s of dead time, and
+// PSC_JERK_XY's 5 m/s³, read as a 0.25 s dead time.
+const ARDUCOPTER_LIKE: InnerLoop = InnerLoop {
+    dead_s: 0.24,
+    jerk: 5.0,
+};
+
+#[test]
+fn an_undamped_hard_push_through_arducopters_loop_is_held() {
+    let f = fly_app(config(true), &ARDUCOPTER_LIKE, &PUSHY, 40.0);
+    assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
+    assert!(f.rest_r > 12.1, "rests at {:.3} m of 13", f.rest_r);
+    assert_eq!(f.fallbacks, 0);
+}
+
+/// Where the guarantee ends (BARRIER.md): the worst-motion margin reads the inner loop as a
+/// first-order lag, and a jerk-limited loop is not one. A 5 m/s³ loop needs 3 s to swing a
+/// full brake; without the prediction a point mass driven by the gentle app swings into a
+/// growing oscillation and leaves the sphere.
+#[test]
+fn without_the_prediction_a_jerk_limited_loop_is_not_held() {
+    let f = fly(config(false), &ARDUCOPTER_LIKE, 20.0);
+    assert!(f.max_r > 13.0, "{:.3} m", f.max_r);
+    assert!(f.fallbacks > 100, "{} fallbacks", f.fallbacks);
 }
 
 #[test]
