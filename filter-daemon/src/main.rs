@@ -314,6 +314,14 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
         "  tether reach L_max     {:.3} m (enforced {:.3} m, margin {:.3} m)",
         f.barrier.l_max_m, g.l_eff_m, g.margin_m
     );
+    if f.barrier.predict_delay {
+        println!(
+            "  unpredicted ticks      enforced {:.3} m (lag margin {:.3} m), ‖v‖ ≤ {:.2} m/s",
+            f.barrier.l_max_m - g.unpredicted_margin_m,
+            g.unpredicted_margin_m,
+            g.unpredicted_speed_mps
+        );
+    }
     println!("  ground z_min           {:.3} m", f.barrier.ground_z_min_m);
     println!(
         "  thrust / weight        {:.2} (min {:.2}), tilt ≤ {:.1}°",

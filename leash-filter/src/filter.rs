@@ -77,7 +77,7 @@ pub struct SafetyFilter {
     /// that decays like the period's, s.
     delay_peak_s: f64,
     margin_m: f64,
-    /// The margin without a prediction in force, m (equal to `margin_m` without
+    /// The margin of a tick without a prediction, m (equal to `margin_m` without
     /// `barrier.predict-delay`), and its sphere.
     lag_margin_m: f64,
     tether_lag: TetherBarrier,
@@ -179,12 +179,12 @@ impl SafetyFilter {
                 gains.recovery_rate_per_s,
             ),
             tether_lag: TetherBarrier::new(
-                b.l_max_m - gains.lag_margin_m,
+                b.l_max_m - gains.unpredicted_margin_m,
                 gains.braking_accel_mps2,
                 gains.curve_smoothing_mps,
                 gains.recovery_rate_per_s,
             ),
-            lag_margin_m: gains.lag_margin_m,
+            lag_margin_m: gains.unpredicted_margin_m,
             history: CommandHistory::new(),
             predicted_ticks: 0,
             unpredicted_ticks: 0,
@@ -497,9 +497,14 @@ impl SafetyFilter {
         let period = b.sample_period_s.max(self.period_peak_s);
         let delay = b.state_delay_s.max(self.delay_peak_s);
         let margin_of = |predicted| {
+            let speed = if predicted {
+                self.gains.envelope_speed_mps
+            } else {
+                self.gains.unpredicted_speed_mps
+            };
             tether_margin(
                 &self.config,
-                self.gains.envelope_speed_mps,
+                speed,
                 self.input_set.thrust_max_mps2,
                 self.gains.braking_accel_mps2,
                 period,
@@ -730,6 +735,13 @@ impl SafetyFilter {
         let tether_short = -self.tether_for(views).curve_margin(&p, &v) / (2.0 * r) - slack;
         let ground_short = -self.ground.curve_margin(&pg, &vg) - slack;
         let mut push = Vector3::zeros();
+        // A tick without a prediction is in its envelope only up to the speed its lag margin
+        // covers.
+        let v_now = views.motion;
+        let too_fast = v_now.norm() - self.gains.unpredicted_speed_mps - slack;
+        if !views.predicted && self.config.barrier.predict_delay && too_fast > 0.0 {
+            push -= v_now.normalize() * too_fast;
+        }
         if tether_short > 0.0 {
             push -= p / r * tether_short;
         }

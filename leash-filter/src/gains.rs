@@ -117,10 +117,17 @@ pub struct BarrierGains {
     /// Sampling and inner-loop-lag margin at the configured period, plus the extra, m. With
     /// `barrier.predict-delay`, the margin around the predicted state.
     pub margin_m: f64,
-    /// The margin without a prediction (worst motion over the lag), m: the keep-out spheres'
-    /// and, with `barrier.predict-delay`, the tether's on a tick whose prediction the command
-    /// history cannot make. Equal to `margin_m` without the prediction.
+    /// The margin without a prediction (worst motion over the lag) at the envelope speed, m:
+    /// the keep-out spheres'. Equal to `margin_m` without the prediction.
     pub lag_margin_m: f64,
+    /// With `barrier.predict-delay`, the fastest state a tick whose prediction the command
+    /// history cannot make may have (faster is outside its envelope, a brake): the fastest the
+    /// sphere of the full lag margin admits, or the envelope speed if that is slower, m/s.
+    /// Equal to the envelope speed without the prediction.
+    pub unpredicted_speed_mps: f64,
+    /// The full lag margin at `unpredicted_speed_mps`: the tether's on a tick without a
+    /// prediction, m.
+    pub unpredicted_margin_m: f64,
     /// The sphere the barrier enforces at the configured period: L_max less the margin, m.
     pub l_eff_m: f64,
     /// Envelope speed, m/s.
@@ -380,32 +387,25 @@ impl BarrierGains {
                 predicted,
             )
         };
-        let feasible_at = |speed: f64| -> Option<f64> {
-            let sphere = |predicted| {
-                let margin = margin_at(speed, predicted);
-                let l_eff = b.l_max_m - margin;
-                if l_eff < 0.5 * b.l_max_m {
-                    return None;
-                }
-                let curve = BrakingCurve::tether(braking, l_eff, b.curve_smoothing_mps);
-                let tubes: &[Tube] = if predicted { &tubes } else { &[Tube::NONE] };
-                tubes
-                    .iter()
-                    .all(|t| tether_demand(&curve, l_eff, speed, rate, drag_max, *t) <= authority)
-                    .then_some(l_eff)
-            };
-            let without = sphere(false)?;
-            if b.predict_delay {
-                sphere(true)
-            } else {
-                Some(without)
+        // The sphere at `speed`, with or without the prediction, if the QP is feasible on it.
+        let sphere_at = |speed: f64, predicted: bool| -> Option<f64> {
+            let margin = margin_at(speed, predicted);
+            let l_eff = b.l_max_m - margin;
+            if l_eff < 0.5 * b.l_max_m {
+                return None;
             }
+            let curve = BrakingCurve::tether(braking, l_eff, b.curve_smoothing_mps);
+            let tubes: &[Tube] = if predicted { &tubes } else { &[Tube::NONE] };
+            tubes
+                .iter()
+                .all(|t| tether_demand(&curve, l_eff, speed, rate, drag_max, *t) <= authority)
+                .then_some(l_eff)
         };
-        let max_speed = {
+        let fastest = |predicted: bool| {
             let (mut lo, mut hi) = (0.0, 50.0);
             for _ in 0..40 {
                 let mid = 0.5 * (lo + hi);
-                if feasible_at(mid).is_some() {
+                if sphere_at(mid, predicted).is_some() {
                     lo = mid;
                 } else {
                     hi = mid;
@@ -413,8 +413,29 @@ impl BarrierGains {
             }
             lo
         };
+        // Without the prediction every tick sees the full lag margin, and the envelope speed is
+        // the fastest that sphere admits. With it, the ticks that cannot be predicted (the
+        // first τ after a start or an observer reset) see the full lag margin at the fastest
+        // speed it admits, and a state faster than that is outside their envelope (a brake):
+        // the envelope speed is the predicted sphere's.
+        let unpredicted_max = fastest(false);
+        if unpredicted_max <= 0.05 {
+            return Err(ConfigError::OutOfRange {
+                key: "barrier.inner-loop-lag-s".into(),
+                value: format!("{}", b.inner_loop_lag_s),
+                allowed: format!(
+                    "a lag whose margin leaves a feasible sphere of at least half of L_max                      ({:.2} m) at some speed above 0.05 m/s",
+                    0.5 * b.l_max_m
+                ),
+            });
+        }
+        let max_speed = if b.predict_delay {
+            fastest(true)
+        } else {
+            unpredicted_max
+        };
         let speed = b.envelope_speed_mps.unwrap_or(max_speed);
-        let Some(l_eff) = feasible_at(speed).filter(|_| speed > 0.05) else {
+        let Some(l_eff) = sphere_at(speed, b.predict_delay).filter(|_| speed > 0.05) else {
             return Err(ConfigError::OutOfRange {
                 key: "barrier.envelope-speed-mps".into(),
                 value: format!("{speed:.3}"),
@@ -424,8 +445,10 @@ impl BarrierGains {
                 ),
             });
         };
+        let unpredicted_speed = speed.min(unpredicted_max);
         let margin = b.l_max_m - l_eff;
         let lag_margin = margin_at(speed, false);
+        let unpredicted_margin = margin_at(unpredicted_speed, false);
         // Ground row: braking curve, drag, tether weight and measured tension all pull down.
         let ground_left = ground_authority - braking - drag_max * speed - tether_weight / m;
         if ground_left <= 0.0 {
@@ -463,6 +486,8 @@ impl BarrierGains {
             curve_smoothing_mps: vs,
             margin_m: margin,
             lag_margin_m: lag_margin,
+            unpredicted_speed_mps: unpredicted_speed,
+            unpredicted_margin_m: unpredicted_margin,
             l_eff_m: l_eff,
             envelope_speed_mps: speed,
             max_envelope_speed_mps: max_speed,

@@ -27,6 +27,8 @@ struct Flight {
     max_r: f64,
     rest_r: f64,
     fallbacks: usize,
+    /// When the last fallback was answered, s after the start.
+    last_fallback_s: f64,
     prediction: Option<PredictionStats>,
 }
 
@@ -59,15 +61,15 @@ const PUSHY: App = App {
 
 /// A point mass 3 m up, driven by the gentle app through the filter and `inner`.
 fn fly(cfg: FilterConfig, inner: &InnerLoop, duration_s: f64) -> Flight {
-    fly_app(cfg, inner, &GENTLE, duration_s)
+    fly_app(cfg, inner, &GENTLE, 3.0, duration_s)
 }
 
-/// A point mass 3 m up, driven by `app` toward 30 m north through the filter and `inner`, for
-/// `duration_s`.
-fn fly_app(cfg: FilterConfig, inner: &InnerLoop, app: &App, duration_s: f64) -> Flight {
+/// A point mass `alt_m` up, driven by `app` toward 30 m north at that height through the
+/// filter and `inner`, for `duration_s`.
+fn fly_app(cfg: FilterConfig, inner: &InnerLoop, app: &App, alt_m: f64, duration_s: f64) -> Flight {
     let mut filter = SafetyFilter::new(cfg).unwrap();
     let (mut p, mut v, mut a) = (
-        Vector3::new(0.0, 0.0, 3.0),
+        Vector3::new(0.0, 0.0, alt_m),
         Vector3::zeros(),
         Vector3::zeros(),
     );
@@ -75,6 +77,7 @@ fn fly_app(cfg: FilterConfig, inner: &InnerLoop, app: &App, duration_s: f64) -> 
     let mut sent: Vec<Vector3<f64>> = vec![Vector3::zeros(); dead + 1];
     let mut samples: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::new();
     let (mut cmd, mut max_r, mut fallbacks) = (Vector3::zeros(), 0.0f64, 0);
+    let mut last_fallback_s = 0.0;
     let steps = (duration_s / DT_S) as usize;
     for k in 0..steps {
         let t_ms = 1000 + k as u64;
@@ -88,7 +91,7 @@ fn fly_app(cfg: FilterConfig, inner: &InnerLoop, app: &App, duration_s: f64) -> 
                 tether_length_m: ps.norm(),
                 ..VehicleState::default()
             };
-            let target = Vector3::new(30.0, 0.0, 3.0);
+            let target = Vector3::new(30.0, 0.0, alt_m);
             let mut nom = (target - ps) - vs * app.damping_per_s;
             if nom.norm() > app.max_accel_mps2 {
                 nom *= app.max_accel_mps2 / nom.norm();
@@ -99,10 +102,10 @@ fn fly_app(cfg: FilterConfig, inner: &InnerLoop, app: &App, duration_s: f64) -> 
                 ..NominalCommand::default()
             };
             let out = filter.filter(&state, &nominal);
-            fallbacks += usize::from(matches!(
-                FilterOutcome::of(&out),
-                FilterOutcome::Fallback(_)
-            ));
+            if matches!(FilterOutcome::of(&out), FilterOutcome::Fallback(_)) {
+                fallbacks += 1;
+                last_fallback_s = k as f64 * DT_S;
+            }
             cmd = Vector3::from(out.accel_mps2);
         }
         sent.push(cmd);
@@ -127,6 +130,7 @@ fn fly_app(cfg: FilterConfig, inner: &InnerLoop, app: &App, duration_s: f64) -> 
         max_r,
         rest_r: p.norm(),
         fallbacks,
+        last_fallback_s,
         prediction: filter.prediction_stats(),
     }
 }
@@ -188,7 +192,7 @@ const ARDUCOPTER_LIKE: InnerLoop = InnerLoop {
 
 #[test]
 fn an_undamped_hard_push_through_arducopters_loop_is_held() {
-    let f = fly_app(config(true), &ARDUCOPTER_LIKE, &PUSHY, 40.0);
+    let f = fly_app(config(true), &ARDUCOPTER_LIKE, &PUSHY, 3.0, 40.0);
     assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
     assert!(f.rest_r > 12.1, "rests at {:.3} m of 13", f.rest_r);
     assert_eq!(f.fallbacks, 0);
@@ -203,6 +207,76 @@ fn without_the_prediction_a_jerk_limited_loop_is_not_held() {
     let f = fly(config(false), &ARDUCOPTER_LIKE, 20.0);
     assert!(f.max_r > 13.0, "{:.3} m", f.max_r);
     assert!(f.fallbacks > 100, "{} fallbacks", f.fallbacks);
+}
+
+/// A 5 m tether, with the estimate's errors the ArduCopter SITL flights declare.
+fn short_tether() -> FilterConfig {
+    let mut cfg = config(true);
+    cfg.barrier.l_max_m = 5.0;
+    cfg.robust.estimate_position_error_m = 0.25;
+    cfg.robust.estimate_velocity_error_mps = 0.15;
+    cfg
+}
+
+/// A 5 m tether: the full lag margin (3.2 m at 2.8 m/s) would leave no envelope speed worth
+/// the name, and the speed row's robust tightening would leave none at all. The predicted
+/// sphere sets the envelope speed; the ticks without a prediction keep the lag margin's.
+#[test]
+fn a_short_tether_is_flown_to_its_rest_point() {
+    let cfg = short_tether();
+    let g = BarrierGains::derive(&cfg).unwrap();
+    assert!(
+        g.envelope_speed_mps > 1.5 && g.unpredicted_speed_mps < 1.0,
+        "{:.2} m/s predicted, {:.2} m/s unpredicted",
+        g.envelope_speed_mps,
+        g.unpredicted_speed_mps
+    );
+    // 2 m up, as the SITL flight at 5 m.
+    let f = fly_app(cfg.clone(), &DEAD, &GENTLE, 2.0, 40.0);
+    assert!(f.max_r < 5.0, "{:.3} m", f.max_r);
+    let derived = derived_rest(&cfg);
+    assert!(
+        (f.rest_r - derived).abs() < 0.15,
+        "rests at {:.3} m, derived {derived:.3} m",
+        f.rest_r
+    );
+    // The start is not in the feasibility proof (BARRIER.md, "Where the guarantee ends"): with
+    // the observer's initial bound, 2 m above the winch, the rows cannot all be met, and then
+    // the first states are past the ground's curve of the pushed prediction. Nothing after it.
+    assert!(
+        f.last_fallback_s < 1.0,
+        "a fallback at {:.2} s",
+        f.last_fallback_s
+    );
+}
+
+/// A tick the history cannot predict (the first) sees the full lag margin, which covers the
+/// motion only up to its own speed: a state faster than that is outside its envelope.
+#[test]
+fn an_unpredicted_tick_faster_than_its_lag_margin_covers_brakes() {
+    let cfg = short_tether();
+    let g = BarrierGains::derive(&cfg).unwrap();
+    let speed = 0.5 * (g.unpredicted_speed_mps + g.envelope_speed_mps);
+    let state = |stamp_ms: u64| VehicleState {
+        stamp_ns: stamp_ms * 1_000_000,
+        position_m: [1.0, 0.0, 3.0],
+        velocity_mps: [-speed, 0.0, 0.0],
+        tether_length_m: 10f64.sqrt(),
+        ..VehicleState::default()
+    };
+    let nominal = |stamp_ms: u64| NominalCommand {
+        stamp_ns: (stamp_ms + AGE_MS) * 1_000_000,
+        ..NominalCommand::default()
+    };
+    let mut filter = SafetyFilter::new(cfg).unwrap();
+    let out = filter.filter(&state(1000), &nominal(1000));
+    assert_eq!(
+        FilterOutcome::of(&out),
+        FilterOutcome::Fallback(FallbackReason::OutsideEnvelope),
+        "{out:?}"
+    );
+    // Braking against the velocity.
+    assert!(out.accel_mps2[0] > 0.0, "{out:?}");
 }
 
 #[test]
