@@ -6,7 +6,7 @@ use crate::barrier::{
 };
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
-use crate::gains::{BarrierGains, InputSet, tether_margin, thrust_factor_range};
+use crate::gains::{BarrierGains, InputSet, Tube, tether_margin, thrust_factor_range};
 use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::predictor::{CommandHistory, Prediction, PredictionCheck, PredictionStats};
 use crate::qp::{
@@ -116,9 +116,8 @@ pub const CARRY_LIMIT_S: f64 = 5.0;
 struct Views {
     tether: (Vector3<f64>, Vector3<f64>),
     ground: (Vector3<f64>, Vector3<f64>),
-    speed: Vector3<f64>,
-    /// The velocity the views move at: the state's, or the prediction's (the tube's pushes
-    /// are constant, so its worst points move with its centre).
+    /// The velocity the views move at, which the speed row sees: the state's, or the
+    /// prediction's (the tube's pushes are constant, so its worst points move with its centre).
     motion: Vector3<f64>,
     /// How far the tether view is pushed outward from the prediction, m (0 without one).
     push_m: f64,
@@ -322,7 +321,6 @@ impl SafetyFilter {
         let now = Views {
             tether: (p, v),
             ground: (p, v),
-            speed: v,
             motion: v,
             push_m: 0.0,
             predicted: false,
@@ -361,9 +359,8 @@ impl SafetyFilter {
         Views {
             tether: at(pr.pushed(&(out * w))),
             ground: at(pr.pushed(&(-Vector3::z() * w))),
-            speed: pr.v,
             motion: pr.v,
-            push_m: 0.5 * w * pr.horizon_s * pr.horizon_s * out.norm(),
+            push_m: Tube::of(w, pr.horizon_s).push_m * out.norm(),
             predicted: true,
         }
     }
@@ -394,7 +391,7 @@ impl SafetyFilter {
             self.tether_for(views)
                 .row_of_tube(&pt, &vt, &views.motion, views.push_m, drift);
         rows[ROW_GROUND] = self.ground.row_of_tube(&pg, &vg, &views.motion, drift);
-        rows[ROW_SPEED] = self.speed.row(&views.speed, drift);
+        rows[ROW_SPEED] = self.speed.row(&views.motion, drift);
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
         }
