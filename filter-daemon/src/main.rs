@@ -322,6 +322,20 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
             g.unpredicted_speed_mps
         );
     }
+    if f.barrier.predict_delay {
+        let r = &f.robust;
+        println!(
+            "  inner-loop error       {:.2} m/s² steady, + {:.2} per m/s² of command spread over {:.2} s, ≤ {:.2} m/s²",
+            r.inner_loop_error_at(Some(0.0)),
+            if r.inner_loop_steady_error_mps2.is_some() {
+                r.inner_loop_error_per_step
+            } else {
+                0.0
+            },
+            r.inner_loop_settle_s,
+            r.inner_loop_error_mps2
+        );
+    }
     println!("  ground z_min           {:.3} m", f.barrier.ground_z_min_m);
     println!(
         "  thrust / weight        {:.2} (min {:.2}), tilt ≤ {:.1}°",

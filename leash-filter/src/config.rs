@@ -196,8 +196,36 @@ pub struct RobustParams {
     /// With `barrier.predict-delay`: the largest difference between the acceleration the
     /// inner loop realises and the command it was sent `inner-loop-lag-s` earlier (a lag's
     /// or a jerk limit's shape, a gain), m/s². The prediction is pushed by it, with the
-    /// observer's error bound, in each barrier's worst direction.
+    /// observer's error bound, in each barrier's worst direction. It bounds the error
+    /// whatever the commands did (for steps up to those `identify` flew).
     pub inner_loop_error_mps2: f64,
+    /// With `barrier.predict-delay`: the same error while the commands already sent held
+    /// still over `inner-loop-settle-s` before the prediction, m/s² (what a loop with unit
+    /// gain misses when nothing changed: noise, and the first response to the newest step).
+    /// Not given: `inner-loop-error-mps2`, whatever the commands did.
+    pub inner_loop_steady_error_mps2: Option<f64>,
+    /// With `barrier.predict-delay`: how much the error grows per m/s² of spread of the
+    /// commands sent over `inner-loop-settle-s` (their largest distance from the newest one),
+    /// up to `inner-loop-error-mps2`.
+    pub inner_loop_error_per_step: f64,
+    /// The inner loop's memory, s: a command step older than this before the prediction's
+    /// state no longer shows in what the loop realises.
+    pub inner_loop_settle_s: f64,
+}
+
+impl RobustParams {
+    /// The inner loop's error against the dead-time reading (`ε`, m/s²) when the commands sent
+    /// over the settle window spread by `spread` m/s² (`None`: the history does not reach
+    /// back over it): `min(ε_max, ε_steady + ρ·spread)`.
+    pub fn inner_loop_error_at(&self, spread: Option<f64>) -> f64 {
+        let max = self.inner_loop_error_mps2;
+        match (self.inner_loop_steady_error_mps2, spread) {
+            (Some(steady), Some(s)) if s.is_finite() => {
+                (steady + self.inner_loop_error_per_step * s).min(max)
+            }
+            _ => max,
+        }
+    }
 }
 
 impl Default for RobustParams {
@@ -215,6 +243,9 @@ impl Default for RobustParams {
             estimate_position_error_m: 0.0,
             estimate_velocity_error_mps: 0.0,
             inner_loop_error_mps2: 1.0,
+            inner_loop_steady_error_mps2: None,
+            inner_loop_error_per_step: 0.0,
+            inner_loop_settle_s: 1.0,
         }
     }
 }
@@ -532,6 +563,29 @@ impl FilterConfig {
             0.0,
             50.0,
             "m/s²",
+        )?;
+        if let Some(steady) = r.inner_loop_steady_error_mps2 {
+            check(
+                "robust.inner-loop-steady-error-mps2",
+                steady,
+                0.0,
+                r.inner_loop_error_mps2,
+                "m/s² (at most robust.inner-loop-error-mps2)",
+            )?;
+        }
+        check(
+            "robust.inner-loop-error-per-step",
+            r.inner_loop_error_per_step,
+            0.0,
+            10.0,
+            "(m/s² of error per m/s² of command spread)",
+        )?;
+        check_open(
+            "robust.inner-loop-settle-s",
+            r.inner_loop_settle_s,
+            0.0,
+            10.0,
+            "s",
         )?;
         let e = &self.envelope;
         check_open(

@@ -349,7 +349,13 @@ impl SafetyFilter {
         if !(pr.p.iter().chain(pr.v.iter()).all(|x| x.is_finite())) {
             return now;
         }
-        let w = self.observer.error_bound() + self.config.robust.inner_loop_error_mps2;
+        // The inner loop's error, from how far the commands it is still answering spread.
+        let r = &self.config.robust;
+        let settle_ns = (r.inner_loop_settle_s * 1e9) as u64;
+        let spread = self
+            .history
+            .spread(state.stamp_ns.saturating_sub(settle_ns), stamp_ns);
+        let w = self.observer.error_bound() + r.inner_loop_error_at(spread);
         let out = if pr.p.norm() > 1e-9 {
             pr.p.normalize()
         } else {
@@ -596,7 +602,7 @@ impl SafetyFilter {
                 self.observer.error_bound(),
                 b.inner_loop_lag_s,
                 b.inner_loop_lag_s + self.config.robust.observer_max_gap_s,
-                self.config.robust.inner_loop_error_mps2,
+                &self.config.robust,
             );
         }
         let views = self.views(state, nominal.stamp_ns, &drift);

@@ -468,8 +468,9 @@ impl BarrierGains {
         // velocity push must still be stoppable): s(h)/(2r) = δv + e/γ, a further δ inside.
         let e = observer_error;
         let vs = b.curve_smoothing_mps;
+        // At rest the commands hold still, so the inner loop's error is its steady one.
         let rest_tube = if b.predict_delay {
-            Tube::of(e + r.inner_loop_error_mps2, lag)
+            Tube::of(e + r.inner_loop_error_at(Some(0.0)), lag)
         } else {
             Tube::NONE
         };

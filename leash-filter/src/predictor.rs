@@ -14,10 +14,11 @@
 //! reaches before the oldest command kept (the first `τ` after a start, or a ring too short
 //! for the command rate) is not made, and the filter uses the full lag margin for that tick.
 
+use crate::config::RobustParams;
 use nalgebra::Vector3;
 
-/// Commands kept: 0.5 s at 1 kHz.
-pub const HISTORY: usize = 512;
+/// Commands kept: 2 s at 1 kHz (the delay and the inner loop's settle window).
+pub const HISTORY: usize = 2048;
 
 /// The commands sent, each with the time from which it is in force (the state stamps' clock).
 #[derive(Debug, Clone)]
@@ -108,6 +109,26 @@ impl CommandHistory {
         self.len += 1;
     }
 
+    /// How far the commands in force over `[from_ns, to_ns]` spread: the largest distance of
+    /// one of them from the one in force at `to_ns`, m/s². `None` when the history does not
+    /// reach back to `from_ns` (or the window is empty).
+    pub fn spread(&self, from_ns: u64, to_ns: u64) -> Option<f64> {
+        if self.len == 0 || to_ns < from_ns {
+            return None;
+        }
+        let first = (0..self.len).rev().find(|&i| self.at(i).0 <= from_ns)?;
+        let last = (first..self.len)
+            .rev()
+            .find(|&i| self.at(i).0 <= to_ns)
+            .unwrap_or(first);
+        let newest = self.at(last).1;
+        Some(
+            (first..last)
+                .map(|i| (self.at(i).1 - newest).norm())
+                .fold(0.0, f64::max),
+        )
+    }
+
     /// The state at `until_ns` from the state `(p, v)` sampled at `state_ns`, when the
     /// realised acceleration at `t'` is the command in force at `t' − dead_s` plus `extra`
     /// (drift and disturbance, held). `None` when the window `[state_ns − dead_s, until_ns −
@@ -183,8 +204,9 @@ const CHECKED: usize = 64;
 /// Checks the prediction against the states that come: for each new state, the velocity
 /// predicted from an earlier state at least the dead time before it, over the commands sent
 /// since, against the velocity the state reports. The error over the horizon, as an
-/// acceleration (`|v − ṽ|/h`), is what `robust.inner-loop-error-mps2` plus the observer's bound
-/// declare it to stay within; a larger one is counted. It measures the estimate's velocity
+/// acceleration (`|v − ṽ|/h`), is what the inner loop's error at the commands' spread
+/// (`RobustParams::inner_loop_error_at`) plus the observer's bound declare it to stay within;
+/// a larger one is counted. It measures the estimate's velocity
 /// noise too.
 #[derive(Debug, Clone)]
 pub struct PredictionCheck {
@@ -221,8 +243,9 @@ impl PredictionCheck {
 
     /// Checks the state `(stamp_ns, v)` against the prediction from the newest kept state at
     /// least `dead_s` older (and at most `max_horizon_s`), then keeps it with `extra` (drift and
-    /// disturbance estimate) and the observer's `error_bound`. `declared` is
-    /// `robust.inner-loop-error-mps2`.
+    /// disturbance estimate) and the observer's `error_bound`. The inner loop's declared error
+    /// is `robust`'s at the spread of the commands the prediction knew (those in force from
+    /// `inner-loop-settle-s` before the earlier state to `dead_s` before this one).
     #[allow(clippy::too_many_arguments)]
     pub fn observe(
         &mut self,
@@ -233,7 +256,7 @@ impl PredictionCheck {
         error_bound: f64,
         dead_s: f64,
         max_horizon_s: f64,
-        declared: f64,
+        robust: &RobustParams,
     ) {
         let dead_ns = (dead_s * 1e9).round() as u64;
         let from = (0..self.len)
@@ -248,6 +271,11 @@ impl PredictionCheck {
                     history.predict(&Vector3::zeros(), &v0, t0, stamp_ns, dead_s, &extra0)
             {
                 let err = (v - pr.v).norm() / h;
+                let settle_ns = (robust.inner_loop_settle_s * 1e9) as u64;
+                let declared = robust.inner_loop_error_at(history.spread(
+                    t0.saturating_sub(settle_ns),
+                    stamp_ns.saturating_sub(dead_ns),
+                ));
                 if err.is_finite() {
                     self.checks += 1;
                     self.peak_mps2 = self.peak_mps2.max(err);
@@ -329,26 +357,31 @@ mod tests {
         h.record(&Vector3::zeros(), 900 * MS);
         assert!(!reaches(&h, 1000, 1100, 0.2));
         assert!(reaches(&h, 1100, 1200, 0.2));
-        // A full ring forgets its oldest: 600 commands 1 ms apart keep the last 512.
-        for i in 0..600u64 {
+        // A full ring forgets its oldest: 2100 commands 1 ms apart keep the last 2048
+        // (from 2052 ms).
+        for i in 0..2100u64 {
             h.record(&Vector3::zeros(), 2000 * MS + i * MS);
         }
         assert_eq!(h.len(), HISTORY);
-        assert!(!reaches(&h, 2700, 2700, 0.65));
-        assert!(reaches(&h, 2700, 2700, 0.3));
+        assert!(!reaches(&h, 4100, 4100, 2.1));
+        assert!(reaches(&h, 4100, 4100, 2.0));
     }
 
     #[test]
     fn the_check_counts_a_vehicle_that_does_not_fly_its_commands() {
         let mut h = CommandHistory::new();
         let mut c = PredictionCheck::default();
+        let r = RobustParams {
+            inner_loop_error_mps2: 0.3,
+            ..RobustParams::default()
+        };
         let u = Vector3::new(1.0, 0.0, 0.0);
         h.record(&u, 0);
         // A vehicle that flies the command exactly (v = t·u from 0 after the 0.2 s dead time).
         for k in 0..40u64 {
             let t = k as f64 * 0.02;
             let v = u * (t - 0.2).max(0.0);
-            c.observe(&h, k * 20 * MS, &v, &Vector3::zeros(), 0.1, 0.2, 0.5, 0.3);
+            c.observe(&h, k * 20 * MS, &v, &Vector3::zeros(), 0.1, 0.2, 0.5, &r);
         }
         assert!(
             c.checks >= 20 && c.exceeded == 0 && c.peak_mps2 < 1e-9,
@@ -365,10 +398,48 @@ mod tests {
                 0.1,
                 0.2,
                 0.5,
-                0.3,
+                &r,
             );
         }
         assert!(c.exceeded > 10 && c.peak_mps2 > 0.9, "{c:?}");
+    }
+
+    #[test]
+    fn the_spread_is_the_farthest_command_in_force_over_the_window_from_the_newest() {
+        let mut h = CommandHistory::new();
+        let x = |a: f64| Vector3::new(a, 0.0, 0.0);
+        h.record(&x(1.0), 1000 * MS);
+        h.record(&x(3.0), 1100 * MS);
+        h.record(&x(2.0), 1200 * MS);
+        h.record(&x(2.5), 1300 * MS);
+        // [1050, 1250]: 1.0 (in force at the start), 3.0 and 2.0 (the newest there).
+        assert_eq!(h.spread(1050 * MS, 1250 * MS), Some(1.0));
+        // Held still over the window: no spread.
+        assert_eq!(h.spread(1210 * MS, 1290 * MS), Some(0.0));
+        // Up to now: 2.5 is the newest, 1.0 the farthest.
+        assert_eq!(h.spread(1000 * MS, 2000 * MS), Some(1.5));
+        // Before the oldest command the history knows nothing.
+        assert_eq!(h.spread(900 * MS, 2000 * MS), None);
+        assert_eq!(h.spread(1300 * MS, 1200 * MS), None);
+    }
+
+    #[test]
+    fn the_inner_loop_error_grows_with_the_spread_up_to_the_declared_error() {
+        let mut r = RobustParams {
+            inner_loop_error_mps2: 1.0,
+            ..RobustParams::default()
+        };
+        // Without a steady error, the declared one whatever the commands did.
+        assert_eq!(r.inner_loop_error_at(Some(0.0)), 1.0);
+        r.inner_loop_steady_error_mps2 = Some(0.4);
+        r.inner_loop_error_per_step = 0.2;
+        assert_eq!(r.inner_loop_error_at(Some(0.0)), 0.4);
+        assert!((r.inner_loop_error_at(Some(1.5)) - 0.7).abs() < 1e-12);
+        assert_eq!(r.inner_loop_error_at(Some(10.0)), 1.0);
+        // A history that does not reach back over the window, or a spread that is not a
+        // number: the declared error.
+        assert_eq!(r.inner_loop_error_at(None), 1.0);
+        assert_eq!(r.inner_loop_error_at(Some(f64::NAN)), 1.0);
     }
 
     #[test]

@@ -74,6 +74,13 @@ fn every_key_out_of_range_is_named() {
         ("robust", "estimate-position-error-m", "-0.1"),
         ("robust", "estimate-position-error-m", "5.0"),
         ("robust", "estimate-velocity-error-mps", "nan"),
+        ("robust", "inner-loop-error-mps2", "-1.0"),
+        // The steady error is the error of still commands: more than the error of any is
+        // a contradiction.
+        ("robust", "inner-loop-steady-error-mps2", "1.5"),
+        ("robust", "inner-loop-steady-error-mps2", "nan"),
+        ("robust", "inner-loop-error-per-step", "-0.1"),
+        ("robust", "inner-loop-settle-s", "0.0"),
         ("envelope", "max-range-m", "5.0"),
         ("envelope", "max-speed-mps", "0.0"),
         ("envelope", "max-roll-pitch-rad", "-1.0"),

@@ -153,6 +153,16 @@ fn derived_rest(cfg: &FilterConfig) -> f64 {
     g.l_eff_m - g.rest_offset_m
 }
 
+/// The flight came to rest where `check-config` derives, within 0.15 m.
+fn assert_rests_where_derived(f: &Flight, cfg: &FilterConfig) {
+    let derived = derived_rest(cfg);
+    assert!(
+        (f.rest_r - derived).abs() < 0.15,
+        "rests at {:.3} m, derived {derived:.3} m",
+        f.rest_r
+    );
+}
+
 #[test]
 fn through_a_dead_time_the_predicted_filter_holds_the_tether_and_rests_near_it() {
     let f = fly(config(true), &DEAD, 40.0);
@@ -161,12 +171,7 @@ fn through_a_dead_time_the_predicted_filter_holds_the_tether_and_rests_near_it()
     // moving at its own pushed velocity, they rested it at 11.95 m), where the derivation
     // says within 0.15 m.
     assert!(f.rest_r > 12.1, "rests at {:.3} m of 13", f.rest_r);
-    let derived = derived_rest(&config(true));
-    assert!(
-        (f.rest_r - derived).abs() < 0.15,
-        "rests at {:.3} m, derived {derived:.3} m",
-        f.rest_r
-    );
+    assert_rests_where_derived(&f, &config(true));
     assert_eq!(f.fallbacks, 0);
     let p = f.prediction.unwrap();
     assert!(p.predicted > 900 && p.unpredicted <= 8, "{p:?}");
@@ -234,12 +239,7 @@ fn a_short_tether_is_flown_to_its_rest_point() {
     // 2 m up, as the SITL flight at 5 m.
     let f = fly_app(cfg.clone(), &DEAD, &GENTLE, 2.0, 40.0);
     assert!(f.max_r < 5.0, "{:.3} m", f.max_r);
-    let derived = derived_rest(&cfg);
-    assert!(
-        (f.rest_r - derived).abs() < 0.15,
-        "rests at {:.3} m, derived {derived:.3} m",
-        f.rest_r
-    );
+    assert_rests_where_derived(&f, &cfg);
     // The start is not in the feasibility proof (BARRIER.md, "Where the guarantee ends"): with
     // the observer's initial bound, 2 m above the winch, the rows cannot all be met, and then
     // the first states are past the ground's curve of the pushed prediction. Nothing after it.
@@ -285,4 +285,59 @@ fn the_worst_motion_margin_of_the_same_delay_rests_three_metres_short() {
     assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
     assert!(f.rest_r < 10.5, "rests at {:.3} m of 13", f.rest_r);
     assert_eq!(f.prediction, None);
+}
+
+/// The inner-loop error as `identify` fits it to ArduCopter's committed steps: 0.4 m/s² while
+/// the commands held still over the last second, 0.2 more per m/s² they spread, at most 1.0.
+fn step_dependent(mut cfg: FilterConfig) -> FilterConfig {
+    cfg.robust.inner_loop_steady_error_mps2 = Some(0.4);
+    cfg.robust.inner_loop_error_per_step = 0.2;
+    cfg.robust.inner_loop_settle_s = 1.0;
+    cfg
+}
+
+/// At rest the commands hold still, so the tube is the steady error's: the vehicle rests
+/// further out than with the error of any step, where the derivation says, and every state
+/// is within the error declared at its commands' spread.
+#[test]
+fn a_steady_inner_loop_error_rests_the_vehicle_further_out() {
+    let constant = fly_app(config(true), &ARDUCOPTER_LIKE, &GENTLE, 3.0, 40.0);
+    let cfg = step_dependent(config(true));
+    let f = fly_app(cfg.clone(), &ARDUCOPTER_LIKE, &GENTLE, 3.0, 40.0);
+    assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
+    assert!(
+        f.rest_r > constant.rest_r + 0.1,
+        "rests at {:.3} m, {:.3} m with the constant error",
+        f.rest_r,
+        constant.rest_r
+    );
+    assert_rests_where_derived(&f, &cfg);
+    assert_eq!(f.fallbacks, 0);
+    let p = f.prediction.unwrap();
+    assert!(p.checks > 900 && p.exceeded == 0, "{p:?}");
+}
+
+#[test]
+fn a_steady_inner_loop_error_still_holds_an_undamped_hard_push() {
+    let f = fly_app(
+        step_dependent(config(true)),
+        &ARDUCOPTER_LIKE,
+        &PUSHY,
+        3.0,
+        40.0,
+    );
+    assert!(f.max_r < 13.0, "{:.3} m", f.max_r);
+    assert_eq!(f.fallbacks, 0);
+}
+
+/// The check sees a declaration that leaves the steps out: a jerk-limited loop's transients
+/// are far over a steady error with no step term.
+#[test]
+fn a_steady_error_without_its_step_term_is_caught_by_the_check() {
+    let mut cfg = step_dependent(config(true));
+    cfg.robust.inner_loop_error_per_step = 0.0;
+    cfg.robust.inner_loop_steady_error_mps2 = Some(0.05);
+    let f = fly_app(cfg, &ARDUCOPTER_LIKE, &PUSHY, 3.0, 20.0);
+    let p = f.prediction.unwrap();
+    assert!(p.exceeded > 10, "{p:?}");
 }

@@ -139,11 +139,13 @@ TETHER_LINELEN = 60.0
 # 1.6 m as the vehicle pitched forward, so up to 1.5 m and 1.0 m/s were seen.
 ESTIMATE_ERROR = {"ardupilot": (0.25, 0.15), "px4": (1.6, 1.1)}
 # The prediction over the delay (barrier.predict-delay), per autopilot: the declared error of
-# its inner loop against a dead time of the identified lag, m/s² (robust.inner-loop-error-mps2),
-# or None to fly the worst-motion margin. ArduCopter: `identify` measures 0.64 m/s² on its
-# committed samples (steps up to 2 m/s²); 1.0 leaves room for somewhat larger steps. PX4's is
-# not measured: its flights keep the worst-motion margin.
-PREDICTION_ERROR = {"ardupilot": 1.0, "px4": None}
+# its inner loop against a dead time of the identified lag, m/s², as (robust.inner-loop-error-mps2,
+# robust.inner-loop-steady-error-mps2, robust.inner-loop-error-per-step), or None to fly the
+# worst-motion margin. ArduCopter: `identify` measures 0.64 m/s² on its committed samples
+# (steps up to 2 m/s²), 1.0 leaves room for somewhat larger steps; 0.32 m/s² where the
+# commands held still over the last second, and 0.16 more per m/s² they spread. PX4's is not
+# measured: its flights keep the worst-motion margin.
+PREDICTION_ERROR = {"ardupilot": (1.0, 0.4, 0.2), "px4": None}
 
 
 def sitl_params(f):
@@ -167,6 +169,17 @@ def sitl_params(f):
 
 # SIH's quadrotor (SIH_MASS); ArduCopter's SITL quad is about 3 kg.
 MASS_KG = {"ardupilot": 3.0, "px4": 1.0}
+
+
+def inner_loop_error_keys(autopilot):
+    """The `[filter.robust]` keys of the inner loop's declared error (the shipped default
+    where the prediction is not flown)."""
+    declared = PREDICTION_ERROR[autopilot]
+    if declared is None:
+        return "inner-loop-error-mps2 = 1.0"
+    most, steady, per_step = declared
+    return (f"inner-loop-error-mps2 = {most}\ninner-loop-steady-error-mps2 = {steady}\n"
+            f"inner-loop-error-per-step = {per_step}\ninner-loop-settle-s = 1.0")
 
 
 def daemon_config(f, lag_s, period_s):
@@ -202,7 +215,7 @@ predict-delay = {"false" if PREDICTION_ERROR[f["autopilot"]] is None else "true"
 [filter.robust]
 estimate-position-error-m = {ESTIMATE_ERROR[f["autopilot"]][0]}
 estimate-velocity-error-mps = {ESTIMATE_ERROR[f["autopilot"]][1]}
-inner-loop-error-mps2 = {PREDICTION_ERROR[f["autopilot"]] or 1.0}
+{inner_loop_error_keys(f["autopilot"])}
 
 [filter.solver]
 # An outward push at the sphere is corrected sideways rather than downward: at 10 the

@@ -54,7 +54,17 @@ pub struct Fit {
     pub prediction_error_mps2: f64,
     /// The largest change of the command flown, m/s².
     pub largest_step_mps2: f64,
+    /// The same error over the horizons whose commands held still over [`SETTLE_S`] before
+    /// them (`None`: no such horizon was flown), m/s².
+    pub steady_error_mps2: Option<f64>,
+    /// How much more it missed per m/s² the commands spread over that window, m/s² per m/s².
+    pub error_per_step: f64,
 }
+
+/// The window over which a command step is taken to still show in what the loop realises, s
+/// (`robust.inner-loop-settle-s`): a 2 m/s² reversal through a 5 m/s³ jerk limit and 0.25 s of
+/// dead time is over in 0.65 s.
+pub const SETTLE_S: f64 = 1.0;
 
 impl Fit {
     /// The lag the barrier's margin should assume: dead time plus lag, rounded up to 10 ms.
@@ -97,6 +107,21 @@ impl Fit {
             self.largest_step_mps2,
             (self.prediction_error_mps2 * 10.0).ceil() / 10.0
         );
+        match self.steady_error_mps2 {
+            Some(steady) => {
+                out += &format!(
+                    "# while the commands held still over {SETTLE_S:.1} s it missed by up to {steady:.2} m/s², and {:.3} more per m/s² they spread (rounded up)\ninner-loop-steady-error-mps2 = {:.1}\ninner-loop-error-per-step = {:.2}\ninner-loop-settle-s = {SETTLE_S:.1}\n",
+                    self.error_per_step,
+                    (steady * 10.0).ceil() / 10.0,
+                    (self.error_per_step * 20.0).ceil() / 20.0
+                );
+            }
+            None => {
+                out += &format!(
+                    "# no command held still over {SETTLE_S:.1} s: steps held longer measure the steady error (robust.inner-loop-steady-error-mps2)\n"
+                );
+            }
+        }
         out
     }
 }
@@ -219,22 +244,42 @@ pub fn fit(samples: &[Sample]) -> Option<Fit> {
             .windows(2)
             .map(|w| (w[1].cmd - w[0].cmd).abs())
             .fold(0.0, f64::max),
+        steady_error_mps2: None,
+        error_per_step: 0.0,
     };
-    fit.prediction_error_mps2 = prediction_error(samples, fit.margin_lag_s(), gain, drag);
+    let errors = prediction_errors(samples, fit.margin_lag_s(), gain, drag);
+    fit.prediction_error_mps2 = errors.iter().map(|e| e.1).fold(0.0, f64::max);
+    // The filter's model: ε = min(ε_max, ε_steady + ρ·spread), with ε_steady what the horizons
+    // of still commands missed and ρ the least slope that covers every other one.
+    let still = errors
+        .iter()
+        .filter(|e| e.0 <= 1e-9)
+        .map(|e| e.1)
+        .reduce(f64::max);
+    if let Some(steady) = still {
+        fit.steady_error_mps2 = Some(steady);
+        fit.error_per_step = errors
+            .iter()
+            .filter(|e| e.0 > 1e-9)
+            .map(|e| (e.1 - steady) / e.0)
+            .fold(0.0, f64::max);
+    }
     Some(fit)
 }
 
-/// The largest error of the velocity predicted over a horizon `dead` from each sample, with
+/// For each sample: the spread of the commands the prediction knew (those in force from
+/// [`SETTLE_S`] before it to `dead` before the horizon's end, as their largest distance from
+/// the newest), and the error of the velocity predicted over a horizon `dead` from it, with
 /// the command read as a dead time `dead` (times `gain`, less the drag `c·v` at the measured
 /// velocity), divided by the horizon, m/s².
-fn prediction_error(samples: &[Sample], dead: f64, gain: f64, drag: f64) -> f64 {
+fn prediction_errors(samples: &[Sample], dead: f64, gain: f64, drag: f64) -> Vec<(f64, f64)> {
     let cmd_at = |t: f64| {
         let i = samples.partition_point(|s| s.t <= t);
         if i == 0 { 0.0 } else { samples[i - 1].cmd }
     };
     let end = samples.last().map_or(0.0, |s| s.t);
     let horizon = dead.max(0.02);
-    let mut worst = 0.0f64;
+    let mut errors = Vec::new();
     for (i, s0) in samples.iter().enumerate() {
         if s0.t < dead || s0.t + horizon > end {
             continue;
@@ -249,10 +294,18 @@ fn prediction_error(samples: &[Sample], dead: f64, gain: f64, drag: f64) -> f64 
         let last = samples[j];
         let err = (last.vel - v).abs() / (last.t - s0.t).max(1e-3);
         if last.t - s0.t > 0.5 * horizon {
-            worst = worst.max(err);
+            let newest = cmd_at(last.t - dead);
+            let spread = samples
+                .iter()
+                .filter(|s| s.t > s0.t - SETTLE_S && s.t <= last.t - dead)
+                .map(|s| s.cmd)
+                .chain([cmd_at(s0.t - SETTLE_S)])
+                .map(|c| (c - newest).abs())
+                .fold(0.0, f64::max);
+            errors.push((spread, err));
         }
     }
-    worst
+    errors
 }
 
 /// The largest jerk of the acceleration measured by differencing the velocity over 0.1 s.
@@ -569,6 +622,37 @@ mod tests {
             "{}",
             jerk.keys()
         );
+        // Held still for a second, the loop has settled: what is left is noise and the first
+        // response to the newest step, which a dead time does not have (a loop that answers
+        // well before the dead time it is read as, like this one, has much of it), and the
+        // step term carries the rest.
+        let steady = jerk.steady_error_mps2.unwrap();
+        assert!(steady <= jerk.prediction_error_mps2, "{jerk:?}");
+        assert!(
+            steady + 2.0 * jerk.error_per_step >= jerk.prediction_error_mps2 - 1e-9,
+            "{jerk:?}"
+        );
+        assert!(dead.steady_error_mps2.unwrap() < 0.15, "{dead:?}");
+        for key in [
+            "inner-loop-steady-error-mps2 = ",
+            "inner-loop-error-per-step = ",
+            "inner-loop-settle-s = 1.0",
+        ] {
+            assert!(jerk.keys().contains(key), "{key}: {}", jerk.keys());
+        }
+    }
+
+    #[test]
+    fn steps_closer_than_the_settle_window_leave_no_steady_horizon() {
+        let samples: Vec<Sample> = (0..400)
+            .map(|i| {
+                let t = i as f64 * 0.02;
+                let cmd = if (i / 25) % 2 == 0 { 1.0 } else { -1.0 };
+                Sample { t, cmd, vel: 0.0 }
+            })
+            .collect();
+        let errors = prediction_errors(&samples, 0.25, 1.0, 0.0);
+        assert!(!errors.is_empty() && errors.iter().all(|e| e.0 >= 1.0));
     }
 
     #[test]
@@ -601,6 +685,9 @@ mod tests {
             fit.prediction_error_mps2 > 0.1 && fit.prediction_error_mps2 <= 1.0,
             "{fit:?}"
         );
+        // And the step-dependent error they declare (`harness.py`) covers what it fits.
+        let steady = fit.steady_error_mps2.unwrap();
+        assert!(steady <= 0.4 && fit.error_per_step <= 0.2, "{fit:?}");
     }
 
     #[test]

@@ -469,6 +469,7 @@ impl Daemon {
                     exceeded = p.exceeded,
                     peak_error_mps2 = p.peak_error_mps2,
                     declared_mps2 = w.filter_config().robust.inner_loop_error_mps2,
+                    steady_mps2 = w.filter_config().robust.inner_loop_error_at(Some(0.0)),
                     "prediction over the delay"
                 );
             }
