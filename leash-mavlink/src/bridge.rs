@@ -1,10 +1,11 @@
 //! The bridge: an offboard application (or ground station) on one UDP port, the autopilot on
-//! another. Every frame passes through unchanged both ways, except:
-//! - the application's `SET_POSITION_TARGET_LOCAL_NED`, which becomes an acceleration (the
-//!   mask read as the autopilot reads it, through the outer loop), goes through the daemon,
-//!   and reaches the autopilot as the filtered acceleration setpoint;
-//! - the application's requests that would slow the streams the bridge relies on, which are
-//!   refused.
+//! another. What the autopilot sends passes to the application unchanged. What the
+//! application sends is denied by default ([`crate::policy`]):
+//! - its `SET_POSITION_TARGET_LOCAL_NED` becomes an acceleration (the mask read as the
+//!   autopilot reads it, through the outer loop), goes through the daemon, and reaches the
+//!   autopilot as the filtered acceleration setpoint;
+//! - commands and mode changes pass when their content is safe, reads and status pass, and
+//!   everything else is refused, with a reason, unless `--allow` names it.
 //!
 //! The bridge asks the autopilot for the state streams it needs, sends its own `HEARTBEAT` as
 //! an onboard controller, and follows the autopilot's mode from its `HEARTBEAT`: the guarantee
@@ -18,13 +19,14 @@ use crate::frame::{
     Frame, FrameError, encode, position_and_acceleration_ignored, position_and_velocity_ignored,
     split,
 };
+use crate::policy::{self, Allow, Check, Class};
 use client_sdk::prelude::*;
-use mavlink::MavHeader;
 use mavlink::dialects::common::{
     COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame,
     MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType, ODOMETRY_DATA,
     PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
+use mavlink::{MavHeader, Message};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
@@ -96,6 +98,10 @@ pub struct BridgeConfig {
     pub max_rate_hz: u32,
     /// Rate the bridge asks the autopilot to stream its state at, Hz.
     pub telemetry_hz: f64,
+    /// What passes on top of the table (`--allow`).
+    pub allow: Allow,
+    /// Highest takeoff an application may ask for, m above home.
+    pub max_takeoff_m: f64,
 }
 
 /// What the bridge did, printed by the binary.
@@ -226,6 +232,9 @@ struct AutopilotLink {
     states_last_window: u32,
     window: Option<Instant>,
     last_request: Option<Instant>,
+    /// Home's altitude above mean sea level, m, from `GLOBAL_POSITION_INT` (`alt` less
+    /// `relative_alt`): what PX4's takeoff altitude is read against.
+    home_amsl_m: Option<f64>,
 }
 
 impl AutopilotLink {
@@ -506,6 +515,9 @@ impl Bridge {
                     self.fix(p, v);
                 }
                 Some(MavMessage::ODOMETRY(m)) => self.odometry(m),
+                Some(MavMessage::GLOBAL_POSITION_INT(m)) if from_autopilot => {
+                    self.link.home_amsl_m = Some(f64::from(m.alt - m.relative_alt) * 1e-3);
+                }
                 Some(MavMessage::ATTITUDE(m)) => {
                     self.vehicle.rpy = euler_to_leash([m.roll, m.pitch, m.yaw].map(f64::from));
                     self.vehicle.rates =
@@ -605,49 +617,142 @@ impl Bridge {
         })
     }
 
-    // REQUEST_DATA_STREAM is deprecated, and still what many applications send.
+    /// Deny by default (`policy`): each frame is filtered, checked, passed or refused.
+    /// (`SET_MODE` is deprecated, and still what many applications send.)
     #[allow(deprecated)]
     fn on_app(&mut self, datagram: &[u8]) {
         let Some(frames) = self.admit(1, datagram) else {
             return;
         };
         for f in &frames {
-            match &f.message {
-                Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp)) => {
-                    self.setpoint(f.header, sp);
-                    continue;
-                }
-                Some(MavMessage::COMMAND_LONG(c))
-                    if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
-                        && STATE_STREAMS.contains(&(c.param1 as u32)) =>
-                {
-                    self.refuse(
-                        f.header,
-                        Some(c.command),
-                        "leash: the state stream's rate is the bridge's",
-                    );
-                    continue;
-                }
-                Some(MavMessage::REQUEST_DATA_STREAM(_)) => {
+            let Some(message) = &f.message else {
+                // Outside the common dialect: only what `--allow` names by id.
+                let id = f.message_id.to_string();
+                if self.cfg.allow.allows(&id) {
+                    self.forward(f.bytes);
+                } else {
                     self.refuse(
                         f.header,
                         None,
-                        "leash: REQUEST_DATA_STREAM refused, use SET_MESSAGE_INTERVAL",
+                        &format!("leash: message {id} refused: unknown"),
                     );
-                    continue;
                 }
-                _ => {}
+                continue;
+            };
+            let name = message.message_name();
+            match message {
+                MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => self.setpoint(f.header, sp),
+                MavMessage::COMMAND_LONG(c) => {
+                    let params = [c.param1, c.param2, c.param3, c.param7];
+                    self.command(f, c.command, params);
+                }
+                MavMessage::COMMAND_INT(c) => {
+                    // `z` is the altitude; only a relative frame reads as a height above home.
+                    let z = if matches!(
+                        c.frame,
+                        MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+                            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+                    ) {
+                        c.z
+                    } else {
+                        f32::NAN
+                    };
+                    self.command(f, c.command, [c.param1, c.param2, c.param3, z]);
+                }
+                MavMessage::SET_MODE(m) => match policy::mode(self.link.kind, m.custom_mode) {
+                    Ok(_) => self.forward(f.bytes),
+                    Err(why) if !self.cfg.allow.allows(name) => {
+                        self.refuse(f.header, None, &format!("leash: SET_MODE refused: {why}"));
+                    }
+                    Err(_) => self.forward(f.bytes),
+                },
+                _ => {
+                    let rule = policy::message(name);
+                    if rule.class == Class::Passes || self.cfg.allow.allows(name) {
+                        self.forward(f.bytes);
+                    } else {
+                        self.refuse(
+                            f.header,
+                            None,
+                            &format!("leash: {name} refused: {}", rule.why),
+                        );
+                    }
+                }
             }
-            if let Some(ap) = self.autopilot_peer {
-                let _ = self.autopilot.send_to(f.bytes, ap);
-                self.counters.to_autopilot += 1;
+        }
+    }
+
+    /// A command from the application: `params` are `param1`, `param2`, `param3` and the
+    /// altitude (`param7`, or a relative `COMMAND_INT`'s `z`).
+    fn command(&mut self, f: &Frame<'_>, cmd: MavCmd, params: [f32; 4]) {
+        let (rule, check) = policy::command(cmd);
+        let name = format!("{cmd:?}");
+        let verdict = match (rule.class, check) {
+            (Class::Passes, _) => Ok(()),
+            (Class::Checked, Some(check)) => self.check_command(check, params),
+            _ => Err(rule.why),
+        };
+        match verdict {
+            Ok(()) => self.forward(f.bytes),
+            Err(_) if self.cfg.allow.allows(&name) => self.forward(f.bytes),
+            Err(why) => {
+                let short = name.trim_start_matches("MAV_CMD_");
+                self.refuse(
+                    f.header,
+                    Some(cmd),
+                    &format!("leash: {short} refused: {why}"),
+                );
             }
+        }
+    }
+
+    fn check_command(&self, check: Check, [p1, p2, p3, alt]: [f32; 4]) -> Result<(), &'static str> {
+        match check {
+            Check::Mode => policy::mode(
+                self.link.kind,
+                policy::do_set_mode_custom(self.link.kind, p2, p3),
+            )
+            .map(|_| ()),
+            // Arm (1), or disarm (0) unless forced (21196): a forced disarm in the air is a
+            // fall, and flight termination says so plainly.
+            Check::Arming if p1 == 1.0 || (p1 == 0.0 && p2 != 21196.0) => Ok(()),
+            Check::Arming => Err("forced disarm"),
+            Check::Pause if p1 == 0.0 => Ok(()),
+            Check::Pause => Err("continue unfiltered"),
+            Check::Interval if STATE_STREAMS.contains(&(p1 as u32)) => {
+                Err("state streams are the bridge's")
+            }
+            Check::Interval => Ok(()),
+            Check::Takeoff => {
+                // ArduPilot reads the altitude above home; PX4 above mean sea level.
+                let above_home = match self.link.kind {
+                    Some(MavAutopilot::MAV_AUTOPILOT_PX4) => {
+                        let home = self.link.home_amsl_m.ok_or("home altitude unknown")?;
+                        f64::from(alt) - home
+                    }
+                    _ => f64::from(alt),
+                };
+                if !above_home.is_finite() {
+                    Err("give the altitude")
+                } else if above_home > self.cfg.max_takeoff_m {
+                    Err("above --max-takeoff-m")
+                } else {
+                    Ok(())
+                }
+            }
+        }
+    }
+
+    fn forward(&mut self, bytes: &[u8]) {
+        if let Some(ap) = self.autopilot_peer {
+            let _ = self.autopilot.send_to(bytes, ap);
+            self.counters.to_autopilot += 1;
         }
     }
 
     /// Tells the application that its message was refused: a `COMMAND_ACK` `DENIED` for a
     /// command, and a `STATUSTEXT` with the reason.
-    fn refuse(&mut self, header: MavHeader, command: Option<MavCmd>, why: &'static str) {
+    fn refuse(&mut self, header: MavHeader, command: Option<MavCmd>, why: &str) {
         self.counters.refused += 1;
         let Some(app) = self.app_peer else {
             return;
@@ -670,9 +775,18 @@ impl Bridge {
 
     fn setpoint(&mut self, header: MavHeader, sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
         let (sys, comp) = self.cfg.target;
-        let frame_ok = matches!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
-        if sp.target_system != sys || sp.target_component != comp || !frame_ok {
+        if sp.target_system != sys || sp.target_component != comp {
             self.counters.wrong_target += 1;
+            self.refuse(
+                header,
+                None,
+                "leash: setpoint refused: not the autopilot's id",
+            );
+            return;
+        }
+        if !matches!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED) {
+            self.counters.wrong_target += 1;
+            self.refuse(header, None, "leash: setpoint refused: frame not LOCAL_NED");
             return;
         }
         if sp

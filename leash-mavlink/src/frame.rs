@@ -13,6 +13,8 @@ pub struct Frame<'a> {
     pub header: MavHeader,
     /// Protocol version.
     pub version: MavlinkVersion,
+    /// The message's id.
+    pub message_id: u32,
     /// The message, when the common dialect defines its id.
     pub message: Option<MavMessage>,
 }
@@ -79,7 +81,7 @@ fn one(b: &[u8]) -> Result<(Frame<'_>, usize), FrameError> {
         }
         Some(MavMessage::parse(version, msgid, payload).map_err(|_| FrameError::BadPayload)?)
     } else {
-        None // another dialect's message: forwarded as it is
+        None // another dialect's message
     };
     let header = MavHeader {
         system_id: u32::from(sys),
@@ -91,6 +93,7 @@ fn one(b: &[u8]) -> Result<(Frame<'_>, usize), FrameError> {
             bytes: &b[..end],
             header,
             version,
+            message_id: msgid,
             message,
         },
         end,

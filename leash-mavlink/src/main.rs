@@ -25,6 +25,9 @@ enum Command {
     /// Fly small acceleration steps in GUIDED or OFFBOARD and fit the autopilot's acceleration
     /// path (dead time, lag, gain): prints the [filter.barrier] keys to fly with.
     Identify(IdentifyArgs),
+    /// Print what the bridge does with each message and command an application sends (the
+    /// table in leash-mavlink/README.md).
+    Table,
 }
 
 #[derive(clap::Args, Debug)]
@@ -109,6 +112,14 @@ struct BridgeArgs {
     /// Rate the bridge asks the autopilot to stream LOCAL_POSITION_NED and ATTITUDE at, Hz.
     #[arg(long, default_value_t = 50.0)]
     telemetry_hz: f64,
+    /// Pass a message or command the table refuses (`MANUAL_CONTROL`, `MAV_CMD_DO_REPOSITION`,
+    /// or a message id outside the common dialect). Repeatable. Each one is a way around the
+    /// filter; README.md's table says what it moves.
+    #[arg(long = "allow", value_name = "NAME")]
+    allow: Vec<String>,
+    /// Highest takeoff an application may ask for, m above home (keep it inside the sphere).
+    #[arg(long, default_value_t = 5.0)]
+    max_takeoff_m: f64,
     /// Oldest vehicle state filtered with, ms.
     #[arg(long, default_value_t = 100)]
     max_state_age_ms: u64,
@@ -136,6 +147,10 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Identify(a)) => identify(&a),
+        Some(Command::Table) => {
+            print!("{}", leash_mavlink::policy::markdown());
+            Ok(())
+        }
         None => bridge(cli.bridge),
     }
 }
@@ -222,6 +237,8 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
         deadline: Duration::from_millis(cli.deadline_ms),
         max_rate_hz: cli.max_rate_hz,
         telemetry_hz: cli.telemetry_hz,
+        allow: leash_mavlink::policy::Allow::new(&cli.allow).map_err(anyhow::Error::msg)?,
+        max_takeoff_m: cli.max_takeoff_m,
     };
     let mut bridge = Bridge::new(cfg)?;
     let start = Instant::now();

@@ -222,6 +222,17 @@ impl Rig {
         }
     }
 
+    /// The application's heartbeat, so the bridge knows where it is.
+    fn introduce_app(&self) {
+        self.app
+            .send(&encode(
+                APP,
+                &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+            ))
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+
     /// The counters line the bridge printed last (it prints once a second).
     fn counters(&self) -> String {
         std::thread::sleep(Duration::from_millis(1100));
@@ -538,12 +549,7 @@ fn push(rig: &Rig, n_m: f32, vn: f32) -> Option<SET_POSITION_TARGET_LOCAL_NED_DA
 fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
     let mut rig = Rig::start("ardupilot", &["--failsafe-hold-s", "0.4"]);
     let (app, ap) = (&rig.app, &rig.ap);
-    app.send(&encode(
-        APP,
-        &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
-    ))
-    .unwrap();
-    std::thread::sleep(Duration::from_millis(50));
+    rig.introduce_app();
 
     // ArduCopter in LOITER (5): the bridge asks for its state streams, and says once that the
     // guarantee does not hold in this mode, while it still filters.
@@ -716,4 +722,255 @@ fn ardupilot_modes_masks_force_streams_and_a_hold_that_ends() {
     assert_eq!(counter(&counters, "refused"), 2, "{counters}");
     assert!(counter(&counters, "fallback_hold") >= 1, "{counters}");
     assert!(counter(&counters, "unguarded_mode") >= 2, "{counters}");
+}
+
+/// Ways to move a vehicle that PX4 or ArduPilot fly, written down here apart from the bridge's
+/// table (`policy.rs`): none may reach the autopilot unchanged.
+const MOVING_MESSAGES: [&str; 19] = [
+    "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT",
+    "SET_ATTITUDE_TARGET",
+    "SET_ACTUATOR_CONTROL_TARGET",
+    "MANUAL_CONTROL",
+    "MANUAL_SETPOINT",
+    "RC_CHANNELS_OVERRIDE",
+    "MISSION_ITEM",
+    "MISSION_ITEM_INT",
+    "MISSION_COUNT",
+    "MISSION_SET_CURRENT",
+    "PARAM_SET",
+    "PARAM_EXT_SET",
+    "SET_GPS_GLOBAL_ORIGIN",
+    "SET_HOME_POSITION",
+    "FOLLOW_TARGET",
+    "VISION_POSITION_ESTIMATE",
+    "ODOMETRY",
+    "GPS_INPUT",
+];
+const MOVING_COMMANDS: [MavCmd; 10] = [
+    MavCmd::MAV_CMD_DO_REPOSITION,
+    MavCmd::MAV_CMD_NAV_WAYPOINT,
+    MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MavCmd::MAV_CMD_MISSION_START,
+    MavCmd::MAV_CMD_DO_SET_HOME,
+    MavCmd::MAV_CMD_DO_MOTOR_TEST,
+    MavCmd::MAV_CMD_DO_ORBIT,
+    MavCmd::MAV_CMD_DO_SET_SERVO,
+    MavCmd::MAV_CMD_DO_WINCH,
+    MavCmd::MAV_CMD_NAV_VTOL_TAKEOFF,
+];
+
+/// Whether `m`, had it reached the autopilot unchanged, would be a way around the filter
+/// (judged here, not by the bridge's table): a moving message, a moving command, a takeoff
+/// above the bridge's 5 m, a forced disarm, or a mode other than ArduCopter's GUIDED, LAND,
+/// BRAKE and LOITER.
+#[allow(deprecated)]
+fn gets_around(m: &MavMessage) -> bool {
+    use mavlink::Message;
+    let command = |cmd: MavCmd, p: [f32; 7]| {
+        MOVING_COMMANDS.contains(&cmd)
+            || (cmd == MavCmd::MAV_CMD_NAV_TAKEOFF && (p[6].is_nan() || p[6] > 5.0))
+            || (cmd == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[0] == 0.0 && p[1] == 21196.0)
+            || (cmd == MavCmd::MAV_CMD_DO_SET_MODE && ![4.0, 9.0, 17.0, 5.0].contains(&p[1]))
+    };
+    match m {
+        MavMessage::COMMAND_LONG(c) => command(
+            c.command,
+            [
+                c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+            ],
+        ),
+        MavMessage::COMMAND_INT(c) => command(
+            c.command,
+            [c.param1, c.param2, c.param3, c.param4, 0.0, 0.0, c.z],
+        ),
+        MavMessage::SET_MODE(s) => ![4, 9, 17, 5].contains(&s.custom_mode),
+        _ => MOVING_MESSAGES.contains(&m.message_name()),
+    }
+}
+
+/// xorshift64*: the fuzz's frames are the same on every run.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+/// A random frame that parses as a message of the common dialect: a random id's payload of
+/// random length with random bytes, or a command, a mode change or a setpoint with random
+/// fields (random bytes rarely make a valid command).
+fn random_frame(rng: &mut Rng, ids: &[u32], seq: u8) -> (Vec<u8>, MavMessage) {
+    use mavlink::Message;
+    loop {
+        let m = match rng.below(4) {
+            0 => {
+                let cmd = loop {
+                    let c: Option<MavCmd> = num_traits::FromPrimitive::from_u64(rng.below(50_000));
+                    if let Some(c) = c {
+                        break c;
+                    }
+                };
+                let mut p = [0f32; 7];
+                for x in p.iter_mut() {
+                    *x = [0.0, 1.0, 4.0, 9.0, 21196.0, -3.0, 100.0][rng.below(7) as usize];
+                }
+                MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                    target_system: 1,
+                    target_component: 1,
+                    command: cmd,
+                    param1: p[0],
+                    param2: p[1],
+                    param3: p[2],
+                    param7: p[6],
+                    ..COMMAND_LONG_DATA::default()
+                })
+            }
+            _ => {
+                let id = ids[rng.below(ids.len() as u64) as usize];
+                let len = 1 + rng.below(64) as usize;
+                let payload: Vec<u8> = (0..len)
+                    .map(|_| {
+                        if rng.below(3) == 0 {
+                            rng.next() as u8
+                        } else {
+                            0
+                        }
+                    })
+                    .collect();
+                match MavMessage::parse(mavlink::MavlinkVersion::V2, id, &payload) {
+                    Ok(m) => m,
+                    Err(_) => continue,
+                }
+            }
+        };
+        let mut bytes = Vec::new();
+        mavlink::write_v2_msg(
+            &mut bytes,
+            MavHeader {
+                sequence: seq,
+                ..APP
+            },
+            &m,
+        )
+        .unwrap();
+        return (bytes, m);
+    }
+}
+
+/// Deny by default, by what reaches the autopilot: every message of the common dialect sent
+/// once with its default fields, then 10 000 random well-formed frames. Nothing that gets
+/// around the filter reaches the autopilot unchanged, what does reach it is what the table
+/// passes, the bridge keeps serving, and a setpoint after it all is still filtered.
+#[test]
+fn nothing_that_moves_the_vehicle_gets_around_the_bridge() {
+    use leash_mavlink::policy::{self, Class};
+    use mavlink::Message;
+    let rig = Rig::start("deny", &["--max-rate-hz", "1000000"]);
+    let (app, ap) = (&rig.app, &rig.ap);
+    rig.introduce_app();
+    ap.send(&ardupilot_heartbeat(4)).unwrap(); // GUIDED
+    let _ = recv_all(ap, Duration::from_millis(200));
+
+    // What the autopilot receives, read on a thread while the app sends.
+    let reader = ap.try_clone().unwrap();
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop = done.clone();
+    let received = std::thread::spawn(move || {
+        let mut out = Vec::new();
+        let mut buf = [0u8; 2048];
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            if let Ok(n) = reader.recv(&mut buf) {
+                out.push(buf[..n].to_vec());
+            }
+        }
+        out
+    });
+
+    let ids: Vec<u32> = policy::all_messages().iter().map(|(id, _)| *id).collect();
+    let mut sent: Vec<(Vec<u8>, MavMessage)> = Vec::new();
+    for (i, &id) in ids.iter().enumerate() {
+        let mut m = MavMessage::default_message_from_id(id).unwrap();
+        if let Some(t) = m.target_system_id_mut() {
+            *t = 1;
+        }
+        if let Some(t) = m.target_component_id_mut() {
+            *t = 1;
+        }
+        let mut bytes = Vec::new();
+        mavlink::write_v2_msg(
+            &mut bytes,
+            MavHeader {
+                sequence: i as u8,
+                ..APP
+            },
+            &m,
+        )
+        .unwrap();
+        app.send(&bytes).unwrap();
+        sent.push((bytes, m));
+        std::thread::sleep(Duration::from_micros(300));
+    }
+    let mut rng = Rng(0x0001_ea54_2026);
+    for i in 0..10_000u32 {
+        let (bytes, m) = random_frame(&mut rng, &ids, i as u8);
+        app.send(&bytes).unwrap();
+        sent.push((bytes, m));
+        std::thread::sleep(Duration::from_micros(300));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+
+    // Still serving: a setpoint pushing outward at the sphere comes out as a brake.
+    let sp = push(&rig, 11.0, 1.0);
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    let got = received.join().unwrap();
+    let sp = sp
+        .or_else(|| first_setpoint(&got))
+        .expect("still filtering");
+    assert!(sp.afx < 0.0, "filtered into a brake: {sp:?}");
+
+    let forwarded: std::collections::HashSet<&[u8]> = got
+        .iter()
+        .flat_map(|d| split(d).map(|fs| fs.iter().map(|f| f.bytes).collect::<Vec<_>>()))
+        .flatten()
+        .collect();
+    let (mut passed, mut kinds) = (0, std::collections::BTreeSet::new());
+    for (bytes, m) in &sent {
+        if !forwarded.contains(bytes.as_slice()) {
+            continue;
+        }
+        passed += 1;
+        kinds.insert(m.message_name());
+        assert!(!gets_around(m), "reached the autopilot unchanged: {m:?}");
+        let class = policy::message(m.message_name()).class;
+        assert!(
+            matches!(class, Class::Passes | Class::Checked),
+            "{} is {class:?} in the table and reached the autopilot",
+            m.message_name()
+        );
+    }
+    // Deny by default is not deny everything: the reads and the heartbeat went through.
+    for name in [
+        "HEARTBEAT",
+        "PARAM_REQUEST_LIST",
+        "COMMAND_LONG",
+        "TIMESYNC",
+    ] {
+        assert!(kinds.contains(name), "{name} passed: {kinds:?}");
+    }
+    let counters = rig.counters();
+    eprintln!(
+        "{passed} of {} frames passed unchanged; {counters}",
+        sent.len()
+    );
+    assert!(
+        counter(&counters, "refused") > 5_000,
+        "the rest was refused and counted: {counters}"
+    );
 }
