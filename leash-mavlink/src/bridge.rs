@@ -12,8 +12,8 @@
 //! holds in ArduPilot's GUIDED and PX4's OFFBOARD, and the bridge says so when it does not.
 
 use crate::convert::{
-    Frames, MaskRule, OuterLoop, Setpoint, SetpointParts, Tracker, euler_to_leash, odometry_to_ned,
-    vector_to_leash, vector_to_ned,
+    Frames, MaskRule, OuterLoop, Setpoint, SetpointParts, Tracker, euler_to_leash, local_ned,
+    odometry_to_ned, vector_to_leash, vector_to_ned,
 };
 use crate::frame::{
     Frame, FrameError, encode, position_and_acceleration_ignored, position_and_velocity_ignored,
@@ -773,6 +773,7 @@ impl Bridge {
         );
     }
 
+    #[allow(deprecated)] // MAV_FRAME_BODY_OFFSET_NED: still what ArduCopter reads
     fn setpoint(&mut self, header: MavHeader, sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
         let (sys, comp) = self.cfg.target;
         if sp.target_system != sys || sp.target_component != comp {
@@ -784,11 +785,26 @@ impl Bridge {
             );
             return;
         }
-        if !matches!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED) {
+        // The four local frames, read into local NED at the vehicle's heading and position.
+        let here = self
+            .vehicle
+            .fix
+            .as_ref()
+            .map_or([f64::NAN; 3], |fix| self.cfg.frames.position_to_ned(fix.p));
+        let Some([p_ned, v_ned, a_ned]) = local_ned(
+            sp.coordinate_frame,
+            -self.vehicle.rpy[2],
+            here,
+            [
+                [sp.x, sp.y, sp.z].map(f64::from),
+                [sp.vx, sp.vy, sp.vz].map(f64::from),
+                [sp.afx, sp.afy, sp.afz].map(f64::from),
+            ],
+        ) else {
             self.counters.wrong_target += 1;
-            self.refuse(header, None, "leash: setpoint refused: frame not LOCAL_NED");
+            self.refuse(header, None, "leash: setpoint refused: not a local frame");
             return;
-        }
+        };
         if sp
             .type_mask
             .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_FORCE_SET)
@@ -818,14 +834,21 @@ impl Bridge {
             .map(|t| (now - t).as_secs_f64())
             .filter(|&dt| dt < 0.5);
         self.last_setpoint = Some(now);
+        // ArduCopter reads a BODY_OFFSET_NED yaw as relative to the heading; the setpoint the
+        // bridge sends is in local NED, so it carries the absolute one.
+        let mut sp = sp.clone();
+        if sp.coordinate_frame == MavFrame::MAV_FRAME_BODY_OFFSET_NED {
+            sp.yaw = (f64::from(sp.yaw) - self.vehicle.rpy[2]) as f32;
+        }
+        let sp = &sp;
         let parts = SetpointParts::from_mask(sp.type_mask.bits(), self.link.mask_rule());
         let f = self.cfg.frames;
         let wanted = Setpoint {
             // NED and Leash's NWU share their axes' order: north, east (west), down (up).
             parts,
-            p: f.position_to_leash([sp.x, sp.y, sp.z].map(f64::from)),
-            v: vector_to_leash([sp.vx, sp.vy, sp.vz].map(f64::from)),
-            a: vector_to_leash([sp.afx, sp.afy, sp.afz].map(f64::from)),
+            p: f.position_to_leash(p_ned),
+            v: vector_to_leash(v_ned),
+            a: vector_to_leash(a_ned),
         };
         let answer = self.state().and_then(|state| {
             let u = self.tracker.accel(
@@ -974,6 +997,8 @@ fn accel_setpoint(
     let yaw = sp.type_mask
         & (T::POSITION_TARGET_TYPEMASK_YAW_IGNORE | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE);
     SET_POSITION_TARGET_LOCAL_NED_DATA {
+        // The acceleration is in local NED whatever frame the application used.
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
         type_mask: position_and_velocity_ignored() | yaw,
         afx: a_ned[0] as f32,
         afy: a_ned[1] as f32,

@@ -120,6 +120,41 @@ pub fn vector_to_leash(v: [f64; 3]) -> [f64; 3] {
     [v[0], -v[1], -v[2]]
 }
 
+/// A local setpoint's position, velocity and acceleration in the autopilot's local NED frame,
+/// read from `frame` as ArduCopter reads `SET_POSITION_TARGET_LOCAL_NED` (its
+/// `GCS_Mavlink.cpp`): the body frames (`BODY_NED`, `BODY_OFFSET_NED`) turn all three by the
+/// vehicle's heading `yaw_ned`, and the offset frames (`LOCAL_OFFSET_NED`, and both body
+/// frames) add the position `here_ned`. `None` for a frame that is not one of the four local
+/// ones. (The body frames are deprecated for `BODY_FRD`, and still what ArduCopter reads.)
+#[allow(deprecated)]
+pub fn local_ned(
+    frame: MavFrame,
+    yaw_ned: f64,
+    here_ned: [f64; 3],
+    [p, v, a]: [[f64; 3]; 3],
+) -> Option<[[f64; 3]; 3]> {
+    use MavFrame::*;
+    let (body, offset) = match frame {
+        MAV_FRAME_LOCAL_NED => (false, false),
+        MAV_FRAME_LOCAL_OFFSET_NED => (false, true),
+        MAV_FRAME_BODY_NED | MAV_FRAME_BODY_OFFSET_NED => (true, true),
+        _ => return None,
+    };
+    let (s, c) = yaw_ned.sin_cos();
+    let turn = |x: [f64; 3]| {
+        if body {
+            [c * x[0] - s * x[1], s * x[0] + c * x[1], x[2]]
+        } else {
+            x
+        }
+    };
+    let mut p = turn(p);
+    if offset {
+        p = [p[0] + here_ned[0], p[1] + here_ned[1], p[2] + here_ned[2]];
+    }
+    Some([p, turn(v), turn(a)])
+}
+
 /// A velocity or acceleration, Leash (NWU) to NED.
 pub fn vector_to_ned(v: [f64; 3]) -> [f64; 3] {
     [v[0], -v[1], -v[2]]
@@ -375,6 +410,36 @@ impl Tracker {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    #[allow(deprecated)]
+    fn the_local_frames_read_as_arducopter_reads_them() {
+        use MavFrame::*;
+        let here = [10.0, -2.0, -3.0];
+        let pva = [[1.0, 0.0, -1.0], [2.0, 0.0, 0.0], [0.5, 0.0, 0.0]];
+        let east = std::f64::consts::FRAC_PI_2;
+        assert_eq!(local_ned(MAV_FRAME_LOCAL_NED, east, here, pva), Some(pva));
+        let [p, v, a] = local_ned(MAV_FRAME_LOCAL_OFFSET_NED, east, here, pva).unwrap();
+        assert_eq!(p, [11.0, -2.0, -4.0]);
+        assert_eq!((v, a), (pva[1], pva[2]));
+        // Heading east: the body's forward is east, for the position offset too.
+        for frame in [MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED] {
+            let [p, v, a] = local_ned(frame, east, here, pva).unwrap();
+            let near = |x: [f64; 3], y: [f64; 3]| (0..3).all(|i| (x[i] - y[i]).abs() < 1e-12);
+            assert!(near(p, [10.0, -1.0, -4.0]), "{p:?}");
+            assert!(
+                near(v, [0.0, 2.0, 0.0]) && near(a, [0.0, 0.5, 0.0]),
+                "{v:?} {a:?}"
+            );
+        }
+        for other in [
+            MAV_FRAME_GLOBAL,
+            MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            MAV_FRAME_BODY_FRD,
+        ] {
+            assert_eq!(local_ned(other, 0.0, here, pva), None, "{other:?}");
+        }
+    }
     use super::*;
 
     #[test]

@@ -60,7 +60,7 @@ pub fn message(name: &str) -> Rule {
     use Class::*;
     match name {
         // Moving the vehicle through the filter.
-        "SET_POSITION_TARGET_LOCAL_NED" => rule(Filtered, "local NED setpoint"),
+        "SET_POSITION_TARGET_LOCAL_NED" => rule(Filtered, "the four local frames"),
         // Checked: what they carry decides.
         "COMMAND_LONG" | "COMMAND_INT" => rule(Checked, "by command"),
         "SET_MODE" => rule(Checked, "filtered or safety modes"),

@@ -974,3 +974,42 @@ fn nothing_that_moves_the_vehicle_gets_around_the_bridge() {
         "the rest was refused and counted: {counters}"
     );
 }
+
+/// A body-frame setpoint is read at the vehicle's heading and filtered like a local one: at
+/// 11 m north, heading east, a 1 m/s² push to the body's left (north, outward) comes out as a
+/// brake, in `LOCAL_NED`.
+#[test]
+#[allow(deprecated)]
+fn a_body_frame_push_is_turned_by_the_heading_and_filtered() {
+    use PositionTargetTypemask as T;
+    let rig = Rig::start("body", &[]);
+    rig.introduce_app();
+    let attitude = encode(
+        AP,
+        &MavMessage::ATTITUDE(ATTITUDE_DATA {
+            yaw: std::f32::consts::FRAC_PI_2,
+            ..ATTITUDE_DATA::default()
+        }),
+    );
+    let mut state = state_frames(11.0, 1.0);
+    state.extend(attitude);
+    rig.ap.send(&state).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    let acc_only = position_and_velocity_ignored() | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    let body = encode(
+        APP,
+        &MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_BODY_NED,
+            type_mask: acc_only,
+            afy: -1.0, // the body's left: north when heading east
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+        }),
+    );
+    rig.app.send(&body).unwrap();
+    let sp = first_setpoint(&recv_all(&rig.ap, Duration::from_millis(300))).expect("a setpoint");
+    assert_eq!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED, "{sp:?}");
+    assert!(sp.afx < 0.0, "an outward push braked: {sp:?}");
+    assert!(sp.afy.abs() < 0.5, "not read as an eastward push: {sp:?}");
+}
