@@ -24,7 +24,8 @@ use client_sdk::prelude::*;
 use mavlink::dialects::common::{
     COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame,
     MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType, ODOMETRY_DATA,
-    PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
+    PositionTargetTypemask, SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
 use mavlink::{MavHeader, Message};
 use std::net::{SocketAddr, UdpSocket};
@@ -235,6 +236,10 @@ struct AutopilotLink {
     /// Home's altitude above mean sea level, m, from `GLOBAL_POSITION_INT` (`alt` less
     /// `relative_alt`): what PX4's takeoff altitude is read against.
     home_amsl_m: Option<f64>,
+    /// The local frame's origin from `GPS_GLOBAL_ORIGIN`: latitude and longitude (degrees),
+    /// altitude above mean sea level (m). What global setpoints are read against.
+    origin: Option<[f64; 3]>,
+    last_origin_request: Option<Instant>,
 }
 
 impl AutopilotLink {
@@ -427,6 +432,24 @@ impl Bridge {
         let (Some(peer), Some(_)) = (self.autopilot_peer, link.kind) else {
             return;
         };
+        // The local frame's origin, for global setpoints: asked for until it comes.
+        if link.origin.is_none()
+            && link
+                .last_origin_request
+                .is_none_or(|t| now - t >= Duration::from_secs(2))
+        {
+            link.last_origin_request = Some(now);
+            let (sys, comp) = self.cfg.target;
+            let ask = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: 49.0, // GPS_GLOBAL_ORIGIN
+                command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                target_system: sys,
+                target_component: comp,
+                ..COMMAND_LONG_DATA::default()
+            });
+            let _ = self.autopilot.send_to(&encode(header, &ask), peer);
+            self.counters.stream_requests += 1;
+        }
         let slow = f64::from(link.states_last_window) < 0.8 * self.cfg.telemetry_hz;
         if slow
             && link
@@ -515,6 +538,13 @@ impl Bridge {
                     self.fix(p, v);
                 }
                 Some(MavMessage::ODOMETRY(m)) => self.odometry(m),
+                Some(MavMessage::GPS_GLOBAL_ORIGIN(m)) if from_autopilot => {
+                    self.link.origin = Some([
+                        f64::from(m.latitude) * 1e-7,
+                        f64::from(m.longitude) * 1e-7,
+                        f64::from(m.altitude) * 1e-3,
+                    ]);
+                }
                 Some(MavMessage::GLOBAL_POSITION_INT(m)) if from_autopilot => {
                     self.link.home_amsl_m = Some(f64::from(m.alt - m.relative_alt) * 1e-3);
                 }
@@ -642,6 +672,15 @@ impl Bridge {
             let name = message.message_name();
             match message {
                 MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => self.setpoint(f.header, sp),
+                MavMessage::SET_POSITION_TARGET_GLOBAL_INT(sp) => {
+                    match global_to_local(sp, self.link.origin, self.link.home_amsl_m) {
+                        Ok(local) => self.setpoint(f.header, &local),
+                        Err(why) => {
+                            let text = format!("leash: global setpoint refused: {why}");
+                            self.refuse(f.header, None, &text);
+                        }
+                    }
+                }
                 MavMessage::COMMAND_LONG(c) => {
                     let params = [c.param1, c.param2, c.param3, c.param7];
                     self.command(f, c.command, params);
@@ -989,6 +1028,52 @@ impl Bridge {
     }
 }
 
+/// Earth's mean radius, m (the flat-earth reading of a global setpoint near the origin).
+const EARTH_RADIUS_M: f64 = 6_371_000.0;
+
+/// A global setpoint as the local one it names, about the local frame's `origin` (latitude,
+/// longitude in degrees, altitude above mean sea level): flat earth, which within a tether's
+/// reach of the origin is off by millimetres. The altitude is above mean sea level in the
+/// `GLOBAL` frames and above home (`home_amsl`) in the `RELATIVE_ALT` ones; a terrain frame is
+/// refused. Velocity and acceleration are NED already.
+#[allow(deprecated)] // MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: still what applications send
+fn global_to_local(
+    sp: &SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    origin: Option<[f64; 3]>,
+    home_amsl: Option<f64>,
+) -> Result<SET_POSITION_TARGET_LOCAL_NED_DATA, &'static str> {
+    use MavFrame::*;
+    let [lat0, lon0, alt0] = origin.ok_or("no global origin yet")?;
+    let amsl = match sp.coordinate_frame {
+        MAV_FRAME_GLOBAL | MAV_FRAME_GLOBAL_INT => f64::from(sp.alt),
+        MAV_FRAME_GLOBAL_RELATIVE_ALT | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => {
+            f64::from(sp.alt) + home_amsl.ok_or("home altitude unknown")?
+        }
+        _ => return Err("frame not filtered"),
+    };
+    let (lat, lon) = (f64::from(sp.lat_int) * 1e-7, f64::from(sp.lon_int) * 1e-7);
+    let north = (lat - lat0).to_radians() * EARTH_RADIUS_M;
+    let east = (lon - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos();
+    Ok(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: sp.time_boot_ms,
+        target_system: sp.target_system,
+        target_component: sp.target_component,
+        coordinate_frame: MAV_FRAME_LOCAL_NED,
+        type_mask: sp.type_mask,
+        x: north as f32,
+        y: east as f32,
+        z: (alt0 - amsl) as f32,
+        vx: sp.vx,
+        vy: sp.vy,
+        vz: sp.vz,
+        afx: sp.afx,
+        afy: sp.afy,
+        afz: sp.afz,
+        yaw: sp.yaw,
+        yaw_rate: sp.yaw_rate,
+    })
+}
+
 fn accel_setpoint(
     sp: &SET_POSITION_TARGET_LOCAL_NED_DATA,
     a_ned: [f64; 3],
@@ -1036,5 +1121,59 @@ fn hold_setpoint(
         yaw: yaw_ned as f32,
         yaw_rate: 0.0,
         ..*sp
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    #[allow(deprecated)]
+    fn a_global_setpoint_is_the_local_one_it_names() {
+        // 13 m north and 5 m east of an origin at 47.4° N, 10 m above it.
+        let origin = [47.4, 8.5, 400.0];
+        let north = 13.0 / EARTH_RADIUS_M;
+        let east = 5.0 / (EARTH_RADIUS_M * 47.4f64.to_radians().cos());
+        let sp = SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            lat_int: ((47.4 + north.to_degrees()) * 1e7).round() as i32,
+            lon_int: ((8.5 + east.to_degrees()) * 1e7).round() as i32,
+            alt: 410.0,
+            vx: 1.0,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+            ..SET_POSITION_TARGET_GLOBAL_INT_DATA::default()
+        };
+        let local = global_to_local(&sp, Some(origin), None).unwrap();
+        assert_eq!(local.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
+        // degE7 is 1.1 cm of latitude.
+        assert!(
+            (local.x - 13.0).abs() < 0.02 && (local.y - 5.0).abs() < 0.02,
+            "{local:?}"
+        );
+        assert!(
+            (local.z + 10.0).abs() < 1e-3 && local.vx == 1.0,
+            "{local:?}"
+        );
+        // Above home: home 2 m above the origin, 8 m above home is 10 m above the origin.
+        let relative = SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            alt: 8.0,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ..sp.clone()
+        };
+        let local = global_to_local(&relative, Some(origin), Some(402.0)).unwrap();
+        assert!((local.z + 10.0).abs() < 1e-3, "{local:?}");
+        assert_eq!(
+            global_to_local(&relative, Some(origin), None).unwrap_err(),
+            "home altitude unknown"
+        );
+        assert_eq!(
+            global_to_local(&sp, None, None).unwrap_err(),
+            "no global origin yet"
+        );
+        let terrain = SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+            ..sp
+        };
+        assert!(global_to_local(&terrain, Some(origin), Some(402.0)).is_err());
     }
 }

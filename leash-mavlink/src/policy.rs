@@ -65,7 +65,7 @@ pub fn message(name: &str) -> Rule {
         "COMMAND_LONG" | "COMMAND_INT" => rule(Checked, "by command"),
         "SET_MODE" => rule(Checked, "filtered or safety modes"),
         // Moving the vehicle around the filter, until they are converted.
-        "SET_POSITION_TARGET_GLOBAL_INT" => rule(Refused, "global setpoint unfiltered"),
+        "SET_POSITION_TARGET_GLOBAL_INT" => rule(Filtered, "about GPS_GLOBAL_ORIGIN"),
         "SET_ATTITUDE_TARGET" => rule(Refused, "attitude unfiltered"),
         "SET_ACTUATOR_CONTROL_TARGET" => rule(Refused, "actuators unfiltered"),
         "MANUAL_CONTROL" | "MANUAL_SETPOINT" => rule(Refused, "manual control"),
@@ -417,7 +417,7 @@ mod tests {
                 all.iter().any(|(_, n)| *n == name),
                 "{name} is in the dialect"
             );
-            assert_eq!(message(name).class, Class::Refused, "{name}");
+            assert_ne!(message(name).class, Class::Passes, "{name}");
         }
         // Deny by default: a name the table does not know is refused.
         assert_eq!(message("NOT_A_MESSAGE").class, Class::Refused);

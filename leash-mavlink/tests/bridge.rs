@@ -155,6 +155,9 @@ fn first_setpoint(datagrams: &[Vec<u8>]) -> Option<SET_POSITION_TARGET_LOCAL_NED
 /// A daemon serving a fresh vehicle, and a bridge in front of it (with `extra` arguments)
 /// between two sockets of the test, already introduced to it.
 struct Rig {
+    // Tests share the machine with each other, but the fuzz runs alone: its 10 000 frames
+    // would starve the others' timing (a hold's 0.4 s) on two cores.
+    _turn: Option<std::sync::RwLockReadGuard<'static, ()>>,
     daemon: Kill,
     _bridge: Kill,
     app: UdpSocket,
@@ -162,8 +165,19 @@ struct Rig {
     log: PathBuf,
 }
 
+static TURNS: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
 impl Rig {
     fn start(tag: &str, extra: &[&str]) -> Self {
+        let turn = TURNS.read().unwrap_or_else(|e| e.into_inner());
+        Self {
+            _turn: Some(turn),
+            ..Self::start_alone(tag, extra)
+        }
+    }
+
+    /// A rig for a test that holds `TURNS` for writing.
+    fn start_alone(tag: &str, extra: &[&str]) -> Self {
         let vehicle = format!("mav{tag}{}", std::process::id());
         let dir = std::env::temp_dir().join(format!("leash-mavlink-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -214,6 +228,7 @@ impl Rig {
         app.connect(("127.0.0.1", app_port)).unwrap();
         ap.connect(("127.0.0.1", ap_port)).unwrap();
         Self {
+            _turn: None,
             daemon,
             _bridge: bridge,
             app,
@@ -872,7 +887,8 @@ fn random_frame(rng: &mut Rng, ids: &[u32], seq: u8) -> (Vec<u8>, MavMessage) {
 fn nothing_that_moves_the_vehicle_gets_around_the_bridge() {
     use leash_mavlink::policy::{self, Class};
     use mavlink::Message;
-    let rig = Rig::start("deny", &["--max-rate-hz", "1000000"]);
+    let _alone = TURNS.write().unwrap_or_else(|e| e.into_inner());
+    let rig = Rig::start_alone("deny", &["--max-rate-hz", "1000000"]);
     let (app, ap) = (&rig.app, &rig.ap);
     rig.introduce_app();
     ap.send(&ardupilot_heartbeat(4)).unwrap(); // GUIDED
@@ -1012,4 +1028,70 @@ fn a_body_frame_push_is_turned_by_the_heading_and_filtered() {
     assert_eq!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED, "{sp:?}");
     assert!(sp.afx < 0.0, "an outward push braked: {sp:?}");
     assert!(sp.afy.abs() < 0.5, "not read as an eastward push: {sp:?}");
+}
+
+/// A global setpoint is read about the autopilot's origin and filtered: the bridge asks for
+/// `GPS_GLOBAL_ORIGIN`, and a position 30 m north of it, sent while the vehicle is at 11 m
+/// moving outward, comes out as a brake in `LOCAL_NED`; before the origin is known it is
+/// refused, never forwarded.
+#[test]
+fn a_global_setpoint_is_read_about_the_origin_and_filtered() {
+    use PositionTargetTypemask as T;
+    let rig = Rig::start("global", &[]);
+    rig.introduce_app();
+    rig.ap.send(&ardupilot_heartbeat(4)).unwrap();
+    let asked = messages(&recv_raw(&rig.ap, Duration::from_millis(300)));
+    assert!(
+        asked.iter().any(|m| matches!(m, MavMessage::COMMAND_LONG(c)
+            if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && c.param1 == 49.0)),
+        "the origin is asked for: {asked:?}"
+    );
+    let (lat0, lon0) = (473_977_418, 85_455_938);
+    let global = encode(
+        APP,
+        &MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL,
+            type_mask: T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+            lat_int: lat0 + 2698, // 30 m north
+            lon_int: lon0,
+            alt: 502.0, // 2 m above the origin
+            ..SET_POSITION_TARGET_GLOBAL_INT_DATA::default()
+        }),
+    );
+    rig.ap.send(&state_frames(11.0, 1.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    rig.app.send(&global).unwrap();
+    let before = recv_all(&rig.ap, Duration::from_millis(300));
+    assert!(
+        !before.contains(&global) && first_setpoint(&before).is_none(),
+        "without the origin: refused"
+    );
+    let origin = encode(
+        AP,
+        &MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+            latitude: lat0,
+            longitude: lon0,
+            altitude: 500_000,
+        }),
+    );
+    rig.ap.send(&origin).unwrap();
+    rig.ap.send(&state_frames(11.0, 1.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    rig.app.send(&global).unwrap();
+    let after = recv_all(&rig.ap, Duration::from_millis(300));
+    assert!(!after.contains(&global), "never forwarded unchanged");
+    let sp = first_setpoint(&after).expect("a filtered setpoint");
+    assert_eq!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED, "{sp:?}");
+    assert!(
+        sp.afx < 0.0,
+        "the pull 19 m past the vehicle braked: {sp:?}"
+    );
 }
