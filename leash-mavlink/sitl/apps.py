@@ -13,6 +13,9 @@ Apps (the first argument):
 - `dash`: velocity only, outward at `--speed`;
 - `accel`: acceleration only, outward at `--accel` then a brake the app computes itself from
   its own velocity (it never sees the tether);
+- `global`: the line of `line`, as `SET_POSITION_TARGET_GLOBAL_INT` (latitude, longitude and
+  altitude above home, from the vehicle's `GLOBAL_POSITION_INT` at the start), as a ground
+  station's "fly to here" stream would send it;
 - `hover`: no setpoints at all, the autopilot holds where it took off (for `identify`; on PX4
   it streams a zero-velocity hold until PX4 is in OFFBOARD, where `identify`'s stream takes over).
 """
@@ -45,6 +48,7 @@ class App:
         self.last_hb = 0.0
         self.target = None
         self.home_amsl = None  # from GLOBAL_POSITION_INT: PX4's takeoff altitude is AMSL
+        self.fix = None  # the last GLOBAL_POSITION_INT: (lat, lon) in degrees, m above home
 
     def heartbeat(self, force=False):
         now = time.monotonic()
@@ -67,6 +71,7 @@ class App:
                 self.seen["max_alt_m"] = max(self.seen["max_alt_m"], -msg.z)
             elif kind == "GLOBAL_POSITION_INT":
                 self.home_amsl = (msg.alt - msg.relative_alt) * 1e-3
+                self.fix = (msg.lat * 1e-7, msg.lon * 1e-7, msg.relative_alt * 1e-3)
             elif kind == "STATUSTEXT":
                 self.seen["statustexts"].append(msg.text)
             elif kind == "COMMAND_ACK":
@@ -147,6 +152,18 @@ class App:
             0, self.target[0], self.target[1], M.MAV_FRAME_LOCAL_NED, mask,
             p[0], p[1], p[2], v[0], v[1], v[2], acc[0], acc[1], acc[2], yaw, 0.0)
 
+    def global_setpoint(self, mask, p=(0, 0, 0), v=(0, 0, 0), acc=(0, 0, 0), yaw=0.0):
+        """The local setpoint `p` (metres from the start, NED) as a global one about the start's
+        fix: latitude, longitude, altitude above home."""
+        lat0, lon0, _ = self.start_fix
+        north, east, down = p
+        lat = lat0 + math.degrees(north / 6_371_000.0)
+        lon = lon0 + math.degrees(east / (6_371_000.0 * math.cos(math.radians(lat0))))
+        self.m.mav.set_position_target_global_int_send(
+            0, self.target[0], self.target[1], M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
+            int(round(lat * 1e7)), int(round(lon * 1e7)), -down, v[0], v[1], v[2],
+            acc[0], acc[1], acc[2], yaw, 0.0)
+
     def fly(self, pattern):
         """Streams `pattern(t, pos)` (returns the setpoint's arguments) for the duration."""
         a = self.args
@@ -159,8 +176,9 @@ class App:
         t0 = time.monotonic()
         tick = t0
         asked = t0
+        send = self.global_setpoint if a.app == "global" else self.setpoint
         while (now := time.monotonic()) - t0 < a.duration:
-            self.setpoint(*pattern(now - t0, self.pos))
+            send(*pattern(now - t0, self.pos))
             # PX4 refuses OFFBOARD until it has seen a setpoint stream: ask again for a while.
             if (a.autopilot == "px4" and now - t0 < 5.0 and now - asked > 1.0
                     and (self.mode is None or (self.mode >> 16) & 0xFF != PX4_MAIN_OFFBOARD)):
@@ -177,7 +195,7 @@ class App:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("app", choices=["line", "circle", "jumps", "dash", "accel", "hover"])
+    ap.add_argument("app", choices=["line", "global", "circle", "jumps", "dash", "accel", "hover"])
     ap.add_argument("--connect", required=True, help="pymavlink connection string")
     ap.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
     ap.add_argument("--sysid", type=int, default=245, help="this app's MAVLink system id")
@@ -217,7 +235,13 @@ def main():
             app.absorb(0.1)
         print(json.dumps(app.seen))
         return
-    if a.app == "line":
+    if a.app == "global":
+        app.wait_until("global position", lambda: app.fix is not None, 1.0,
+                       lambda: app.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                           200000), 30)
+        app.start_fix = app.fix
+        x0, y0, z0 = 0.0, 0.0, -app.fix[2]  # about the start's fix, at its height
+    if a.app in ("line", "global"):
         mask = IGNORE_ACC | IGNORE_YAW_RATE
 
         def pattern(t, _):

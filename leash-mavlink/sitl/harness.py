@@ -98,6 +98,8 @@ BASE = {
 FLIGHTS = {
     "line-wind5": {"app": "line", "wind": 5.0},
     "line": {"app": "line"},
+    # The same line as a ground station's global stream (SET_POSITION_TARGET_GLOBAL_INT).
+    "global": {"app": "global"},
     "line-wind8-turb": {"app": "line", "wind": 8.0, "turb": 1.0},
     "circle": {"app": "circle", "duration": 35.0},
     "jumps": {"app": "jumps", "duration": 24.0},
