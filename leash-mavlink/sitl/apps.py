@@ -16,6 +16,9 @@ Apps (the first argument):
 - `global`: the line of `line`, as `SET_POSITION_TARGET_GLOBAL_INT` (latitude, longitude and
   altitude above home, from the vehicle's `GLOBAL_POSITION_INT` at the start), as a ground
   station's "fly to here" stream would send it;
+- `goto`: one `DO_REPOSITION` (`COMMAND_INT`, relative altitude) to a point `--reach` metres
+  out along the bearing, as a ground station's "go to here" click sends it, then nothing but
+  heartbeats;
 - `hover`: no setpoints at all, the autopilot holds where it took off (for `identify`; on PX4
   it streams a zero-velocity hold until PX4 is in OFFBOARD, where `identify`'s stream takes over).
 """
@@ -195,7 +198,8 @@ class App:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("app", choices=["line", "global", "circle", "jumps", "dash", "accel", "hover"])
+    ap.add_argument("app", choices=["line", "global", "goto", "circle", "jumps", "dash", "accel", "hover"])
+    ap.add_argument("--reach", type=float, default=40.0, help="m out (goto)")
     ap.add_argument("--connect", required=True, help="pymavlink connection string")
     ap.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
     ap.add_argument("--sysid", type=int, default=245, help="this app's MAVLink system id")
@@ -233,6 +237,29 @@ def main():
                         asked = now
             app.heartbeat()
             app.absorb(0.1)
+        print(json.dumps(app.seen))
+        return
+    if a.app == "goto":
+        app.wait_until("global position", lambda: app.fix is not None, 1.0,
+                       lambda: app.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                           200000), 30)
+        lat0, lon0, height = app.fix
+        lat = lat0 + math.degrees(d[0] * a.reach / 6_371_000.0)
+        lon = lon0 + math.degrees(d[1] * a.reach / (6_371_000.0 * math.cos(math.radians(lat0))))
+        reposition = str(M.MAV_CMD_DO_REPOSITION)
+
+        def ask():
+            app.m.mav.command_int_send(app.target[0], app.target[1], M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                       M.MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 0.0, 0.0, float("nan"),
+                                       int(round(lat * 1e7)), int(round(lon * 1e7)), height)
+
+        app.wait_until("reposition accepted", lambda: app.seen["acks"].get(reposition) == M.MAV_RESULT_ACCEPTED,
+                       1.0, ask, 20)
+        end = time.monotonic() + a.duration
+        while time.monotonic() < end:
+            app.heartbeat()
+            app.absorb(0.1)
+        app.seen["mode_ok"] = app.mode == ARDUPILOT_GUIDED
         print(json.dumps(app.seen))
         return
     if a.app == "global":

@@ -100,6 +100,8 @@ FLIGHTS = {
     "line": {"app": "line"},
     # The same line as a ground station's global stream (SET_POSITION_TARGET_GLOBAL_INT).
     "global": {"app": "global"},
+    # A ground station's "go to here" 40 m out (DO_REPOSITION), sent once.
+    "goto": {"app": "goto"},
     "line-wind8-turb": {"app": "line", "wind": 8.0, "turb": 1.0},
     "circle": {"app": "circle", "duration": 35.0},
     "jumps": {"app": "jumps", "duration": 24.0},

@@ -17,7 +17,7 @@ use crate::convert::{
 };
 use crate::frame::{
     Frame, FrameError, encode, position_and_acceleration_ignored, position_and_velocity_ignored,
-    split,
+    split, velocity_and_acceleration_ignored,
 };
 use crate::policy::{self, Allow, Check, Class};
 use client_sdk::prelude::*;
@@ -288,6 +288,9 @@ pub struct Bridge {
     limits: [RateLimit; 2],
     last_statustext: Option<Instant>,
     last_refusal_text: Option<Instant>,
+    /// A go-to the bridge flies for the application (`DO_REPOSITION`): a position setpoint it
+    /// filters at each new state until the application sends its own, or the mode changes.
+    goto: Option<(MavHeader, SET_POSITION_TARGET_LOCAL_NED_DATA)>,
 }
 
 /// Which rate limit a `STATUSTEXT` is under.
@@ -345,6 +348,7 @@ impl Bridge {
             limits: [limit(), limit()],
             last_statustext: None,
             last_refusal_text: None,
+            goto: None,
         })
     }
 
@@ -580,6 +584,86 @@ impl Bridge {
                 self.counters.to_app += 1;
             }
         }
+        let fresh = frames.iter().any(|f| {
+            matches!(
+                f.message,
+                Some(MavMessage::LOCAL_POSITION_NED(_) | MavMessage::ODOMETRY(_))
+            )
+        });
+        if fresh {
+            self.fly_goto();
+        }
+    }
+
+    /// One step of the go-to: its position setpoint, filtered like the application's. It ends
+    /// when the autopilot leaves the modes the filter covers.
+    fn fly_goto(&mut self) {
+        let Some((header, sp)) = self.goto.clone() else {
+            return;
+        };
+        if self.link.guarded() != Some(true) {
+            self.goto = None;
+            self.tell(
+                header,
+                MavSeverity::MAV_SEVERITY_INFO,
+                "leash: reposition ended: mode changed",
+                Told::Always,
+            );
+            return;
+        }
+        self.setpoint(header, &sp);
+    }
+
+    /// `DO_REPOSITION`: the point (latitude and longitude in degrees, the altitude in `frame`)
+    /// becomes a go-to the bridge flies through the filter, in GUIDED or OFFBOARD only.
+    fn reposition(&mut self, header: MavHeader, lat: f64, lon: f64, alt: f32, frame: MavFrame) {
+        use PositionTargetTypemask as T;
+        let cmd = MavCmd::MAV_CMD_DO_REPOSITION;
+        if self.link.guarded() != Some(true) {
+            self.refuse(
+                header,
+                Some(cmd),
+                "leash: REPOSITION refused: not GUIDED/OFFBOARD",
+            );
+            return;
+        }
+        if !(lat.is_finite() && lon.is_finite() && alt.is_finite()) {
+            self.refuse(
+                header,
+                Some(cmd),
+                "leash: REPOSITION refused: give the point",
+            );
+            return;
+        }
+        let (sys, comp) = self.cfg.target;
+        let global = SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            target_system: sys,
+            target_component: comp,
+            coordinate_frame: frame,
+            type_mask: velocity_and_acceleration_ignored()
+                | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+            lat_int: (lat * 1e7).round() as i32,
+            lon_int: (lon * 1e7).round() as i32,
+            alt,
+            ..SET_POSITION_TARGET_GLOBAL_INT_DATA::default()
+        };
+        match global_to_local(&global, self.link.origin, self.link.home_amsl_m) {
+            Ok(local) => {
+                self.goto = Some((header, local));
+                if let Some(app) = self.app_peer {
+                    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                        command: cmd,
+                        result: MavResult::MAV_RESULT_ACCEPTED,
+                    });
+                    let _ = self.app.send_to(&encode(self.own_header(), &ack), app);
+                }
+            }
+            Err(why) => {
+                let text = format!("leash: REPOSITION refused: {why}");
+                self.refuse(header, Some(cmd), &text);
+            }
+        }
     }
 
     fn heartbeat(&mut self, hb: &HEARTBEAT_DATA) {
@@ -671,8 +755,21 @@ impl Bridge {
             };
             let name = message.message_name();
             match message {
-                MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => self.setpoint(f.header, sp),
+                MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => {
+                    self.goto = None; // the application flies its own again
+                    self.setpoint(f.header, sp);
+                }
+                MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_REPOSITION => {
+                    // In COMMAND_LONG the point is in degrees, the altitude above mean sea level.
+                    let (lat, lon) = (f64::from(c.param5), f64::from(c.param6));
+                    self.reposition(f.header, lat, lon, c.param7, MavFrame::MAV_FRAME_GLOBAL);
+                }
+                MavMessage::COMMAND_INT(c) if c.command == MavCmd::MAV_CMD_DO_REPOSITION => {
+                    let (lat, lon) = (f64::from(c.x) * 1e-7, f64::from(c.y) * 1e-7);
+                    self.reposition(f.header, lat, lon, c.z, c.frame);
+                }
                 MavMessage::SET_POSITION_TARGET_GLOBAL_INT(sp) => {
+                    self.goto = None;
                     match global_to_local(sp, self.link.origin, self.link.home_amsl_m) {
                         Ok(local) => self.setpoint(f.header, &local),
                         Err(why) => {

@@ -130,3 +130,14 @@ pub fn position_and_acceleration_ignored() -> mavlink::dialects::common::Positio
         | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
         | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
 }
+
+/// The type-mask bits of a position setpoint: velocity and acceleration ignored.
+pub fn velocity_and_acceleration_ignored() -> mavlink::dialects::common::PositionTargetTypemask {
+    use mavlink::dialects::common::PositionTargetTypemask as T;
+    T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+}

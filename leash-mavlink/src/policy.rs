@@ -249,9 +249,8 @@ pub fn command(cmd: MavCmd) -> (Rule, Option<Check>) {
         | MAV_CMD_SET_CAMERA_ZOOM
         | MAV_CMD_SET_CAMERA_FOCUS => plain(Passes, "payload or heading"),
         // Moving the vehicle around the filter, until they are converted.
-        MAV_CMD_DO_REPOSITION | MAV_CMD_NAV_WAYPOINT | MAV_CMD_DO_ORBIT => {
-            plain(Refused, "go-to unfiltered")
-        }
+        MAV_CMD_DO_REPOSITION => plain(Filtered, "a filtered go-to stream"),
+        MAV_CMD_NAV_WAYPOINT | MAV_CMD_DO_ORBIT => plain(Refused, "go-to unfiltered"),
         MAV_CMD_NAV_RETURN_TO_LAUNCH => plain(Refused, "return unfiltered"),
         MAV_CMD_MISSION_START | MAV_CMD_DO_SET_MISSION_CURRENT | MAV_CMD_DO_JUMP => {
             plain(Refused, "mission")
@@ -427,8 +426,8 @@ mod tests {
     #[test]
     fn moving_commands_are_refused_and_safety_actions_pass() {
         use MavCmd::*;
+        assert_eq!(command(MAV_CMD_DO_REPOSITION).0.class, Class::Filtered);
         for c in [
-            MAV_CMD_DO_REPOSITION,
             MAV_CMD_NAV_WAYPOINT,
             MAV_CMD_NAV_RETURN_TO_LAUNCH,
             MAV_CMD_MISSION_START,

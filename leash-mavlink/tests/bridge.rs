@@ -4,7 +4,9 @@
 //! as a braking acceleration setpoint, malformed input is dropped and counted, and without
 //! the daemon the autopilot gets the failsafe and the application a STATUSTEXT.
 
-use leash_mavlink::frame::{encode, position_and_velocity_ignored, split};
+use leash_mavlink::frame::{
+    encode, position_and_velocity_ignored, split, velocity_and_acceleration_ignored,
+};
 use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 use std::net::UdpSocket;
@@ -1053,12 +1055,7 @@ fn a_global_setpoint_is_read_about_the_origin_and_filtered() {
             target_system: 1,
             target_component: 1,
             coordinate_frame: MavFrame::MAV_FRAME_GLOBAL,
-            type_mask: T::POSITION_TARGET_TYPEMASK_VX_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_AX_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_AY_IGNORE
-                | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            type_mask: velocity_and_acceleration_ignored()
                 | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
             lat_int: lat0 + 2698, // 30 m north
             lon_int: lon0,
@@ -1074,14 +1071,7 @@ fn a_global_setpoint_is_read_about_the_origin_and_filtered() {
         !before.contains(&global) && first_setpoint(&before).is_none(),
         "without the origin: refused"
     );
-    let origin = encode(
-        AP,
-        &MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
-            latitude: lat0,
-            longitude: lon0,
-            altitude: 500_000,
-        }),
-    );
+    let origin = origin_frame(lat0, lon0);
     rig.ap.send(&origin).unwrap();
     rig.ap.send(&state_frames(11.0, 1.0)).unwrap();
     std::thread::sleep(Duration::from_millis(10));
@@ -1094,4 +1084,84 @@ fn a_global_setpoint_is_read_about_the_origin_and_filtered() {
         sp.afx < 0.0,
         "the pull 19 m past the vehicle braked: {sp:?}"
     );
+}
+
+/// `DO_REPOSITION` becomes a go-to the bridge flies through the filter: accepted in GUIDED,
+/// and at each new state the autopilot gets a filtered setpoint toward the point (a brake, at
+/// 11 m moving outward toward a point 30 m out); refused with `DENIED` in another mode.
+#[test]
+fn a_reposition_is_flown_as_a_filtered_stream() {
+    let rig = Rig::start("goto", &[]);
+    rig.introduce_app();
+    let (lat0, lon0) = (473_977_418, 85_455_938);
+    let origin = origin_frame(lat0, lon0);
+    let reposition = encode(
+        APP,
+        &MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            target_system: 1,
+            target_component: 1,
+            command: MavCmd::MAV_CMD_DO_REPOSITION,
+            frame: MavFrame::MAV_FRAME_GLOBAL,
+            param1: -1.0,
+            param4: f32::NAN,
+            x: lat0 + 2698, // 30 m north
+            y: lon0,
+            z: 502.0,
+            ..COMMAND_INT_DATA::default()
+        }),
+    );
+    let acks = |datagrams: &[Vec<u8>]| -> Vec<MavResult> {
+        messages(datagrams)
+            .into_iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_DO_REPOSITION => {
+                    Some(a.result)
+                }
+                _ => None,
+            })
+            .collect()
+    };
+    // LOITER: not a mode the filter covers.
+    rig.ap.send(&ardupilot_heartbeat(5)).unwrap();
+    rig.ap.send(&origin).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let _ = recv_all(&rig.app, Duration::from_millis(100));
+    rig.app.send(&reposition).unwrap();
+    assert_eq!(
+        acks(&recv_all(&rig.app, Duration::from_millis(300))),
+        [MavResult::MAV_RESULT_DENIED]
+    );
+    // GUIDED: accepted, and flown at the next states without the app sending a setpoint.
+    rig.ap.send(&ardupilot_heartbeat(4)).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let _ = recv_all(&rig.app, Duration::from_millis(100));
+    rig.app.send(&reposition).unwrap();
+    assert_eq!(
+        acks(&recv_all(&rig.app, Duration::from_millis(300))),
+        [MavResult::MAV_RESULT_ACCEPTED]
+    );
+    let _ = recv_all(&rig.ap, Duration::from_millis(100));
+    rig.ap.send(&state_frames(11.0, 1.0)).unwrap();
+    let out = recv_all(&rig.ap, Duration::from_millis(300));
+    assert!(!out.contains(&reposition), "never forwarded");
+    let sp = first_setpoint(&out).expect("the go-to's filtered setpoint");
+    assert_eq!(sp.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED, "{sp:?}");
+    assert!(sp.afx < 0.0, "braked short of the sphere: {sp:?}");
+    // Well inside, it pulls toward the point.
+    rig.ap.send(&state_frames(3.0, 0.0)).unwrap();
+    let sp = first_setpoint(&recv_all(&rig.ap, Duration::from_millis(300))).expect("a setpoint");
+    assert!(sp.afx > 0.5, "toward the point: {sp:?}");
+}
+
+/// The autopilot's `GPS_GLOBAL_ORIGIN` at this latitude and longitude (degE7), 500 m above
+/// mean sea level.
+fn origin_frame(lat0: i32, lon0: i32) -> Vec<u8> {
+    encode(
+        AP,
+        &MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+            latitude: lat0,
+            longitude: lon0,
+            altitude: 500_000,
+        }),
+    )
 }
