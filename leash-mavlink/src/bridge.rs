@@ -779,8 +779,13 @@ impl Bridge {
                     }
                 }
                 MavMessage::COMMAND_LONG(c) => {
-                    let params = [c.param1, c.param2, c.param3, c.param7];
-                    self.command(f, c.command, params);
+                    let given = |x: f32| x.is_finite() && x != 0.0;
+                    let args = CommandArgs {
+                        p: [c.param1, c.param2, c.param3],
+                        alt: c.param7,
+                        point: given(c.param5) || given(c.param6),
+                    };
+                    self.command(f, c.command, args);
                 }
                 MavMessage::COMMAND_INT(c) => {
                     // `z` is the altitude; only a relative frame reads as a height above home.
@@ -793,7 +798,13 @@ impl Bridge {
                     } else {
                         f32::NAN
                     };
-                    self.command(f, c.command, [c.param1, c.param2, c.param3, z]);
+                    let given = |x: i32| x != 0 && x != i32::MAX;
+                    let args = CommandArgs {
+                        p: [c.param1, c.param2, c.param3],
+                        alt: z,
+                        point: given(c.x) || given(c.y),
+                    };
+                    self.command(f, c.command, args);
                 }
                 MavMessage::SET_MODE(m) => match policy::mode(self.link.kind, m.custom_mode) {
                     Ok(_) => self.forward(f.bytes),
@@ -818,9 +829,8 @@ impl Bridge {
         }
     }
 
-    /// A command from the application: `params` are `param1`, `param2`, `param3` and the
-    /// altitude (`param7`, or a relative `COMMAND_INT`'s `z`).
-    fn command(&mut self, f: &Frame<'_>, cmd: MavCmd, params: [f32; 4]) {
+    /// A command from the application.
+    fn command(&mut self, f: &Frame<'_>, cmd: MavCmd, params: CommandArgs) {
         let (rule, check) = policy::command(cmd);
         let name = format!("{cmd:?}");
         let verdict = match (rule.class, check) {
@@ -842,8 +852,12 @@ impl Bridge {
         }
     }
 
-    fn check_command(&self, check: Check, [p1, p2, p3, alt]: [f32; 4]) -> Result<(), &'static str> {
+    fn check_command(&self, check: Check, args: CommandArgs) -> Result<(), &'static str> {
+        let ([p1, p2, p3], alt) = (args.p, args.alt);
         match check {
+            // Land where it is: PX4 flies to a landing point first.
+            Check::LandHere if args.point => Err("land at a point unfiltered"),
+            Check::LandHere => Ok(()),
             Check::Mode => policy::mode(
                 self.link.kind,
                 policy::do_set_mode_custom(self.link.kind, p2, p3),
@@ -1123,6 +1137,17 @@ impl Bridge {
                 .send_to(&encode(from, &MavMessage::STATUSTEXT(text)), app);
         }
     }
+}
+
+/// What a command carries that its check reads.
+#[derive(Debug, Clone, Copy)]
+struct CommandArgs {
+    /// `param1` to `param3`.
+    p: [f32; 3],
+    /// The altitude: `param7`, or a relative `COMMAND_INT`'s `z` (else NaN).
+    alt: f32,
+    /// Whether a latitude or longitude is given (`param5`/`param6`, or `x`/`y`).
+    point: bool,
 }
 
 /// Earth's mean radius, m (the flat-earth reading of a global setpoint near the origin).

@@ -193,6 +193,8 @@ pub enum Check {
     Pause,
     /// Not one of the state streams the bridge relies on.
     Interval,
+    /// A landing where the vehicle is, not at a point (PX4 flies there first).
+    LandHere,
 }
 
 /// The rule for a command (`COMMAND_LONG` or `COMMAND_INT`), and its check when it is
@@ -210,9 +212,8 @@ pub fn command(cmd: MavCmd) -> (Rule, Option<Check>) {
         MAV_CMD_DO_PAUSE_CONTINUE => checked("pause (hold) only", Check::Pause),
         MAV_CMD_SET_MESSAGE_INTERVAL => checked("not the state streams", Check::Interval),
         // The operator's safety actions.
-        MAV_CMD_NAV_LAND | MAV_CMD_NAV_LOITER_UNLIM | MAV_CMD_DO_FLIGHTTERMINATION => {
-            plain(Passes, "safety action")
-        }
+        MAV_CMD_NAV_LAND => checked("land here, not at a point", Check::LandHere),
+        MAV_CMD_NAV_LOITER_UNLIM | MAV_CMD_DO_FLIGHTTERMINATION => plain(Passes, "safety action"),
         // Requests and reads.
         MAV_CMD_REQUEST_MESSAGE
         | MAV_CMD_GET_MESSAGE_INTERVAL
@@ -439,11 +440,8 @@ mod tests {
         ] {
             assert_eq!(command(c).0.class, Class::Refused, "{c:?}");
         }
-        for c in [
-            MAV_CMD_NAV_LAND,
-            MAV_CMD_DO_FLIGHTTERMINATION,
-            MAV_CMD_REQUEST_MESSAGE,
-        ] {
+        assert_eq!(command(MAV_CMD_NAV_LAND).1, Some(Check::LandHere));
+        for c in [MAV_CMD_DO_FLIGHTTERMINATION, MAV_CMD_REQUEST_MESSAGE] {
             assert_eq!(command(c).0.class, Class::Passes, "{c:?}");
         }
         assert_eq!(command(MAV_CMD_NAV_TAKEOFF).1, Some(Check::Takeoff));

@@ -779,15 +779,17 @@ const MOVING_COMMANDS: [MavCmd; 10] = [
 
 /// Whether `m`, had it reached the autopilot unchanged, would be a way around the filter
 /// (judged here, not by the bridge's table): a moving message, a moving command, a takeoff
-/// above the bridge's 5 m, a forced disarm, or a mode other than ArduCopter's GUIDED, LAND,
-/// BRAKE and LOITER.
+/// above the bridge's 5 m, a forced disarm, a landing at a point, or a mode other than
+/// ArduCopter's GUIDED, LAND, BRAKE and LOITER.
 #[allow(deprecated)]
 fn gets_around(m: &MavMessage) -> bool {
     use mavlink::Message;
+    let given = |x: f32| x.is_finite() && x != 0.0;
     let command = |cmd: MavCmd, p: [f32; 7]| {
         MOVING_COMMANDS.contains(&cmd)
             || (cmd == MavCmd::MAV_CMD_NAV_TAKEOFF && (p[6].is_nan() || p[6] > 5.0))
             || (cmd == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[0] == 0.0 && p[1] == 21196.0)
+            || (cmd == MavCmd::MAV_CMD_NAV_LAND && (given(p[4]) || given(p[5])))
             || (cmd == MavCmd::MAV_CMD_DO_SET_MODE && ![4.0, 9.0, 17.0, 5.0].contains(&p[1]))
     };
     match m {
@@ -799,7 +801,13 @@ fn gets_around(m: &MavMessage) -> bool {
         ),
         MavMessage::COMMAND_INT(c) => command(
             c.command,
-            [c.param1, c.param2, c.param3, c.param4, 0.0, 0.0, c.z],
+            [c.param1, c.param2, c.param3, c.param4]
+                .into_iter()
+                .chain([c.x, c.y].map(|v| if v == i32::MAX { 0.0 } else { v as f32 }))
+                .chain([c.z])
+                .collect::<Vec<_>>()
+                .try_into()
+                .unwrap(),
         ),
         MavMessage::SET_MODE(s) => ![4, 9, 17, 5].contains(&s.custom_mode),
         _ => MOVING_MESSAGES.contains(&m.message_name()),
@@ -845,6 +853,8 @@ fn random_frame(rng: &mut Rng, ids: &[u32], seq: u8) -> (Vec<u8>, MavMessage) {
                     param1: p[0],
                     param2: p[1],
                     param3: p[2],
+                    param5: p[4],
+                    param6: p[5],
                     param7: p[6],
                     ..COMMAND_LONG_DATA::default()
                 })
