@@ -855,9 +855,9 @@ impl Bridge {
     fn check_command(&self, check: Check, args: CommandArgs) -> Result<(), &'static str> {
         let ([p1, p2, p3], alt) = (args.p, args.alt);
         match check {
-            // Land where it is: PX4 flies to a landing point first.
-            Check::LandHere if args.point => Err("land at a point unfiltered"),
-            Check::LandHere => Ok(()),
+            // Land or hold where it is: PX4 flies to a given point first.
+            Check::Here if args.point => Err("at a point unfiltered"),
+            Check::Here => Ok(()),
             Check::Mode => policy::mode(
                 self.link.kind,
                 policy::do_set_mode_custom(self.link.kind, p2, p3),

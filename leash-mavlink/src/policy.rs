@@ -193,8 +193,8 @@ pub enum Check {
     Pause,
     /// Not one of the state streams the bridge relies on.
     Interval,
-    /// A landing where the vehicle is, not at a point (PX4 flies there first).
-    LandHere,
+    /// Where the vehicle is, not at a point (a land or a loiter at a point is a go-to).
+    Here,
 }
 
 /// The rule for a command (`COMMAND_LONG` or `COMMAND_INT`), and its check when it is
@@ -212,8 +212,8 @@ pub fn command(cmd: MavCmd) -> (Rule, Option<Check>) {
         MAV_CMD_DO_PAUSE_CONTINUE => checked("pause (hold) only", Check::Pause),
         MAV_CMD_SET_MESSAGE_INTERVAL => checked("not the state streams", Check::Interval),
         // The operator's safety actions.
-        MAV_CMD_NAV_LAND => checked("land here, not at a point", Check::LandHere),
-        MAV_CMD_NAV_LOITER_UNLIM | MAV_CMD_DO_FLIGHTTERMINATION => plain(Passes, "safety action"),
+        MAV_CMD_NAV_LAND | MAV_CMD_NAV_LOITER_UNLIM => checked("here, not at a point", Check::Here),
+        MAV_CMD_DO_FLIGHTTERMINATION => plain(Passes, "safety action"),
         // Requests and reads.
         MAV_CMD_REQUEST_MESSAGE
         | MAV_CMD_GET_MESSAGE_INTERVAL
@@ -440,7 +440,8 @@ mod tests {
         ] {
             assert_eq!(command(c).0.class, Class::Refused, "{c:?}");
         }
-        assert_eq!(command(MAV_CMD_NAV_LAND).1, Some(Check::LandHere));
+        assert_eq!(command(MAV_CMD_NAV_LAND).1, Some(Check::Here));
+        assert_eq!(command(MAV_CMD_NAV_LOITER_UNLIM).1, Some(Check::Here));
         for c in [MAV_CMD_DO_FLIGHTTERMINATION, MAV_CMD_REQUEST_MESSAGE] {
             assert_eq!(command(c).0.class, Class::Passes, "{c:?}");
         }

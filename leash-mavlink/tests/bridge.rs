@@ -779,7 +779,7 @@ const MOVING_COMMANDS: [MavCmd; 10] = [
 
 /// Whether `m`, had it reached the autopilot unchanged, would be a way around the filter
 /// (judged here, not by the bridge's table): a moving message, a moving command, a takeoff
-/// above the bridge's 5 m, a forced disarm, a landing at a point, or a mode other than
+/// above the bridge's 5 m, a forced disarm, a landing or loiter at a point, or a mode other than
 /// ArduCopter's GUIDED, LAND, BRAKE and LOITER.
 #[allow(deprecated)]
 fn gets_around(m: &MavMessage) -> bool {
@@ -789,7 +789,8 @@ fn gets_around(m: &MavMessage) -> bool {
         MOVING_COMMANDS.contains(&cmd)
             || (cmd == MavCmd::MAV_CMD_NAV_TAKEOFF && (p[6].is_nan() || p[6] > 5.0))
             || (cmd == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && p[0] == 0.0 && p[1] == 21196.0)
-            || (cmd == MavCmd::MAV_CMD_NAV_LAND && (given(p[4]) || given(p[5])))
+            || ([MavCmd::MAV_CMD_NAV_LAND, MavCmd::MAV_CMD_NAV_LOITER_UNLIM].contains(&cmd)
+                && (given(p[4]) || given(p[5])))
             || (cmd == MavCmd::MAV_CMD_DO_SET_MODE && ![4.0, 9.0, 17.0, 5.0].contains(&p[1]))
     };
     match m {
