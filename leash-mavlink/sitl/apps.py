@@ -40,6 +40,13 @@ IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_A
 IGNORE_YAW_RATE = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
 
+def offset(lat0, lon0, north, east):
+    """The latitude and longitude `north` and `east` metres from (lat0, lon0), flat earth."""
+    lat = lat0 + math.degrees(north / 6_371_000.0)
+    lon = lon0 + math.degrees(east / (6_371_000.0 * math.cos(math.radians(lat0))))
+    return lat, lon
+
+
 class App:
     def __init__(self, args):
         self.args = args
@@ -155,13 +162,19 @@ class App:
             0, self.target[0], self.target[1], M.MAV_FRAME_LOCAL_NED, mask,
             p[0], p[1], p[2], v[0], v[1], v[2], acc[0], acc[1], acc[2], yaw, 0.0)
 
+    def global_fix(self):
+        """The vehicle's `GLOBAL_POSITION_INT` (asked for until it comes)."""
+        self.wait_until("global position", lambda: self.fix is not None, 1.0,
+                        lambda: self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                             200000), 30)
+        return self.fix
+
     def global_setpoint(self, mask, p=(0, 0, 0), v=(0, 0, 0), acc=(0, 0, 0), yaw=0.0):
         """The local setpoint `p` (metres from the start, NED) as a global one about the start's
         fix: latitude, longitude, altitude above home."""
         lat0, lon0, _ = self.start_fix
         north, east, down = p
-        lat = lat0 + math.degrees(north / 6_371_000.0)
-        lon = lon0 + math.degrees(east / (6_371_000.0 * math.cos(math.radians(lat0))))
+        lat, lon = offset(lat0, lon0, north, east)
         self.m.mav.set_position_target_global_int_send(
             0, self.target[0], self.target[1], M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
             int(round(lat * 1e7)), int(round(lon * 1e7)), -down, v[0], v[1], v[2],
@@ -240,12 +253,8 @@ def main():
         print(json.dumps(app.seen))
         return
     if a.app == "goto":
-        app.wait_until("global position", lambda: app.fix is not None, 1.0,
-                       lambda: app.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                                           200000), 30)
-        lat0, lon0, height = app.fix
-        lat = lat0 + math.degrees(d[0] * a.reach / 6_371_000.0)
-        lon = lon0 + math.degrees(d[1] * a.reach / (6_371_000.0 * math.cos(math.radians(lat0))))
+        lat0, lon0, height = app.global_fix()
+        lat, lon = offset(lat0, lon0, d[0] * a.reach, d[1] * a.reach)
         reposition = str(M.MAV_CMD_DO_REPOSITION)
 
         def ask():
@@ -263,10 +272,7 @@ def main():
         print(json.dumps(app.seen))
         return
     if a.app == "global":
-        app.wait_until("global position", lambda: app.fix is not None, 1.0,
-                       lambda: app.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                                           200000), 30)
-        app.start_fix = app.fix
+        app.start_fix = app.global_fix()
         x0, y0, z0 = 0.0, 0.0, -app.fix[2]  # about the start's fix, at its height
     if a.app in ("line", "global"):
         mask = IGNORE_ACC | IGNORE_YAW_RATE
