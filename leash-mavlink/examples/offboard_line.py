@@ -3,7 +3,7 @@
 it streams position setpoints (with a velocity feed-forward) along a straight line that runs
 out of the tether's reach, switches the vehicle to PX4 offboard mode, and flies for a while.
 
-It knows nothing of Leash. Point it at the bridge (`--connect udpout:127.0.0.1:14550`) and the
+It knows nothing of Leash. Point it at the bridge (`--connect udpout:127.0.0.1:14650`) and the
 vehicle stops inside the tether sphere; point it at the vehicle itself
 (`--connect udpin:127.0.0.1:14540`) and it flies the line out.
 
@@ -31,7 +31,7 @@ def vec(text):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--connect", default="udpout:127.0.0.1:14550", help="pymavlink connection string")
+    ap.add_argument("--connect", default="udpout:127.0.0.1:14650", help="pymavlink connection string")
     ap.add_argument("--direction", type=vec, default=[1.0, 0.3, 0.0], help="line direction, NED")
     ap.add_argument("--speed", type=float, default=2.0, help="speed along the line, m/s")
     ap.add_argument("--duration", type=float, default=20.0, help="offboard flight time, s")

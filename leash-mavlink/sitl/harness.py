@@ -265,6 +265,9 @@ def wait_for(proc, text, limit):
 
 # --- the truth link and the tether station ----------------------------------------------------
 
+# The tether station's MAVLink system id (its component is MAV_COMP_ID_USER11).
+STATION_SYSID = 2
+
 class Truth(threading.Thread):
     """Reads the simulator's truth beside the EKF: on ArduCopter's second link SIM_STATE,
     LOCAL_POSITION_NED, POSITION_TARGET and SYSTEM_TIME; on PX4's SIH link HIL_STATE_QUATERNION
@@ -282,7 +285,7 @@ class Truth(threading.Thread):
         self.m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
         self.station = None
         if station_to:
-            self.station = mavutil.mavlink_connection(f"udpout:127.0.0.1:{station_to}", source_system=2,
+            self.station = mavutil.mavlink_connection(f"udpout:127.0.0.1:{station_to}", source_system=STATION_SYSID,
                                                       source_component=M.MAV_COMP_ID_USER11)
         self.rows = []
         self.ekf = (math.nan,) * 6
@@ -394,7 +397,9 @@ def fly(f, filtered, out, instance, lag_s, py):
             procs.append(Proc("bridge", [binary("leash-mavlink"), "--vehicle", vehicle,
                                          "--app-listen", f"127.0.0.1:{app_port}",
                                          "--autopilot-listen", f"127.0.0.1:{autopilot_port}",
-                                         "--target-system", str(sysid), "--winch-ned", "0,0,0"], work))
+                                         "--autopilot", f"{sysid}/1", "--winch-ned", "0,0,0",
+                                         # The station speaks as its own system, from its own socket.
+                                         "--tether-station", f"{STATION_SYSID}/{M.MAV_COMP_ID_USER11}"], work))
             serial0 = f"udpclient:127.0.0.1:{autopilot_port}"
             connect = f"udpout:127.0.0.1:{app_port}"
         else:

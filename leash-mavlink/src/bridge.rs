@@ -19,11 +19,12 @@ use crate::frame::{
     Frame, FrameError, encode, position_and_acceleration_ignored, position_and_velocity_ignored,
     split, velocity_and_acceleration_ignored,
 };
+use crate::peer::{Peer, Pin, Who};
 use crate::policy::{self, Allow, Check, Class};
 use client_sdk::prelude::*;
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame,
-    MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType, ODOMETRY_DATA,
+    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavEstimatorType,
+    MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType, ODOMETRY_DATA,
     PositionTargetTypemask, SET_POSITION_TARGET_GLOBAL_INT_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
@@ -51,9 +52,18 @@ const ARDUCOPTER_GUIDED: u32 = 4;
 const PX4_OFFBOARD: u32 = 6;
 /// The state streams the bridge relies on: `ATTITUDE`, `LOCAL_POSITION_NED`, `ODOMETRY`.
 const STATE_STREAMS: [u32; 3] = [30, 32, 331];
+/// After an origin change or an estimator reset the bridge holds at least this long, and until
+/// `SETTLE_STATES` states have come in the new frame.
+const SETTLE: Duration = Duration::from_millis(500);
+const SETTLE_STATES: u32 = 3;
+/// A state stamp that jumps back by more than this is the autopilot restarting, not a sample
+/// out of order.
+const RESTART_US: u64 = 5_000_000;
+/// Datagrams the bridge reads from each side before it flies the latest setpoint.
+const DRAIN_MAX: usize = 256;
 
 /// Where the tether station's paid-out length and tension come from. Either way the bridge
-/// reads them from any system or component on the autopilot's side.
+/// reads them only from the tether station (`--tether-station`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum TetherSource {
     /// Two `NAMED_VALUE_FLOAT`s: the paid-out length (m) and the tension (N).
@@ -79,14 +89,20 @@ pub struct BridgeConfig {
     pub autopilot_listen: SocketAddr,
     /// The vehicle the daemon serves.
     pub vehicle: String,
-    /// The winch in the autopilot's local frame.
+    /// The winch in the autopilot's local frame (`--winch-ned`); with `winch_global`, where
+    /// it is until the origin is known.
     pub frames: Frames,
+    /// The winch as latitude, longitude (degrees) and altitude above mean sea level (m),
+    /// placed in the local frame through the autopilot's `GPS_GLOBAL_ORIGIN`.
+    pub winch_global: Option<[f64; 3]>,
     /// Where the tether length and tension come from.
     pub tether: TetherSource,
     /// Oldest tether length and tension the bridge filters with.
     pub max_tether_age: Duration,
-    /// The autopilot's system and component ids: setpoints for others are dropped.
-    pub target: (u8, u8),
+    /// The autopilot: the vehicle state comes only from it, setpoints go only to it.
+    pub autopilot: Peer,
+    /// The tether station: the paid-out length and tension come only from it.
+    pub station: Peer,
     /// The outer loop for position and velocity setpoints.
     pub outer: OuterLoop,
     /// What to send when the filter cannot answer.
@@ -97,12 +113,22 @@ pub struct BridgeConfig {
     pub deadline: Duration,
     /// Datagrams per second accepted from each side; the rest are dropped.
     pub max_rate_hz: u32,
+    /// Setpoints and commands per second accepted from the application.
+    pub max_setpoint_hz: u32,
+    pub max_command_hz: u32,
     /// Rate the bridge asks the autopilot to stream its state at, Hz.
     pub telemetry_hz: f64,
     /// What passes on top of the table (`--allow`).
     pub allow: Allow,
     /// Highest takeoff an application may ask for, m above home.
     pub max_takeoff_m: f64,
+}
+
+impl BridgeConfig {
+    /// The autopilot's system and component ids (component 1 if `--autopilot` names none).
+    pub fn target(&self) -> (u8, u8) {
+        (self.autopilot.system, self.autopilot.component.unwrap_or(1))
+    }
 }
 
 /// What the bridge did, printed by the binary.
@@ -138,13 +164,22 @@ pub struct Counters {
     pub unguarded_mode: u64,
     /// Stream requests sent to the autopilot.
     pub stream_requests: u64,
+    /// Frames with the autopilot's or the tether station's ids from another address, and tether
+    /// values from anyone but the station: dropped or not used.
+    pub spoofed: u64,
+    /// State samples not newer than the last one (`time_boot_ms`, `time_usec`): refused.
+    pub out_of_order: u64,
+    /// Origin changes and estimator resets, each held through.
+    pub frame_changes: u64,
+    /// Setpoints superseded by a newer one before the daemon was asked.
+    pub coalesced: u64,
 }
 
 impl std::fmt::Display for Counters {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={} unusable_state={} fallback_hold={} silent={} refused={} unguarded_mode={} stream_requests={}",
+            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={} unusable_state={} fallback_hold={} silent={} refused={} unguarded_mode={} stream_requests={} spoofed={} out_of_order={} frame_changes={} coalesced={}",
             self.to_app,
             self.to_autopilot,
             self.filtered,
@@ -158,7 +193,11 @@ impl std::fmt::Display for Counters {
             self.silent,
             self.refused,
             self.unguarded_mode,
-            self.stream_requests
+            self.stream_requests,
+            self.spoofed,
+            self.out_of_order,
+            self.frame_changes,
+            self.coalesced
         )
     }
 }
@@ -180,6 +219,39 @@ struct Vehicle {
     rates: [f64; 3],
     length: Option<(f64, Instant)>,
     tension: Option<(f64, Instant)>,
+    /// The last state stamps, µs: `LOCAL_POSITION_NED`'s and `ODOMETRY`'s.
+    last_local_us: Option<u64>,
+    last_odometry_us: Option<u64>,
+    /// `ODOMETRY`'s `reset_counter`, last seen.
+    reset_counter: Option<u8>,
+}
+
+/// Whether a state stamped `t_us` is newer than the `last` of its kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Order {
+    Newer,
+    /// Not newer: refused.
+    Old,
+    /// Far back: the autopilot restarted.
+    Restart,
+}
+
+fn order(last: &mut Option<u64>, t_us: u64) -> Order {
+    let verdict = match *last {
+        Some(l) if t_us + RESTART_US < l => Order::Restart,
+        Some(l) if t_us <= l => return Order::Old,
+        _ => Order::Newer,
+    };
+    *last = Some(t_us);
+    verdict
+}
+
+/// An origin change or an estimator reset the bridge is holding through.
+#[derive(Debug, Clone, Copy)]
+struct Settle {
+    since: Instant,
+    states: u32,
+    why: &'static str,
 }
 
 /// Why the bridge could not filter a setpoint.
@@ -187,6 +259,8 @@ struct Vehicle {
 enum NoAnswer {
     StaleState,
     StaleTether,
+    /// The winch's place in the local frame is unknown or changing.
+    Frame(&'static str),
     Daemon,
     /// The daemon fell back; the velocity to hold (Leash's frame): zero, or a slow return
     /// past a barrier.
@@ -198,6 +272,7 @@ impl NoAnswer {
         match self {
             Self::StaleState => "leash: vehicle state stale, failsafe sent",
             Self::StaleTether => "leash: tether data stale, failsafe sent",
+            Self::Frame(why) => why,
             Self::Daemon => "leash: filter unavailable, failsafe sent",
             Self::Fallback(_) => "leash: filter fell back, holding",
         }
@@ -240,6 +315,9 @@ struct AutopilotLink {
     /// altitude above mean sea level (m). What global setpoints are read against.
     origin: Option<[f64; 3]>,
     last_origin_request: Option<Instant>,
+    /// The winch as a point on the ground (latitude, longitude, altitude above mean sea
+    /// level): given (`--winch-global`), or `--winch-ned` read about the first origin heard.
+    winch_global: Option<[f64; 3]>,
 }
 
 impl AutopilotLink {
@@ -274,6 +352,13 @@ pub struct Bridge {
     autopilot: UdpSocket,
     app_peer: Option<SocketAddr>,
     autopilot_peer: Option<SocketAddr>,
+    autopilot_pin: Pin,
+    station_pin: Pin,
+    /// The winch in the local frame; `None` until the origin places a global winch.
+    frames: Option<Frames>,
+    settle: Option<Settle>,
+    /// The application's latest setpoint, flown once both sockets are drained.
+    pending: Option<(MavHeader, SET_POSITION_TARGET_LOCAL_NED_DATA)>,
     client: Client,
     vehicle: Vehicle,
     link: AutopilotLink,
@@ -285,7 +370,8 @@ pub struct Bridge {
     failing_since: Option<Instant>,
     last_heartbeat: Option<Instant>,
     counters: Counters,
-    limits: [RateLimit; 2],
+    /// Per side (autopilot, application), then the application's setpoints and commands.
+    limits: [RateLimit; 4],
     last_statustext: Option<Instant>,
     last_refusal_text: Option<Instant>,
     /// A go-to the bridge flies for the application (`DO_REPOSITION`): a position setpoint it
@@ -322,6 +408,10 @@ impl Bridge {
         for s in [&app, &autopilot] {
             s.set_nonblocking(true)?;
         }
+        let link = AutopilotLink {
+            winch_global: cfg.winch_global,
+            ..AutopilotLink::default()
+        };
         let client = Client::builder()
             .vehicle(&cfg.vehicle)
             .deadline(cfg.deadline)
@@ -330,22 +420,29 @@ impl Bridge {
             window: Instant::now(),
             count: 0,
         };
+        let (autopilot_pin, station_pin) = (Pin::new(cfg.autopilot), Pin::new(cfg.station));
+        let frames = cfg.winch_global.is_none().then_some(cfg.frames);
         Ok(Self {
             cfg,
             app,
             autopilot,
             app_peer: None,
-            autopilot_peer: None,
+            autopilot_peer: autopilot_pin.address,
+            autopilot_pin,
+            station_pin,
+            frames,
+            settle: None,
+            pending: None,
             client,
             vehicle: Vehicle::default(),
-            link: AutopilotLink::default(),
+            link,
             tracker: Tracker::default(),
             last_setpoint: None,
             limited: [false; 3],
             failing_since: None,
             last_heartbeat: None,
             counters: Counters::default(),
-            limits: [limit(), limit()],
+            limits: [limit(), limit(), limit(), limit()],
             last_statustext: None,
             last_refusal_text: None,
             goto: None,
@@ -358,8 +455,10 @@ impl Bridge {
     }
 
     /// Waits up to 2 ms for either side, then handles every datagram that has arrived on
-    /// both, so a flood on one side is read (and counted) as fast as it comes. Then the
-    /// bridge's own heartbeat and stream requests, when due.
+    /// both (up to `DRAIN_MAX` from each), so a flood on one side is read (and counted) as fast
+    /// as it comes. Then it flies the latest setpoint: one daemon call however many setpoints
+    /// came, made once the state socket is drained. Then the bridge's own heartbeat and stream
+    /// requests, when due.
     pub fn poll(&mut self) -> anyhow::Result<()> {
         use std::os::fd::AsRawFd;
         let mut fds = [&self.autopilot, &self.app].map(|s| libc::pollfd {
@@ -376,7 +475,7 @@ impl Bridge {
             }
         }
         let mut buf = [0u8; 2048];
-        loop {
+        for _ in 0..DRAIN_MAX {
             let mut any = false;
             if let Ok((n, from)) = self.autopilot.recv_from(&mut buf) {
                 self.on_autopilot(&buf[..n], from);
@@ -390,6 +489,9 @@ impl Bridge {
             if !any {
                 break;
             }
+        }
+        if let Some((header, sp)) = self.pending.take() {
+            self.setpoint(header, &sp);
         }
         self.housekeeping();
         Ok(())
@@ -443,7 +545,7 @@ impl Bridge {
                 .is_none_or(|t| now - t >= Duration::from_secs(2))
         {
             link.last_origin_request = Some(now);
-            let (sys, comp) = self.cfg.target;
+            let (sys, comp) = self.cfg.target();
             let ask = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
                 param1: 49.0, // GPS_GLOBAL_ORIGIN
                 command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
@@ -461,7 +563,7 @@ impl Bridge {
                 .is_none_or(|t| now - t >= Duration::from_secs(2))
         {
             link.last_request = Some(now);
-            let (sys, comp) = self.cfg.target;
+            let (sys, comp) = self.cfg.target();
             let interval_us = 1e6 / self.cfg.telemetry_hz;
             for id in [32.0, 30.0] {
                 let ask = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
@@ -480,7 +582,7 @@ impl Bridge {
 
     fn own_header(&self) -> MavHeader {
         MavHeader {
-            system_id: u32::from(self.cfg.target.0),
+            system_id: u32::from(self.cfg.target().0),
             component_id: BRIDGE_COMPONENT,
             sequence: 0,
         }
@@ -510,16 +612,40 @@ impl Bridge {
         let Some(frames) = self.admit(0, datagram) else {
             return;
         };
+        let mut fresh = false;
         for f in &frames {
-            let (sys, comp) = self.cfg.target;
-            let from_autopilot =
-                f.header.system_id == u32::from(sys) && f.header.component_id == comp;
-            if from_autopilot {
+            // MAVLink system ids are one byte; the header carries them wider.
+            let (sys, comp) = (f.header.system_id as u8, f.header.component_id);
+            let autopilot = self.autopilot_pin.judge(sys, comp, from);
+            let station = self.station_pin.judge(sys, comp, from);
+            if autopilot == Who::Spoof || station == Who::Spoof {
+                // The autopilot's or the station's ids from another address: dropped.
+                self.counters.spoofed += 1;
+                continue;
+            }
+            let from_autopilot = autopilot == Who::Itself;
+            let from_station = station == Who::Itself;
+            if from_autopilot && self.autopilot_peer.replace(from) != Some(from) {
                 // Setpoints go where the autopilot itself speaks from, not to whoever else
                 // (a tether station, a camera) shares its side.
-                if self.autopilot_peer.replace(from) != Some(from) {
-                    self.last_heartbeat = None; // introduce the bridge at once
+                self.last_heartbeat = None; // introduce the bridge at once
+            }
+            let tether_value = match (&f.message, &self.cfg.tether) {
+                (
+                    Some(MavMessage::NAMED_VALUE_FLOAT(m)),
+                    TetherSource::NamedValueFloat { length, tension },
+                ) => {
+                    let name = m.name.to_str().unwrap_or("").trim_end_matches('\0');
+                    name == length || name == tension
                 }
+                (Some(MavMessage::DEBUG_VECT(m)), TetherSource::DebugVect { name }) => {
+                    m.name.to_str().unwrap_or("").trim_end_matches('\0') == name
+                }
+                _ => false,
+            };
+            if tether_value && !from_station {
+                // Forwarded, as any other telemetry, but never filtered with.
+                self.counters.spoofed += 1;
             }
             let state_message = matches!(
                 f.message,
@@ -535,15 +661,19 @@ impl Bridge {
             }
             match &f.message {
                 _ if state_message && !from_autopilot => {}
+                _ if tether_value && !from_station => {}
                 Some(MavMessage::HEARTBEAT(hb)) if from_autopilot => self.heartbeat(hb),
                 Some(MavMessage::LOCAL_POSITION_NED(m)) => {
-                    let p = [m.x, m.y, m.z].map(f64::from);
-                    let v = [m.vx, m.vy, m.vz].map(f64::from);
-                    self.fix(p, v);
+                    let t_us = u64::from(m.time_boot_ms) * 1000;
+                    if self.stamped(t_us, false) {
+                        let p = [m.x, m.y, m.z].map(f64::from);
+                        let v = [m.vx, m.vy, m.vz].map(f64::from);
+                        fresh |= self.fix(p, v);
+                    }
                 }
-                Some(MavMessage::ODOMETRY(m)) => self.odometry(m),
+                Some(MavMessage::ODOMETRY(m)) => fresh |= self.odometry(m),
                 Some(MavMessage::GPS_GLOBAL_ORIGIN(m)) if from_autopilot => {
-                    self.link.origin = Some([
+                    self.origin([
                         f64::from(m.latitude) * 1e-7,
                         f64::from(m.longitude) * 1e-7,
                         f64::from(m.altitude) * 1e-3,
@@ -584,14 +714,70 @@ impl Bridge {
                 self.counters.to_app += 1;
             }
         }
-        let fresh = frames.iter().any(|f| {
-            matches!(
-                f.message,
-                Some(MavMessage::LOCAL_POSITION_NED(_) | MavMessage::ODOMETRY(_))
-            )
-        });
         if fresh {
             self.fly_goto();
+        }
+    }
+
+    /// Whether a state stamped `t_us` (of `ODOMETRY`, else of `LOCAL_POSITION_NED`) is newer
+    /// than the last of its kind; one far older is the autopilot restarting, held through
+    /// like an estimator reset.
+    fn stamped(&mut self, t_us: u64, odometry: bool) -> bool {
+        let last = if odometry {
+            &mut self.vehicle.last_odometry_us
+        } else {
+            &mut self.vehicle.last_local_us
+        };
+        match order(last, t_us) {
+            Order::Newer => true,
+            Order::Old => {
+                self.counters.out_of_order += 1;
+                false
+            }
+            Order::Restart => {
+                self.hold_through("leash: autopilot restarted, holding");
+                true
+            }
+        }
+    }
+
+    /// Holds the vehicle through an origin change or an estimator reset, and says so.
+    fn hold_through(&mut self, why: &'static str) {
+        self.counters.frame_changes += 1;
+        self.settle = Some(Settle {
+            since: Instant::now(),
+            states: 0,
+            why,
+        });
+        self.tell(
+            self.own_header(),
+            MavSeverity::MAV_SEVERITY_WARNING,
+            why,
+            Told::Always,
+        );
+    }
+
+    /// The autopilot's `GPS_GLOBAL_ORIGIN`. The first places a global winch in the local frame,
+    /// or ties a local one to the ground; a different one moves the local frame under the
+    /// winch, whose place is read again about it, and the vehicle is held meanwhile.
+    fn origin(&mut self, origin: [f64; 3]) {
+        let link = &mut self.link;
+        let old = link.origin.replace(origin);
+        let winch = *link
+            .winch_global
+            .get_or_insert_with(|| global_of(origin, self.cfg.frames.winch_ned));
+        let moved = old.is_some_and(|o| {
+            let d = ned_of(o, origin);
+            d.iter().any(|x| x.abs() > 0.01)
+        });
+        if old.is_none() || moved {
+            self.frames = Some(Frames {
+                winch_ned: ned_of(origin, winch),
+            });
+            self.vehicle.fix = None; // placed about the frame before
+        }
+        if moved {
+            self.hold_through("leash: local origin changed, holding");
         }
     }
 
@@ -611,7 +797,7 @@ impl Bridge {
             );
             return;
         }
-        self.setpoint(header, &sp);
+        self.queue(header, sp);
     }
 
     /// `DO_REPOSITION`: the point (latitude and longitude in degrees, the altitude in `frame`)
@@ -635,7 +821,7 @@ impl Bridge {
             );
             return;
         }
-        let (sys, comp) = self.cfg.target;
+        let (sys, comp) = self.cfg.target();
         let global = SET_POSITION_TARGET_GLOBAL_INT_DATA {
             target_system: sys,
             target_component: comp,
@@ -655,6 +841,7 @@ impl Bridge {
                     let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                         command: cmd,
                         result: MavResult::MAV_RESULT_ACCEPTED,
+                        ..ack_to(header)
                     });
                     let _ = self.app.send_to(&encode(self.own_header(), &ack), app);
                 }
@@ -678,33 +865,74 @@ impl Bridge {
         }
     }
 
-    /// A position and velocity in the autopilot's NED frame, just received.
-    fn fix(&mut self, p_ned: [f64; 3], v_ned: [f64; 3]) {
+    /// A position and velocity in the autopilot's NED frame, just received; whether it was
+    /// usable.
+    fn fix(&mut self, p_ned: [f64; 3], v_ned: [f64; 3]) -> bool {
         if !p_ned.iter().chain(&v_ned).all(|x| x.is_finite()) {
             self.counters.unusable_state += 1;
-            return;
+            return false;
         }
         self.link.states_in_window += 1;
+        if let Some(s) = &mut self.settle {
+            s.states += 1;
+            if s.states >= SETTLE_STATES && s.since.elapsed() >= SETTLE {
+                self.settle = None;
+                self.tell(
+                    self.own_header(),
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    "leash: frame known again, filtering",
+                    Told::Always,
+                );
+            }
+        }
+        // Before a global winch is placed the position is kept in the local frame (the hold
+        // needs only the velocity); `state` refuses it.
+        let frames = self.frames.unwrap_or_default();
         self.vehicle.fix = Some(Fix {
-            p: self.cfg.frames.position_to_leash(p_ned),
+            p: frames.position_to_leash(p_ned),
             v: vector_to_leash(v_ned),
             at: Instant::now(),
             stamp_ns: monotonic_ns(),
         });
+        true
     }
 
-    fn odometry(&mut self, m: &ODOMETRY_DATA) {
-        let Some(o) = odometry_to_ned(m) else {
+    /// An `ODOMETRY`: in local NED, from an estimator that bounds its error (not the naive
+    /// type), not failed (`quality` −1), newer than the last; a changed `reset_counter` is an
+    /// estimator reset, held through.
+    fn odometry(&mut self, m: &ODOMETRY_DATA) -> bool {
+        let usable =
+            m.estimator_type != MavEstimatorType::MAV_ESTIMATOR_TYPE_NAIVE && m.quality >= 0;
+        let Some(o) = odometry_to_ned(m).filter(|_| usable) else {
             self.counters.unusable_state += 1;
-            return;
+            return false;
         };
-        self.fix(o.position, o.velocity);
+        if !self.stamped(m.time_usec, true) {
+            return false;
+        }
+        if self
+            .vehicle
+            .reset_counter
+            .replace(m.reset_counter)
+            .is_some_and(|c| c != m.reset_counter)
+        {
+            self.hold_through("leash: estimator reset, holding");
+        }
         self.vehicle.rpy = euler_to_leash(o.euler);
         self.vehicle.rates = euler_to_leash(o.rates);
+        self.fix(o.position, o.velocity)
     }
 
     /// The state to filter with, or why there is none.
     fn state(&self) -> Result<VehicleState, NoAnswer> {
+        if self.frames.is_none() {
+            return Err(NoAnswer::Frame(
+                "leash: winch not placed: no GPS_GLOBAL_ORIGIN yet",
+            ));
+        }
+        if let Some(s) = self.settle {
+            return Err(NoAnswer::Frame(s.why));
+        }
         let fix = self
             .vehicle
             .fix
@@ -754,10 +982,27 @@ impl Bridge {
                 continue;
             };
             let name = message.message_name();
+            // Each kind under its own rate: setpoints, commands, the rest (the side's limit).
+            let kind = match message {
+                MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+                | MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => {
+                    Some((2, self.cfg.max_setpoint_hz))
+                }
+                MavMessage::COMMAND_LONG(_)
+                | MavMessage::COMMAND_INT(_)
+                | MavMessage::SET_MODE(_) => Some((3, self.cfg.max_command_hz)),
+                _ => None,
+            };
+            if let Some((i, max)) = kind
+                && !self.limits[i].allow(max)
+            {
+                self.counters.flood += 1;
+                continue;
+            }
             match message {
                 MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => {
                     self.goto = None; // the application flies its own again
-                    self.setpoint(f.header, sp);
+                    self.queue(f.header, sp.clone());
                 }
                 MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_REPOSITION => {
                     // In COMMAND_LONG the point is in degrees, the altitude above mean sea level.
@@ -771,7 +1016,7 @@ impl Bridge {
                 MavMessage::SET_POSITION_TARGET_GLOBAL_INT(sp) => {
                     self.goto = None;
                     match global_to_local(sp, self.link.origin, self.link.home_amsl_m) {
-                        Ok(local) => self.setpoint(f.header, &local),
+                        Ok(local) => self.queue(f.header, local),
                         Err(why) => {
                             let text = format!("leash: global setpoint refused: {why}");
                             self.refuse(f.header, None, &text);
@@ -912,6 +1157,7 @@ impl Bridge {
             let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                 command,
                 result: MavResult::MAV_RESULT_DENIED,
+                ..ack_to(header)
             });
             let _ = self.app.send_to(&encode(from, &ack), app);
         }
@@ -923,24 +1169,37 @@ impl Bridge {
         );
     }
 
+    /// A setpoint to fly once both sockets are drained (it supersedes one not yet flown), if it
+    /// is for the autopilot, in a local frame and not FORCE; else refused, with the reason.
+    fn queue(&mut self, header: MavHeader, sp: SET_POSITION_TARGET_LOCAL_NED_DATA) {
+        let (sys, comp) = self.cfg.target();
+        let why = if sp.target_system != sys || sp.target_component != comp {
+            self.counters.wrong_target += 1;
+            "leash: setpoint refused: not the autopilot's id"
+        } else if local_ned(sp.coordinate_frame, 0.0, [0.0; 3], [[0.0; 3]; 3]).is_none() {
+            self.counters.wrong_target += 1;
+            "leash: setpoint refused: not a local frame"
+        } else if sp
+            .type_mask
+            .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_FORCE_SET)
+        {
+            // Both autopilots refuse a FORCE setpoint; so does the bridge, and it says so.
+            "leash: FORCE setpoints refused"
+        } else {
+            if self.pending.replace((header, sp)).is_some() {
+                self.counters.coalesced += 1;
+            }
+            return;
+        };
+        self.refuse(header, None, why);
+    }
+
     #[allow(deprecated)] // MAV_FRAME_BODY_OFFSET_NED: still what ArduCopter reads
     fn setpoint(&mut self, header: MavHeader, sp: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
-        let (sys, comp) = self.cfg.target;
-        if sp.target_system != sys || sp.target_component != comp {
-            self.counters.wrong_target += 1;
-            self.refuse(
-                header,
-                None,
-                "leash: setpoint refused: not the autopilot's id",
-            );
-            return;
-        }
         // The four local frames, read into local NED at the vehicle's heading and position.
-        let here = self
-            .vehicle
-            .fix
-            .as_ref()
-            .map_or([f64::NAN; 3], |fix| self.cfg.frames.position_to_ned(fix.p));
+        let here = self.vehicle.fix.as_ref().map_or([f64::NAN; 3], |fix| {
+            self.frames.unwrap_or_default().position_to_ned(fix.p)
+        });
         let Some([p_ned, v_ned, a_ned]) = local_ned(
             sp.coordinate_frame,
             -self.vehicle.rpy[2],
@@ -951,18 +1210,8 @@ impl Bridge {
                 [sp.afx, sp.afy, sp.afz].map(f64::from),
             ],
         ) else {
-            self.counters.wrong_target += 1;
-            self.refuse(header, None, "leash: setpoint refused: not a local frame");
-            return;
+            return; // `queue` admits local frames only
         };
-        if sp
-            .type_mask
-            .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_FORCE_SET)
-        {
-            // Both autopilots refuse a FORCE setpoint; so does the bridge, and it says so.
-            self.refuse(header, None, "leash: FORCE setpoints refused");
-            return;
-        }
         let Some(ap) = self.autopilot_peer else {
             return;
         };
@@ -992,7 +1241,7 @@ impl Bridge {
         }
         let sp = &sp;
         let parts = SetpointParts::from_mask(sp.type_mask.bits(), self.link.mask_rule());
-        let f = self.cfg.frames;
+        let f = self.frames.unwrap_or_default();
         let wanted = Setpoint {
             // NED and Leash's NWU share their axes' order: north, east (west), down (up).
             parts,
@@ -1127,6 +1376,7 @@ impl Bridge {
             let text = STATUSTEXT_DATA {
                 severity,
                 text: text.into(),
+                ..STATUSTEXT_DATA::default()
             };
             let from = MavHeader {
                 sequence: header.sequence,
@@ -1136,6 +1386,15 @@ impl Bridge {
                 .app
                 .send_to(&encode(from, &MavMessage::STATUSTEXT(text)), app);
         }
+    }
+}
+
+/// A `COMMAND_ACK` addressed to the sender of `header`.
+fn ack_to(header: MavHeader) -> COMMAND_ACK_DATA {
+    COMMAND_ACK_DATA {
+        target_system: header.system_id as u8,
+        target_component: header.component_id,
+        ..COMMAND_ACK_DATA::default()
     }
 }
 
@@ -1152,6 +1411,28 @@ struct CommandArgs {
 
 /// Earth's mean radius, m (the flat-earth reading of a global setpoint near the origin).
 const EARTH_RADIUS_M: f64 = 6_371_000.0;
+
+/// A point (latitude, longitude in degrees, altitude above mean sea level in m) in the local
+/// NED frame about `origin`: flat earth, which within a tether's reach of the origin is off by
+/// millimetres.
+fn ned_of(origin: [f64; 3], point: [f64; 3]) -> [f64; 3] {
+    let [lat0, lon0, alt0] = origin;
+    [
+        (point[0] - lat0).to_radians() * EARTH_RADIUS_M,
+        (point[1] - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos(),
+        alt0 - point[2],
+    ]
+}
+
+/// The inverse of [`ned_of`].
+fn global_of(origin: [f64; 3], ned: [f64; 3]) -> [f64; 3] {
+    let [lat0, lon0, alt0] = origin;
+    [
+        lat0 + (ned[0] / EARTH_RADIUS_M).to_degrees(),
+        lon0 + (ned[1] / (EARTH_RADIUS_M * lat0.to_radians().cos())).to_degrees(),
+        alt0 - ned[2],
+    ]
+}
 
 /// A global setpoint as the local one it names, about the local frame's `origin` (latitude,
 /// longitude in degrees, altitude above mean sea level): flat earth, which within a tether's
@@ -1174,8 +1455,7 @@ fn global_to_local(
         _ => return Err("frame not filtered"),
     };
     let (lat, lon) = (f64::from(sp.lat_int) * 1e-7, f64::from(sp.lon_int) * 1e-7);
-    let north = (lat - lat0).to_radians() * EARTH_RADIUS_M;
-    let east = (lon - lon0).to_radians() * EARTH_RADIUS_M * lat0.to_radians().cos();
+    let [north, east, down] = ned_of([lat0, lon0, alt0], [lat, lon, amsl]);
     Ok(SET_POSITION_TARGET_LOCAL_NED_DATA {
         time_boot_ms: sp.time_boot_ms,
         target_system: sp.target_system,
@@ -1184,7 +1464,7 @@ fn global_to_local(
         type_mask: sp.type_mask,
         x: north as f32,
         y: east as f32,
-        z: (alt0 - amsl) as f32,
+        z: down as f32,
         vx: sp.vx,
         vy: sp.vy,
         vz: sp.vz,

@@ -66,12 +66,28 @@ struct IdentifyArgs {
 
 #[derive(clap::Args, Debug)]
 struct BridgeArgs {
-    /// Where the offboard application or ground station sends to.
-    #[arg(long, default_value = "127.0.0.1:14550")]
+    /// Where the offboard application or ground station sends to. (The defaults are ports no
+    /// ground station or SITL uses: 14550 is theirs, 14540 PX4 SITL's offboard link.)
+    #[arg(long, default_value = "127.0.0.1:14650")]
     app_listen: SocketAddr,
-    /// Where the autopilot sends its MAVLink stream to (PX4 SITL's offboard link: 14540).
-    #[arg(long, default_value = "127.0.0.1:14540")]
+    /// Where the autopilot sends its MAVLink stream to.
+    #[arg(long, default_value = "127.0.0.1:14651")]
     autopilot_listen: SocketAddr,
+    /// The autopilot, `SYS/COMP[@HOST:PORT]`: the vehicle state is taken only from it and
+    /// setpoints go only to it. Without an address, the first one it is heard from is kept;
+    /// its ids from anywhere else are a spoof, dropped and counted.
+    #[arg(long, default_value = "1/1", value_parser = leash_mavlink::peer::parse_peer)]
+    autopilot: leash_mavlink::peer::Peer,
+    /// The tether station, `SYS[/COMP][@HOST:PORT]`: the paid-out length and tension are taken
+    /// only from it (default: any component of the autopilot's system).
+    #[arg(long, value_parser = leash_mavlink::peer::parse_peer)]
+    tether_station: Option<leash_mavlink::peer::Peer>,
+    /// The winch drum as `LAT,LON,ALT` (degrees, and metres above mean sea level), placed in
+    /// the local frame through the autopilot's GPS_GLOBAL_ORIGIN; the vehicle is held until
+    /// the origin is known, and through an origin change.
+    #[arg(long, value_name = "LAT,LON,ALT", value_parser = parse_global,
+          allow_hyphen_values = true, conflicts_with = "winch_ned")]
+    winch_global: Option<[f64; 3]>,
     /// Vehicle id the daemon serves.
     #[arg(long, default_value = "uav1")]
     vehicle: String,
@@ -92,12 +108,6 @@ struct BridgeArgs {
     /// Oldest tether length and tension filtered with, ms.
     #[arg(long, default_value_t = 500)]
     max_tether_age_ms: u64,
-    /// The autopilot's system id.
-    #[arg(long, default_value_t = 1)]
-    target_system: u8,
-    /// The autopilot's component id.
-    #[arg(long, default_value_t = 1)]
-    target_component: u8,
     /// How long the failsafe hold (zero velocity, current yaw) lasts before the bridge falls
     /// silent and the autopilot's own failsafe takes over (GUID_TIMEOUT, COM_OF_LOSS_T), s.
     #[arg(long, default_value_t = 2.0)]
@@ -129,6 +139,12 @@ struct BridgeArgs {
     /// Datagrams per second accepted from each side.
     #[arg(long, default_value_t = 2000)]
     max_rate_hz: u32,
+    /// Setpoints per second accepted from the application (each flies the latest).
+    #[arg(long, default_value_t = 200)]
+    max_setpoint_hz: u32,
+    /// Commands and mode changes per second accepted from the application.
+    #[arg(long, default_value_t = 20)]
+    max_command_hz: u32,
     /// Stop after this long, s (default: run until killed).
     #[arg(long)]
     duration_s: Option<f64>,
@@ -197,7 +213,24 @@ fn identify(a: &IdentifyArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `LAT,LON,ALT`: a latitude and longitude in degrees, an altitude above mean sea level in m.
+fn parse_global(text: &str) -> Result<[f64; 3], String> {
+    let [lat, lon, alt] = leash_mavlink::convert::parse_ned(text)
+        .map_err(|_| format!("{text:?}: three comma-separated numbers LAT,LON,ALT"))?;
+    if lat.abs() > 90.0 || lon.abs() > 180.0 {
+        return Err(format!(
+            "{text:?}: latitude within ±90°, longitude within ±180°"
+        ));
+    }
+    Ok([lat, lon, alt])
+}
+
 fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        cli.autopilot.component.is_some(),
+        "--autopilot {}: give its component too, SYS/COMP (1/1 for most autopilots)",
+        cli.autopilot
+    );
     anyhow::ensure!(
         cli.outer_max_accel_mps2.is_finite() && cli.outer_max_accel_mps2 > 0.0,
         "--outer-max-accel-mps2 {}: a positive number",
@@ -213,6 +246,7 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
         autopilot_listen: cli.autopilot_listen,
         vehicle: cli.vehicle,
         frames: cli.winch.frames(),
+        winch_global: cli.winch_global,
         tether: match cli.tether_source {
             TetherMessages::NamedValueFloat => TetherSource::NamedValueFloat {
                 length: cli.length_name,
@@ -223,7 +257,12 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
             },
         },
         max_tether_age: Duration::from_millis(cli.max_tether_age_ms),
-        target: (cli.target_system, cli.target_component),
+        autopilot: cli.autopilot,
+        station: cli.tether_station.unwrap_or(leash_mavlink::peer::Peer {
+            system: cli.autopilot.system,
+            component: None,
+            address: None,
+        }),
         outer: OuterLoop {
             max_accel: cli.outer_max_accel_mps2,
             max_jerk: cli.outer_max_jerk_mps3,
@@ -236,6 +275,8 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
         max_state_age: Duration::from_millis(cli.max_state_age_ms),
         deadline: Duration::from_millis(cli.deadline_ms),
         max_rate_hz: cli.max_rate_hz,
+        max_setpoint_hz: cli.max_setpoint_hz,
+        max_command_hz: cli.max_command_hz,
         telemetry_hz: cli.telemetry_hz,
         allow: leash_mavlink::policy::Allow::new(&cli.allow).map_err(anyhow::Error::msg)?,
         max_takeoff_m: cli.max_takeoff_m,

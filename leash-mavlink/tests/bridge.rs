@@ -118,10 +118,18 @@ fn messages(datagrams: &[Vec<u8>]) -> Vec<MavMessage> {
         .collect()
 }
 
+/// The next state stamp, ms since boot: 20 ms after the last, as a 50 Hz stream (the bridge
+/// refuses a state not newer than the last).
+fn next_ms() -> u32 {
+    static T: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(1000);
+    T.fetch_add(20, std::sync::atomic::Ordering::Relaxed)
+}
+
 fn state_frames(n_m: f32, vn: f32) -> Vec<u8> {
     let mut d = encode(
         AP,
         &MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: next_ms(),
             x: n_m,
             z: -2.0,
             vx: vn,
@@ -133,10 +141,15 @@ fn state_frames(n_m: f32, vn: f32) -> Vec<u8> {
 }
 
 fn tether_frames(length_m: f32, tension_n: f32) -> Vec<u8> {
+    tether_frames_from(AP, length_m, tension_n)
+}
+
+/// The tether's length and tension as two `NAMED_VALUE_FLOAT`s from `h`.
+fn tether_frames_from(h: MavHeader, length_m: f32, tension_n: f32) -> Vec<u8> {
     let mut d = Vec::new();
     for (name, value) in [("TETH_LEN", length_m), ("TETH_TEN", tension_n)] {
         d.extend(encode(
-            AP,
+            h,
             &MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
                 name: name.into(),
                 value,
@@ -395,17 +408,26 @@ fn counter(line: &str, name: &str) -> u64 {
 }
 
 fn odometry(frame_id: MavFrame) -> Vec<u8> {
+    odometry_reset(frame_id, 0)
+}
+
+/// An `ODOMETRY` with this `reset_counter`.
+fn odometry_reset(frame_id: MavFrame, reset_counter: u8) -> Vec<u8> {
     // 11 m north of the winch, 2 m up, nose east, 1 m/s to the body's left: north, outward.
     let (s, c) = (std::f32::consts::FRAC_PI_4).sin_cos();
     encode(
         AP,
         &MavMessage::ODOMETRY(ODOMETRY_DATA {
+            time_usec: u64::from(next_ms()) * 1000,
             x: 11.0,
             z: -2.0,
             q: [c, 0.0, 0.0, s],
             vy: -1.0,
             frame_id,
             child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            reset_counter,
+            estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            quality: 100,
             ..ODOMETRY_DATA::default()
         }),
     )
@@ -470,6 +492,7 @@ fn odometry_and_a_debug_vect_tether_are_filtered_stale_tether_fails_safe_and_flo
     let mut other = encode(
         foreign,
         &MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: next_ms(),
             z: -2.0,
             ..LOCAL_POSITION_NED_DATA::default()
         }),
@@ -1173,6 +1196,242 @@ fn origin_frame(lat0: i32, lon0: i32) -> Vec<u8> {
             latitude: lat0,
             longitude: lon0,
             altitude: 500_000,
+            ..GPS_GLOBAL_ORIGIN_DATA::default()
         }),
     )
+}
+
+/// The vehicle `n_m` north of the local origin (2 m up, 1 m/s north), stamped at `t_ms`, and
+/// the tether at 11.5 m.
+fn state_at(n_m: f32, t_ms: u32) -> Vec<u8> {
+    let mut d = encode(
+        AP,
+        &MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t_ms,
+            x: n_m,
+            z: -2.0,
+            vx: 1.0,
+            ..LOCAL_POSITION_NED_DATA::default()
+        }),
+    );
+    d.extend(tether_frames(11.5, 3.0));
+    d
+}
+
+/// Sends `state` from the autopilot, then an outward push from the application: the answer
+/// that reaches the autopilot, and what the application was told after it.
+fn push_with(rig: &Rig, state: &[u8]) -> (SET_POSITION_TARGET_LOCAL_NED_DATA, Vec<Vec<u8>>) {
+    let _ = recv_all(&rig.app, Duration::from_millis(5));
+    rig.ap.send(state).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    rig.app.send(&outward_setpoint(1)).unwrap();
+    let out = recv_all(&rig.ap, Duration::from_millis(200));
+    (
+        first_setpoint(&out).expect("an answer"),
+        recv_all(&rig.app, Duration::from_millis(100)),
+    )
+}
+
+fn heartbeat(h: MavHeader) -> Vec<u8> {
+    encode(h, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()))
+}
+
+/// A socket of the test on the autopilot's side, beside the autopilot's own.
+fn beside(rig: &Rig) -> UdpSocket {
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.connect(rig.ap.peer_addr().unwrap()).unwrap();
+    s
+}
+
+fn texts_contain(datagrams: &[Vec<u8>], what: &str) -> bool {
+    statustexts(datagrams).iter().any(|t| t.contains(what))
+}
+
+#[test]
+fn a_spoofed_autopilot_or_tether_station_is_dropped_and_counted() {
+    let rig = Rig::start("spoof", &["--tether-station", "2/35"]);
+    let (app, ap) = (&rig.app, &rig.ap);
+    let (station, spoof) = (beside(&rig), beside(&rig));
+    let station_id = MavHeader {
+        system_id: 2,
+        component_id: 35,
+        sequence: 0,
+    };
+    let station_tether = |length_m: f32| tether_frames_from(station_id, length_m, 3.0);
+    rig.introduce_app();
+    ap.send(&heartbeat(AP)).unwrap(); // the autopilot is heard from its address first
+    station.send(&station_tether(11.5)).unwrap(); // and the station from its own
+    std::thread::sleep(Duration::from_millis(20));
+
+    // The autopilot's state, 11 m out at 1 m/s (its own tether values, from 1/1, are not the
+    // station's: counted, never used), then the autopilot's ids from another address putting
+    // the vehicle at the winch, where an outward push would pass unchanged.
+    ap.send(&state_frames(11.0, 1.0)).unwrap();
+    let fake = encode(
+        AP,
+        &MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: next_ms(),
+            z: -2.0,
+            ..LOCAL_POSITION_NED_DATA::default()
+        }),
+    );
+    spoof.send(&fake).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&outward_setpoint(1)).unwrap();
+    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("a setpoint");
+    assert!(sp.afx < 0.0, "filtered from the autopilot's state: {sp:?}");
+    let _ = recv_all(app, Duration::from_millis(50));
+    spoof.send(&fake).unwrap();
+    let seen = recv_all(app, Duration::from_millis(100));
+    assert!(!seen.contains(&fake), "a spoofed frame is not forwarded");
+
+    // The station's ids from another address: its values are dropped, so once the station has
+    // been silent past --max-tether-age-ms (500) the bridge holds.
+    std::thread::sleep(Duration::from_millis(600));
+    beside(&rig).send(&station_tether(11.5)).unwrap();
+    ap.send(&state_frames(11.0, 1.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&outward_setpoint(1)).unwrap();
+    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("the hold");
+    assert_hold(&sp);
+    // The real station again: filtered.
+    station.send(&station_tether(11.5)).unwrap();
+    ap.send(&state_frames(11.0, 1.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    app.send(&outward_setpoint(1)).unwrap();
+    let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("a setpoint");
+    assert!(sp.afx < 0.0, "{sp:?}");
+
+    let c = rig.counters();
+    // Three states carried 1/1's tether values (2 each), the spoofed autopilot sent twice, the
+    // spoofed station once (2 values).
+    assert_eq!(counter(&c, "spoofed"), 3 * 2 + 2 + 2, "{c}");
+    assert_eq!(counter(&c, "filtered"), 2, "{c}");
+}
+
+#[test]
+fn an_origin_change_or_an_estimator_reset_holds_until_the_frame_is_known_again() {
+    let rig = Rig::start("frame", &[]);
+    let (app, ap) = (&rig.app, &rig.ap);
+    rig.introduce_app();
+    ap.send(&heartbeat(AP)).unwrap();
+    let (lat0, lon0) = (473_977_418, 85_455_938);
+    ap.send(&origin_frame(lat0, lon0)).unwrap();
+    let push = |n_m: f32| push_with(&rig, &state_at(n_m, next_ms()));
+    let (sp, _) = push(11.0);
+    assert!(sp.afx < 0.0, "filtered: {sp:?}");
+
+    // The origin moves 20 m north (degE7 of latitude: 1.11 cm). The winch stays where it is on
+    // the ground, now 20 m south of the new origin; the vehicle is held, and told why.
+    let north_20m = (20.0f64 / 6_371_000.0).to_degrees() * 1e7;
+    ap.send(&origin_frame(lat0 + north_20m.round() as i32, lon0))
+        .unwrap();
+    let (sp, told) = push(-9.0);
+    assert_hold(&sp);
+    assert!(
+        texts_contain(&told, "local origin changed"),
+        "{:?}",
+        statustexts(&told)
+    );
+    // After half a second and three states in the new frame it filters again, about the
+    // winch's new place: 9 m south of the new origin is 11 m north of the winch, so the outward
+    // push is braked (read about the old place it would be 9 m south, and pass).
+    for _ in 0..4 {
+        ap.send(&state_at(-9.0, next_ms())).unwrap();
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    let (sp, _) = push(-9.0);
+    assert!(sp.afx < 0.0, "filtered about the winch's new place: {sp:?}");
+
+    // An estimator reset (ODOMETRY's reset_counter): held, then filtered again.
+    let odometry_at = |reset: u8| {
+        let mut d = odometry_reset(MavFrame::MAV_FRAME_LOCAL_NED, reset);
+        d.extend(tether_frames(11.5, 3.0));
+        d
+    };
+    let odometry_push = |reset: u8| push_with(&rig, &odometry_at(reset));
+    // ODOMETRY's x is 11 m north of the local origin: 31 m from the winch, outside. First
+    // without a reset (the daemon's outside-envelope answer is a hold too), so move the origin
+    // back to the winch first.
+    ap.send(&origin_frame(lat0, lon0)).unwrap();
+    for _ in 0..4 {
+        ap.send(&odometry_at(0)).unwrap();
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    let (sp, _) = odometry_push(0);
+    assert!(sp.afx < 0.0, "filtered: {sp:?}");
+    let (sp, told) = odometry_push(1);
+    assert_hold(&sp);
+    assert!(
+        texts_contain(&told, "estimator reset"),
+        "{:?}",
+        statustexts(&told)
+    );
+
+    // A state older than the last is refused and counted.
+    let t = next_ms();
+    ap.send(&state_at(11.0, t)).unwrap();
+    ap.send(&state_at(0.0, t - 1)).unwrap();
+
+    // Five setpoints in one datagram make one daemon call: the last is flown.
+    for _ in 0..4 {
+        ap.send(&odometry_at(1)).unwrap();
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    ap.send(&odometry_at(1)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    let five: Vec<u8> = (0..5).flat_map(|_| outward_setpoint(1)).collect();
+    app.send(&five).unwrap();
+    let out = messages(&recv_all(ap, Duration::from_millis(300)));
+    let setpoints: Vec<_> = out
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => Some(s),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(setpoints.len(), 1, "{setpoints:?}");
+    assert!(setpoints[0].afx < 0.0, "{:?}", setpoints[0]);
+
+    let c = rig.counters();
+    assert_eq!(
+        counter(&c, "frame_changes"),
+        3,
+        "two origin changes, one reset: {c}"
+    );
+    assert_eq!(counter(&c, "out_of_order"), 1, "{c}");
+    assert_eq!(counter(&c, "coalesced"), 4, "{c}");
+}
+
+#[test]
+fn a_global_winch_waits_for_the_origin() {
+    // The winch 11 m south of the origin at its height.
+    let (lat0, lon0): (f64, f64) = (47.397_741_8, 8.545_593_8);
+    let winch = format!("{},{lon0},500", lat0 - (11.0f64 / 6_371_000.0).to_degrees());
+    let rig = Rig::start("wglobal", &["--winch-global", &winch]);
+    let ap = &rig.ap;
+    rig.introduce_app();
+    ap.send(&heartbeat(AP)).unwrap();
+    let push = |n_m: f32| push_with(&rig, &state_at(n_m, next_ms()));
+    // No origin yet: held, and told why.
+    let (sp, told) = push(0.0);
+    assert_hold(&sp);
+    assert!(
+        texts_contain(&told, "no GPS_GLOBAL_ORIGIN"),
+        "{:?}",
+        statustexts(&told)
+    );
+    // With it, the vehicle at the origin is 11 m north of the winch: braked.
+    ap.send(&origin_frame(
+        (lat0 * 1e7).round() as i32,
+        (lon0 * 1e7).round() as i32,
+    ))
+    .unwrap();
+    let (sp, told) = push(0.0);
+    assert!(
+        sp.afx < 0.0,
+        "filtered about the placed winch: {sp:?} {:?} {}",
+        statustexts(&told),
+        rig.counters()
+    );
 }

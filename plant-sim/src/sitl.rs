@@ -283,6 +283,7 @@ pub fn run(
                 &MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                     severity: MavSeverity::MAV_SEVERITY_WARNING,
                     text: "Offboard signal lost, holding".into(),
+                    ..STATUSTEXT_DATA::default()
                 }),
             );
         }
@@ -491,6 +492,7 @@ fn handle(msg: &MavMessage, cx: &mut Ctx<'_>) {
                 &MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                     command: c.command,
                     result,
+                    ..COMMAND_ACK_DATA::default()
                 }),
             );
         }
