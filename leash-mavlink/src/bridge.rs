@@ -16,8 +16,8 @@ use crate::convert::{
     odometry_to_ned, vector_to_leash, vector_to_ned,
 };
 use crate::frame::{
-    Frame, FrameError, encode, position_and_acceleration_ignored, position_and_velocity_ignored,
-    split, velocity_and_acceleration_ignored,
+    Frame, FrameError, Signer, encode, position_and_acceleration_ignored,
+    position_and_velocity_ignored, split, velocity_and_acceleration_ignored,
 };
 use crate::peer::{Peer, Pin, Who};
 use crate::policy::{self, Allow, Check, Class};
@@ -122,6 +122,9 @@ pub struct BridgeConfig {
     pub allow: Allow,
     /// Highest takeoff an application may ask for, m above home.
     pub max_takeoff_m: f64,
+    /// The link's MAVLink 2 signing key: the application's frames must be signed with it,
+    /// the autopilot's signed ones are checked, and what the bridge sends is signed.
+    pub signing_key: Option<[u8; 32]>,
 }
 
 impl BridgeConfig {
@@ -173,13 +176,18 @@ pub struct Counters {
     pub frame_changes: u64,
     /// Setpoints superseded by a newer one before the daemon was asked.
     pub coalesced: u64,
+    /// Application frames without a signature on a signed link: refused.
+    pub unsigned: u64,
+    /// Frames whose signature is wrong, replayed, or made with a key the bridge was not given:
+    /// dropped.
+    pub bad_signature: u64,
 }
 
 impl std::fmt::Display for Counters {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={} unusable_state={} fallback_hold={} silent={} refused={} unguarded_mode={} stream_requests={} spoofed={} out_of_order={} frame_changes={} coalesced={}",
+            "to_app={} to_autopilot={} filtered={} failsafe={} malformed={} bad_crc={} wrong_target={} flood={} unusable_state={} fallback_hold={} silent={} refused={} unguarded_mode={} stream_requests={} spoofed={} out_of_order={} frame_changes={} coalesced={} unsigned={} bad_signature={}",
             self.to_app,
             self.to_autopilot,
             self.filtered,
@@ -197,7 +205,9 @@ impl std::fmt::Display for Counters {
             self.spoofed,
             self.out_of_order,
             self.frame_changes,
-            self.coalesced
+            self.coalesced,
+            self.unsigned,
+            self.bad_signature
         )
     }
 }
@@ -359,6 +369,9 @@ pub struct Bridge {
     settle: Option<Settle>,
     /// The application's latest setpoint, flown once both sockets are drained.
     pending: Option<(MavHeader, SET_POSITION_TARGET_LOCAL_NED_DATA)>,
+    signer: Option<Signer>,
+    /// Why the bridge cannot go on (the autopilot signs, and no key was given).
+    fatal: Option<String>,
     client: Client,
     vehicle: Vehicle,
     link: AutopilotLink,
@@ -422,6 +435,7 @@ impl Bridge {
         };
         let (autopilot_pin, station_pin) = (Pin::new(cfg.autopilot), Pin::new(cfg.station));
         let frames = cfg.winch_global.is_none().then_some(cfg.frames);
+        let signer = cfg.signing_key.map(|k| Signer::new(k, 0));
         Ok(Self {
             cfg,
             app,
@@ -433,6 +447,8 @@ impl Bridge {
             frames,
             settle: None,
             pending: None,
+            signer,
+            fatal: None,
             client,
             vehicle: Vehicle::default(),
             link,
@@ -490,6 +506,9 @@ impl Bridge {
                 break;
             }
         }
+        if let Some(why) = self.fatal.take() {
+            anyhow::bail!(why);
+        }
         if let Some((header, sp)) = self.pending.take() {
             self.setpoint(header, &sp);
         }
@@ -507,7 +526,7 @@ impl Bridge {
             .is_none_or(|t| now - t >= Duration::from_secs(1))
         {
             self.last_heartbeat = Some(now);
-            let hb = encode(
+            let hb = self.wire(
                 header,
                 &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                     custom_mode: 0,
@@ -538,6 +557,8 @@ impl Bridge {
         let (Some(peer), Some(_)) = (self.autopilot_peer, link.kind) else {
             return;
         };
+        let (sys, comp) = self.cfg.target();
+        let mut asks = Vec::new();
         // The local frame's origin, for global setpoints: asked for until it comes.
         if link.origin.is_none()
             && link
@@ -545,16 +566,13 @@ impl Bridge {
                 .is_none_or(|t| now - t >= Duration::from_secs(2))
         {
             link.last_origin_request = Some(now);
-            let (sys, comp) = self.cfg.target();
-            let ask = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            asks.push(COMMAND_LONG_DATA {
                 param1: 49.0, // GPS_GLOBAL_ORIGIN
                 command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
                 target_system: sys,
                 target_component: comp,
                 ..COMMAND_LONG_DATA::default()
             });
-            let _ = self.autopilot.send_to(&encode(header, &ask), peer);
-            self.counters.stream_requests += 1;
         }
         let slow = f64::from(link.states_last_window) < 0.8 * self.cfg.telemetry_hz;
         if slow
@@ -563,10 +581,9 @@ impl Bridge {
                 .is_none_or(|t| now - t >= Duration::from_secs(2))
         {
             link.last_request = Some(now);
-            let (sys, comp) = self.cfg.target();
             let interval_us = 1e6 / self.cfg.telemetry_hz;
             for id in [32.0, 30.0] {
-                let ask = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                asks.push(COMMAND_LONG_DATA {
                     param1: id,
                     param2: interval_us as f32,
                     command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -574,9 +591,20 @@ impl Bridge {
                     target_component: comp,
                     ..COMMAND_LONG_DATA::default()
                 });
-                let _ = self.autopilot.send_to(&encode(header, &ask), peer);
-                self.counters.stream_requests += 1;
             }
+        }
+        for ask in asks {
+            let frame = self.wire(header, &MavMessage::COMMAND_LONG(ask));
+            let _ = self.autopilot.send_to(&frame, peer);
+            self.counters.stream_requests += 1;
+        }
+    }
+
+    /// A frame the bridge sends: signed when the link is.
+    fn wire(&self, header: MavHeader, message: &MavMessage) -> Vec<u8> {
+        match &self.signer {
+            Some(s) => s.encode(header, message),
+            None => encode(header, message),
         }
     }
 
@@ -625,6 +653,29 @@ impl Bridge {
             }
             let from_autopilot = autopilot == Who::Itself;
             let from_station = station == Who::Itself;
+            if f.signed {
+                match &self.signer {
+                    Some(s) if !s.verify(f) => {
+                        self.counters.bad_signature += 1;
+                        continue;
+                    }
+                    Some(_) => {}
+                    None if from_autopilot => {
+                        // The autopilot would reject every unsigned setpoint the bridge sends.
+                        self.fatal = Some(format!(
+                            "the autopilot ({}) signs its MAVLink 2 frames and no \
+                             --signing-key-file was given: it would reject the bridge's \
+                             unsigned setpoints; give the link's signing key",
+                            self.cfg.autopilot
+                        ));
+                        return;
+                    }
+                    None => {
+                        self.counters.bad_signature += 1;
+                        continue;
+                    }
+                }
+            }
             if from_autopilot && self.autopilot_peer.replace(from) != Some(from) {
                 // Setpoints go where the autopilot itself speaks from, not to whoever else
                 // (a tether station, a camera) shares its side.
@@ -843,7 +894,7 @@ impl Bridge {
                         result: MavResult::MAV_RESULT_ACCEPTED,
                         ..ack_to(header)
                     });
-                    let _ = self.app.send_to(&encode(self.own_header(), &ack), app);
+                    let _ = self.app.send_to(&self.wire(self.own_header(), &ack), app);
                 }
             }
             Err(why) => {
@@ -967,6 +1018,32 @@ impl Bridge {
             return;
         };
         for f in &frames {
+            // On a signed link every frame of the application is signed with its key.
+            match (&self.signer, f.signed) {
+                (Some(_), false) => {
+                    self.counters.unsigned += 1;
+                    self.refuse(
+                        f.header,
+                        None,
+                        "leash: unsigned frame refused: the link is signed",
+                    );
+                    continue;
+                }
+                (Some(s), true) if !s.verify(f) => {
+                    self.counters.bad_signature += 1;
+                    continue;
+                }
+                (None, true) => {
+                    self.counters.bad_signature += 1;
+                    self.refuse(
+                        f.header,
+                        None,
+                        "leash: signed frame refused: the bridge has no signing key",
+                    );
+                    continue;
+                }
+                _ => {}
+            }
             let Some(message) = &f.message else {
                 // Outside the common dialect: only what `--allow` names by id.
                 let id = f.message_id.to_string();
@@ -1159,7 +1236,7 @@ impl Bridge {
                 result: MavResult::MAV_RESULT_DENIED,
                 ..ack_to(header)
             });
-            let _ = self.app.send_to(&encode(from, &ack), app);
+            let _ = self.app.send_to(&self.wire(from, &ack), app);
         }
         self.tell(
             header,
@@ -1353,7 +1430,7 @@ impl Bridge {
             }
         };
         let _ = self.autopilot.send_to(
-            &encode(header, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(out)),
+            &self.wire(header, &MavMessage::SET_POSITION_TARGET_LOCAL_NED(out)),
             ap,
         );
     }
@@ -1384,7 +1461,7 @@ impl Bridge {
             };
             let _ = self
                 .app
-                .send_to(&encode(from, &MavMessage::STATUSTEXT(text)), app);
+                .send_to(&self.wire(from, &MavMessage::STATUSTEXT(text)), app);
         }
     }
 }

@@ -145,6 +145,11 @@ struct BridgeArgs {
     /// Commands and mode changes per second accepted from the application.
     #[arg(long, default_value_t = 20)]
     max_command_hz: u32,
+    /// The link's MAVLink 2 signing key (64 hexadecimal digits, or 32 bytes): the
+    /// application's frames must be signed with it, and the bridge signs what it sends.
+    /// Without it, an autopilot that signs its frames stops the bridge at start.
+    #[arg(long, value_name = "PATH")]
+    signing_key_file: Option<std::path::PathBuf>,
     /// Stop after this long, s (default: run until killed).
     #[arg(long)]
     duration_s: Option<f64>,
@@ -280,6 +285,12 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
         telemetry_hz: cli.telemetry_hz,
         allow: leash_mavlink::policy::Allow::new(&cli.allow).map_err(anyhow::Error::msg)?,
         max_takeoff_m: cli.max_takeoff_m,
+        signing_key: cli
+            .signing_key_file
+            .as_deref()
+            .map(leash_mavlink::frame::Signer::key_from_file)
+            .transpose()
+            .map_err(|e| anyhow::anyhow!("--signing-key-file {e}"))?,
     };
     let mut bridge = Bridge::new(cfg)?;
     let start = Instant::now();

@@ -272,19 +272,19 @@ impl Rig {
 }
 
 fn outward_setpoint(target: u8) -> Vec<u8> {
+    encode(APP, &outward_message(target))
+}
+
+fn outward_message(target: u8) -> MavMessage {
     use PositionTargetTypemask as T;
-    encode(
-        APP,
-        &MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-            target_system: target,
-            target_component: 1,
-            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            type_mask: position_and_velocity_ignored()
-                | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
-            afx: 4.0, // 4 m/s² north, outward
-            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
-        }),
-    )
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        target_system: target,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: position_and_velocity_ignored() | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        afx: 4.0, // 4 m/s² north, outward
+        ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+    })
 }
 
 #[test]
@@ -1434,4 +1434,97 @@ fn a_global_winch_waits_for_the_origin() {
         statustexts(&told),
         rig.counters()
     );
+}
+
+#[test]
+fn a_signed_link_is_checked_and_signed_end_to_end() {
+    use leash_mavlink::frame::Signer;
+    let key = [7u8; 32];
+    let path = std::env::temp_dir().join(format!("leash-mavlink-key-{}", std::process::id()));
+    let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+    std::fs::write(&path, format!("{hex}\n")).unwrap();
+    let rig = Rig::start("signed", &["--signing-key-file", path.to_str().unwrap()]);
+    let (app, ap) = (&rig.app, &rig.ap);
+    let (signed, check) = (Signer::new(key, 1), Signer::new(key, 9));
+    let hb = || MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+    app.send(&signed.encode(APP, &hb())).unwrap();
+    ap.send(&heartbeat(AP)).unwrap(); // the autopilot's unsigned frames are taken
+    std::thread::sleep(Duration::from_millis(50));
+    // A signed frame of the application reaches the autopilot byte for byte, signature and all.
+    let app_hb = signed.encode(APP, &hb());
+    app.send(&app_hb).unwrap();
+    assert!(recv_all(ap, Duration::from_millis(200)).contains(&app_hb));
+
+    // A signed push near the limit comes out as a signed brake.
+    ap.send(&state_frames(11.0, 1.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    let push = signed.encode(APP, &outward_message(1));
+    app.send(&push).unwrap();
+    let out = recv_all(ap, Duration::from_millis(300));
+    let frames: Vec<_> = out.iter().flat_map(|d| split(d).unwrap()).collect();
+    let brake = frames
+        .iter()
+        .find(|f| {
+            matches!(
+                f.message,
+                Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))
+            )
+        })
+        .expect("a setpoint");
+    assert!(
+        brake.signed && check.verify(brake),
+        "the bridge signs what it sends"
+    );
+    let Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp)) = &brake.message else {
+        unreachable!()
+    };
+    assert!(sp.afx < 0.0, "filtered: {sp:?}");
+
+    // Unsigned, signed with another key, or replayed: nothing reaches the autopilot.
+    let forged = Signer::new([8u8; 32], 1).encode(APP, &outward_message(1));
+    for (what, frame) in [
+        ("unsigned", outward_setpoint(1)),
+        ("forged", forged),
+        ("replayed", push),
+    ] {
+        ap.send(&state_frames(11.0, 1.0)).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+        app.send(&frame).unwrap();
+        let out = recv_all(ap, Duration::from_millis(200));
+        assert!(first_setpoint(&out).is_none(), "{what}: {out:?}");
+    }
+    // The refusal of the unsigned one is told, and signed.
+    let told: Vec<_> = recv_all(app, Duration::from_millis(100));
+    let text = told.iter().flat_map(|d| split(d).unwrap()).find(|f| {
+        matches!(&f.message, Some(MavMessage::STATUSTEXT(t))
+            if t.text.to_str().unwrap_or("").contains("unsigned"))
+    });
+    let text = text.expect("the refusal is told");
+    assert!(text.signed && check.verify(&text), "and signed");
+    let c = rig.counters();
+    assert_eq!(counter(&c, "unsigned"), 1, "{c}");
+    assert_eq!(counter(&c, "bad_signature"), 2, "{c}");
+    assert_eq!(counter(&c, "filtered"), 1, "{c}");
+    let _ = std::fs::remove_file(path);
+}
+
+#[test]
+fn an_autopilot_that_signs_stops_a_bridge_without_a_key() {
+    use leash_mavlink::frame::Signer;
+    let mut rig = Rig::start("nokey", &[]);
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+    rig.ap
+        .send(&Signer::new([7u8; 32], 0).encode(AP, &hb))
+        .unwrap();
+    let end = Instant::now() + Duration::from_secs(3);
+    let status = loop {
+        if let Some(s) = rig._bridge.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < end, "the bridge kept running");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(!status.success());
+    let log = std::fs::read_to_string(&rig.log).unwrap();
+    assert!(log.contains("--signing-key-file"), "{log}");
 }
