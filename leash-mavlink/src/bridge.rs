@@ -59,6 +59,8 @@ const SETTLE_STATES: u32 = 3;
 /// A state stamp that jumps back by more than this is the autopilot restarting, not a sample
 /// out of order.
 const RESTART_US: u64 = 5_000_000;
+/// Refusal kinds whose last telling the bridge keeps (more than the table's rows).
+const REFUSALS_KEPT: usize = 1024;
 /// Datagrams the bridge reads from each side before it flies the latest setpoint.
 const DRAIN_MAX: usize = 256;
 
@@ -386,7 +388,9 @@ pub struct Bridge {
     /// Per side (autopilot, application), then the application's setpoints and commands.
     limits: [RateLimit; 4],
     last_statustext: Option<Instant>,
-    last_refusal_text: Option<Instant>,
+    /// When each refusal was last told, by its text (a kind of message or command and its
+    /// reason), so that every kind is told; cleared past `REFUSALS_KEPT` kinds.
+    refusals_told: std::collections::HashMap<String, Instant>,
     /// A go-to the bridge flies for the application (`DO_REPOSITION`): a position setpoint it
     /// filters at each new state until the application sends its own, or the mode changes.
     goto: Option<(MavHeader, SET_POSITION_TARGET_LOCAL_NED_DATA)>,
@@ -460,7 +464,7 @@ impl Bridge {
             counters: Counters::default(),
             limits: [limit(), limit(), limit(), limit()],
             last_statustext: None,
-            last_refusal_text: None,
+            refusals_told: std::collections::HashMap::new(),
             goto: None,
         })
     }
@@ -1435,19 +1439,27 @@ impl Bridge {
         );
     }
 
-    /// A `STATUSTEXT` to the application; each kind (failsafe, refusal) at most once a
-    /// second, the mode warning whenever it is due.
+    /// A `STATUSTEXT` to the application: the failsafe at most once a second, each refusal
+    /// (by its text) at most once a second, the mode warning whenever it is due.
     fn tell(&mut self, header: MavHeader, severity: MavSeverity, text: &str, kind: Told) {
-        let last = match kind {
-            Told::Always => None,
-            Told::Failsafe => Some(&mut self.last_statustext),
-            Told::Refusal => Some(&mut self.last_refusal_text),
-        };
-        if let Some(last) = last {
-            if last.is_some_and(|t| t.elapsed() < Duration::from_secs(1)) {
-                return;
+        let recent = |t: &Instant| t.elapsed() < Duration::from_secs(1);
+        match kind {
+            Told::Always => {}
+            Told::Failsafe => {
+                if self.last_statustext.as_ref().is_some_and(recent) {
+                    return;
+                }
+                self.last_statustext = Some(Instant::now());
             }
-            *last = Some(Instant::now());
+            Told::Refusal => {
+                if self.refusals_told.get(text).is_some_and(recent) {
+                    return;
+                }
+                if self.refusals_told.len() >= REFUSALS_KEPT {
+                    self.refusals_told.clear(); // unknown ids from a flood, say
+                }
+                self.refusals_told.insert(text.to_owned(), Instant::now());
+            }
         }
         if let Some(app) = self.app_peer {
             let text = STATUSTEXT_DATA {
