@@ -231,12 +231,31 @@ def test_the_filtered_rows_come_out_braked(link):
         0, 1, 1, M.MAV_FRAME_GLOBAL_INT, POS_ONLY, lat0 + north, lon0, 502.0,
         0, 0, 0, 0, 0, 0, 0, 0))
     assert sp is not None and sp.afx < 0.0, sp
-    # DO_REPOSITION 40 m north: accepted in GUIDED and flown at the next state, braked.
-    r.app.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0,
-                               -1, 0, 0, 0, lat0 + north, lon0, 502.0)
+    # DO_REPOSITION 40 m north, then a guided "fly to here" (MISSION_ITEM_INT, current 2):
+    # each accepted in GUIDED, flown (not forwarded) at the next state, braked.
+    goto = (
+        (lambda: r.app.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION,
+                                            0, 0, -1, 0, 0, 0, lat0 + north, lon0, 502.0),
+         "COMMAND_ACK", "result", M.MAV_RESULT_ACCEPTED, "COMMAND_INT"),
+        (lambda: r.app.mav.mission_item_int_send(1, 1, 0, M.MAV_FRAME_GLOBAL,
+                                                 M.MAV_CMD_NAV_WAYPOINT, 2, 0, 0, 0, 0, 0,
+                                                 lat0 + north, lon0, 502.0),
+         "MISSION_ACK", "type", M.MAV_MISSION_ACCEPTED, "MISSION_ITEM_INT"),
+    )
+    for send, ack, field, accepted, kind in goto:
+        r.setpoint(ACC_ONLY)  # the application flies its own again: a go-to ends
+        link.collect(0.1)
+        send()
+        at_ap, at_app = link.collect(0.1)
+        acks = [getattr(m, field) for m in at_app if m.get_type() == ack]
+        assert acks == [accepted], (kind, acks)
+        assert not [m for m in at_ap if m.get_type() == kind], f"{kind} flown, not forwarded"
+        sp = outward_brake(link, lambda: None)
+        assert sp is not None and sp.afx < 0.0, (kind, sp)
+    # Any other mission item is an upload: refused and told.
+    r.app.mav.mission_item_int_send(1, 1, 0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                    0, 0, 0, 0, lat0 + north, lon0, 502.0)
     at_ap, at_app = link.collect(0.1)
-    acks = [m.result for m in at_app if m.get_type() == "COMMAND_ACK"]
-    assert acks == [M.MAV_RESULT_ACCEPTED], acks
-    assert not [m for m in at_ap if m.get_type() == "COMMAND_INT"], "flown, not forwarded"
-    sp = outward_brake(link, lambda: None)
-    assert sp is not None and sp.afx < 0.0, sp
+    assert not [m for m in at_ap if m.get_type() == "MISSION_ITEM_INT"]
+    told = [m.text for m in at_app if m.get_type() == "STATUSTEXT"]
+    assert any(t.startswith("leash: MISSION_ITEM_INT refused") for t in told), told

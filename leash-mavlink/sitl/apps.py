@@ -19,6 +19,8 @@ Apps (the first argument):
 - `goto`: one `DO_REPOSITION` (`COMMAND_INT`, relative altitude) to a point `--reach` metres
   out along the bearing, as a ground station's "go to here" click sends it, then nothing but
   heartbeats;
+- `flyto`: the same click as ArduPilot's guided "fly to here": one `MISSION_ITEM_INT` with
+  `current` 2 (a waypoint flown at once in GUIDED, not stored), then nothing but heartbeats;
 - `hover`: no setpoints at all, the autopilot holds where it took off (for `identify`; on PX4
   it streams a zero-velocity hold until PX4 is in OFFBOARD, where `identify`'s stream takes over).
 """
@@ -86,6 +88,8 @@ class App:
                 self.seen["statustexts"].append(msg.text)
             elif kind == "COMMAND_ACK":
                 self.seen["acks"][str(msg.command)] = msg.result
+            elif kind == "MISSION_ACK":
+                self.seen["acks"]["mission"] = msg.type
             if timeout > 0 and time.monotonic() >= end:
                 return
 
@@ -211,7 +215,7 @@ class App:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("app", choices=["line", "global", "goto", "circle", "jumps", "dash", "accel", "hover"])
+    ap.add_argument("app", choices=["line", "global", "goto", "flyto", "circle", "jumps", "dash", "accel", "hover"])
     ap.add_argument("--reach", type=float, default=40.0, help="m out (goto)")
     ap.add_argument("--connect", required=True, help="pymavlink connection string")
     ap.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
@@ -252,18 +256,25 @@ def main():
             app.absorb(0.1)
         print(json.dumps(app.seen))
         return
-    if a.app == "goto":
+    if a.app in ("goto", "flyto"):
         lat0, lon0, height = app.global_fix()
         lat, lon = offset(lat0, lon0, d[0] * a.reach, d[1] * a.reach)
-        reposition = str(M.MAV_CMD_DO_REPOSITION)
+        point = (int(round(lat * 1e7)), int(round(lon * 1e7)), height)
+        if a.app == "goto":
+            key, accepted = str(M.MAV_CMD_DO_REPOSITION), M.MAV_RESULT_ACCEPTED
 
-        def ask():
-            app.m.mav.command_int_send(app.target[0], app.target[1], M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                       M.MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 0.0, 0.0, float("nan"),
-                                       int(round(lat * 1e7)), int(round(lon * 1e7)), height)
+            def ask():
+                app.m.mav.command_int_send(app.target[0], app.target[1], M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                           M.MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 0.0, 0.0, float("nan"), *point)
+        else:
+            key, accepted = "mission", M.MAV_MISSION_ACCEPTED
 
-        app.wait_until("reposition accepted", lambda: app.seen["acks"].get(reposition) == M.MAV_RESULT_ACCEPTED,
-                       1.0, ask, 20)
+            def ask():
+                app.m.mav.mission_item_int_send(app.target[0], app.target[1], 0,
+                                                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT,
+                                                2, 0, 0.0, 0.0, 0.0, float("nan"), *point)
+
+        app.wait_until("go-to accepted", lambda: app.seen["acks"].get(key) == accepted, 1.0, ask, 20)
         end = time.monotonic() + a.duration
         while time.monotonic() < end:
             app.heartbeat()

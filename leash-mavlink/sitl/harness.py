@@ -102,6 +102,8 @@ FLIGHTS = {
     "global": {"app": "global"},
     # A ground station's "go to here" 40 m out (DO_REPOSITION), sent once.
     "goto": {"app": "goto"},
+    # ArduPilot's guided "fly to here" 40 m out (MISSION_ITEM_INT with current 2), sent once.
+    "flyto": {"app": "flyto"},
     "line-wind8-turb": {"app": "line", "wind": 8.0, "turb": 1.0},
     "circle": {"app": "circle", "duration": 35.0},
     "jumps": {"app": "jumps", "duration": 24.0},

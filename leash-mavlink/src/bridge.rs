@@ -23,9 +23,9 @@ use crate::peer::{Peer, Pin, Who};
 use crate::policy::{self, Allow, Check, Class};
 use client_sdk::prelude::*;
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavEstimatorType,
-    MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType, ODOMETRY_DATA,
-    PositionTargetTypemask, SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MISSION_ACK_DATA, MavAutopilot, MavCmd,
+    MavEstimatorType, MavFrame, MavMessage, MavMissionResult, MavModeFlag, MavResult, MavSeverity,
+    MavState, MavType, ODOMETRY_DATA, PositionTargetTypemask, SET_POSITION_TARGET_GLOBAL_INT_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
 use mavlink::{MavHeader, Message};
@@ -855,25 +855,25 @@ impl Bridge {
         self.queue(header, sp);
     }
 
-    /// `DO_REPOSITION`: the point (latitude and longitude in degrees, the altitude in `frame`)
-    /// becomes a go-to the bridge flies through the filter, in GUIDED or OFFBOARD only.
-    fn reposition(&mut self, header: MavHeader, lat: f64, lon: f64, alt: f32, frame: MavFrame) {
+    /// A go-to (`DO_REPOSITION`, or a guided `MISSION_ITEM` with `current` 2): the point
+    /// (latitude and longitude in degrees, the altitude in `frame`) becomes a position setpoint
+    /// the bridge flies through the filter, in GUIDED or OFFBOARD only. Answered as `reply`
+    /// asks: a `COMMAND_ACK` or a `MISSION_ACK`, and a `STATUSTEXT` when refused.
+    fn reposition(
+        &mut self,
+        header: MavHeader,
+        [lat, lon]: [f64; 2],
+        alt: f32,
+        frame: MavFrame,
+        reply: GoTo,
+    ) {
         use PositionTargetTypemask as T;
-        let cmd = MavCmd::MAV_CMD_DO_REPOSITION;
         if self.link.guarded() != Some(true) {
-            self.refuse(
-                header,
-                Some(cmd),
-                "leash: REPOSITION refused: not GUIDED/OFFBOARD",
-            );
+            self.refuse_goto(header, reply, "not GUIDED/OFFBOARD");
             return;
         }
         if !(lat.is_finite() && lon.is_finite() && alt.is_finite()) {
-            self.refuse(
-                header,
-                Some(cmd),
-                "leash: REPOSITION refused: give the point",
-            );
+            self.refuse_goto(header, reply, "give the point");
             return;
         }
         let (sys, comp) = self.cfg.target();
@@ -892,20 +892,48 @@ impl Bridge {
         match global_to_local(&global, self.link.origin, self.link.home_amsl_m) {
             Ok(local) => {
                 self.goto = Some((header, local));
-                if let Some(app) = self.app_peer {
-                    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                        command: cmd,
-                        result: MavResult::MAV_RESULT_ACCEPTED,
-                        ..ack_to(header)
-                    });
-                    let _ = self.app.send_to(&self.wire(self.own_header(), &ack), app);
-                }
+                self.answer_goto(header, reply, true);
             }
-            Err(why) => {
-                let text = format!("leash: REPOSITION refused: {why}");
-                self.refuse(header, Some(cmd), &text);
-            }
+            Err(why) => self.refuse_goto(header, reply, why),
         }
+    }
+
+    /// A go-to's answer: accepted or denied, as its kind expects.
+    fn answer_goto(&mut self, header: MavHeader, reply: GoTo, accepted: bool) {
+        let Some(app) = self.app_peer else {
+            return;
+        };
+        let ack = match reply {
+            GoTo::Reposition => MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command: MavCmd::MAV_CMD_DO_REPOSITION,
+                result: if accepted {
+                    MavResult::MAV_RESULT_ACCEPTED
+                } else {
+                    MavResult::MAV_RESULT_DENIED
+                },
+                ..ack_to(header)
+            }),
+            GoTo::MissionItem => MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+                target_system: header.system_id as u8,
+                target_component: header.component_id,
+                mavtype: if accepted {
+                    MavMissionResult::MAV_MISSION_ACCEPTED
+                } else {
+                    MavMissionResult::MAV_MISSION_DENIED
+                },
+                ..MISSION_ACK_DATA::default()
+            }),
+        };
+        let _ = self.app.send_to(&self.wire(self.own_header(), &ack), app);
+    }
+
+    fn refuse_goto(&mut self, header: MavHeader, reply: GoTo, why: &str) {
+        self.answer_goto(header, reply, false);
+        let what = match reply {
+            GoTo::Reposition => "REPOSITION",
+            GoTo::MissionItem => "go-to",
+        };
+        self.refuse(header, None, &format!("leash: {what} refused: {why}"));
     }
 
     fn heartbeat(&mut self, hb: &HEARTBEAT_DATA) {
@@ -1087,12 +1115,27 @@ impl Bridge {
                 }
                 MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_REPOSITION => {
                     // In COMMAND_LONG the point is in degrees, the altitude above mean sea level.
-                    let (lat, lon) = (f64::from(c.param5), f64::from(c.param6));
-                    self.reposition(f.header, lat, lon, c.param7, MavFrame::MAV_FRAME_GLOBAL);
+                    let point = [c.param5, c.param6].map(f64::from);
+                    let frame = MavFrame::MAV_FRAME_GLOBAL;
+                    self.reposition(f.header, point, c.param7, frame, GoTo::Reposition);
                 }
                 MavMessage::COMMAND_INT(c) if c.command == MavCmd::MAV_CMD_DO_REPOSITION => {
-                    let (lat, lon) = (f64::from(c.x) * 1e-7, f64::from(c.y) * 1e-7);
-                    self.reposition(f.header, lat, lon, c.z, c.frame);
+                    let point = [c.x, c.y].map(|v| f64::from(v) * 1e-7);
+                    self.reposition(f.header, point, c.z, c.frame, GoTo::Reposition);
+                }
+                // A ground station's "fly to here" in ArduPilot's GUIDED: a waypoint with
+                // `current` 2, which is not stored in the mission.
+                MavMessage::MISSION_ITEM_INT(m)
+                    if m.current == 2 && m.command == MavCmd::MAV_CMD_NAV_WAYPOINT =>
+                {
+                    let point = [m.x, m.y].map(|v| f64::from(v) * 1e-7);
+                    self.reposition(f.header, point, m.z, m.frame, GoTo::MissionItem);
+                }
+                MavMessage::MISSION_ITEM(m)
+                    if m.current == 2 && m.command == MavCmd::MAV_CMD_NAV_WAYPOINT =>
+                {
+                    let point = [m.x, m.y].map(f64::from);
+                    self.reposition(f.header, point, m.z, m.frame, GoTo::MissionItem);
                 }
                 MavMessage::SET_POSITION_TARGET_GLOBAL_INT(sp) => {
                     self.goto = None;
@@ -1485,6 +1528,13 @@ fn ack_to(header: MavHeader) -> COMMAND_ACK_DATA {
         target_component: header.component_id,
         ..COMMAND_ACK_DATA::default()
     }
+}
+
+/// Which kind of go-to the application sent, for its answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum GoTo {
+    Reposition,
+    MissionItem,
 }
 
 /// What a command carries that its check reads.

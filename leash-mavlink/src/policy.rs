@@ -76,9 +76,9 @@ pub fn message(name: &str) -> Rule {
             rule(Refused, "trajectory unfiltered")
         }
         // Missions, fences and the frame the sphere lives in.
-        "MISSION_ITEM"
-        | "MISSION_ITEM_INT"
-        | "MISSION_COUNT"
+        // A guided go-to is flown as DO_REPOSITION is; any other item is a mission upload.
+        "MISSION_ITEM" | "MISSION_ITEM_INT" => rule(Checked, "guided go-to only (current 2)"),
+        "MISSION_COUNT"
         | "MISSION_CLEAR_ALL"
         | "MISSION_WRITE_PARTIAL_LIST"
         | "MISSION_SET_CURRENT" => rule(Refused, "mission upload"),
