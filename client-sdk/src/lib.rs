@@ -10,11 +10,11 @@
 
 pub mod capi;
 pub mod client;
-pub mod clock;
 /// Rust only: not part of the C API (cbindgen:ignore).
 /// cbindgen:ignore
-pub mod spin;
-pub mod transport;
+pub use leash_transport::spin;
+/// The transport the daemon shares, re-exported (`leash-transport`).
+pub use leash_transport::{clock, transport};
 
 pub use client::{Client, ClientBuilder, ClientError, WaitMode};
 pub use clock::monotonic_ns;

@@ -2,13 +2,13 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use client_sdk::VehicleId;
 use filter_daemon::daemon::realtime::{self, RealtimeOptions};
 use filter_daemon::daemon::{Daemon, DaemonClock, DaemonConfig, LoopMode, RunOptions};
 use filter_daemon::record::{RecordLimits, record};
 use filter_daemon::stats::{DiagnosticsReader, VehicleStats, discover_vehicles};
 use filter_daemon::{ConfigError, SafetyFilter};
 use iceoryx2::prelude::*;
+use leash_contract::VehicleId;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -418,7 +418,7 @@ fn stats(
     }
     // The first sample of every vehicle, within the timeout (diagnostics keep one in history).
     let start = Instant::now();
-    let mut latest: Vec<Option<client_sdk::Diagnostics>> = vec![None; readers.len()];
+    let mut latest: Vec<Option<leash_contract::Diagnostics>> = vec![None; readers.len()];
     while latest.iter().any(Option::is_none) {
         for (slot, r) in latest.iter_mut().zip(&readers) {
             if let Some(d) = r.latest()? {
@@ -454,7 +454,7 @@ fn stats(
             return Ok(());
         }
     }
-    let report = |latest: &[Option<client_sdk::Diagnostics>]| -> Vec<VehicleStats> {
+    let report = |latest: &[Option<leash_contract::Diagnostics>]| -> Vec<VehicleStats> {
         latest
             .iter()
             .zip(&readers)

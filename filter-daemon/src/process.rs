@@ -17,9 +17,9 @@
 
 use crate::daemon::DaemonConfig;
 use anyhow::{Context, bail};
-use client_sdk::VehicleId;
-use client_sdk::transport::VehicleServices;
 use iceoryx2::prelude::*;
+use leash_contract::VehicleId;
+use leash_transport::transport::VehicleServices;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

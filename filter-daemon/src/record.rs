@@ -6,9 +6,9 @@
 //! recorder that falls behind loses its own oldest samples, never the daemon's.
 
 use crate::replay::{tick_columns, tick_fields};
-use client_sdk::transport::VehicleServices;
-use client_sdk::{FallbackReason, FilteredCommand, NominalCommand, VehicleId, VehicleState};
 use iceoryx2::prelude::*;
+use leash_contract::{FallbackReason, FilteredCommand, NominalCommand, VehicleId, VehicleState};
+use leash_transport::transport::VehicleServices;
 use std::collections::VecDeque;
 use std::io::Write;
 use std::time::{Duration, Instant};

@@ -9,7 +9,9 @@
 //! that were recorded.
 
 use crate::SafetyFilter;
-use client_sdk::{CommandStatus, FallbackReason, FilteredCommand, NominalCommand, VehicleState};
+use leash_contract::{
+    CommandStatus, FallbackReason, FilteredCommand, NominalCommand, VehicleState,
+};
 use std::io::{Read, Write};
 
 /// Required input columns, in the order they fill the state and the nominal command.

@@ -1,12 +1,12 @@
 //! What `filter-daemon stats` reads and prints: a running daemon's diagnostics per vehicle, as
 //! text, as JSON for scripts, or as a live view.
 
-use client_sdk::transport::PubSub;
-use client_sdk::{
-    DaemonState, Diagnostics, FallbackReason, LatencySummary, ServiceNames, VehicleId, WaitInForce,
-};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use leash_contract::{
+    DaemonState, Diagnostics, FallbackReason, LatencySummary, ServiceNames, VehicleId, WaitInForce,
+};
+use leash_transport::transport::PubSub;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 

@@ -21,7 +21,7 @@ import iceoryx2 as iox2
 
 from .contract import CONTRACT_VERSION, FilteredCommand, NominalCommand, VehicleState
 
-# The SDK's quality of service (client-sdk/src/transport.rs): all peers must agree exactly.
+# The quality of service of leash-transport/src/transport.rs: all peers must agree exactly.
 COMMAND_BUFFER = 64
 STATE_BUFFER = 64
 DIAGNOSTICS_BUFFER = 4

@@ -1,6 +1,6 @@
 //! The daemon's configuration file: service-loop settings plus the filter's.
 
-use client_sdk::VehicleId;
+use leash_contract::VehicleId;
 use leash_filter::config::{ConfigError, FilterConfig};
 use serde::{Deserialize, Serialize};
 use std::path::Path;

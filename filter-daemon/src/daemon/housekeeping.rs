@@ -2,9 +2,9 @@
 //! millisecond) and tracking the publishers and subscribers that come and go (listing them
 //! costs about as much). A background thread at normal priority does both.
 
-use client_sdk::VehicleId;
-use client_sdk::transport::{PubSub, VehicleServices};
 use iceoryx2::prelude::*;
+use leash_contract::VehicleId;
+use leash_transport::transport::{PubSub, VehicleServices};
 
 use std::collections::BTreeSet;
 use std::sync::Arc;

@@ -2,10 +2,10 @@
 //! publication) and the end-to-end age (the nominal command's stamp to publication). Recording is
 //! allocation-free: the histograms have fixed bounds and never resize.
 
-use client_sdk::LatencySummary;
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+use leash_contract::LatencySummary;
 use std::io::Write;
 use std::time::Duration;
 

@@ -4,9 +4,10 @@ use super::config::DaemonConfig;
 use super::housekeeping::Housekeeper;
 use super::vehicle::VehicleWorker;
 use super::wait::{PREEMPTION_GAP_NS, SpinOutcome, Window};
-use client_sdk::{DaemonState, VehicleId, monotonic_ns};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use leash_contract::{DaemonState, VehicleId};
+use leash_transport::monotonic_ns;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -606,7 +607,7 @@ fn log_summary(w: &VehicleWorker, what: &str) {
         tick_p999_us = us(d.tick.p999_ns),
         tick_max_us = us(d.tick.max_ns),
         e2e_p99_us = us(d.end_to_end.p99_ns),
-        wait = client_sdk::WaitInForce::from_u8(d.wait_mode).map_or("unknown", |m| m.as_str()),
+        wait = leash_contract::WaitInForce::from_u8(d.wait_mode).map_or("unknown", |m| m.as_str()),
         spin_hits = d.spin_hits,
         spin_misses = d.spin_misses,
         spin_preempted = d.spin_preempted,

@@ -5,17 +5,18 @@
 use super::config::DaemonParams;
 use super::latency::{LatencyStats, summarize};
 use crate::{FilterConfig, SafetyFilter};
-use client_sdk::transport::{TransportError, VehicleServices, event_ids};
-use client_sdk::{
-    CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
-    NominalCommand, VehicleId, VehicleState, monotonic_ns,
-};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use leash_contract::{
+    CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
+    NominalCommand, VehicleId, VehicleState,
+};
+use leash_transport::monotonic_ns;
+use leash_transport::transport::{TransportError, VehicleServices, event_ids};
 
 /// Counters published on diagnostics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -137,7 +138,7 @@ impl VehicleWorker {
         let state_sub = services
             .state
             .subscriber_builder()
-            .buffer_size(client_sdk::transport::DAEMON_STATE_BUFFER)
+            .buffer_size(leash_transport::transport::DAEMON_STATE_BUFFER)
             .create()
             .map_err(|e| transport(&n.state, e))?;
         let nominal_sub = services
@@ -305,7 +306,7 @@ impl VehicleWorker {
             };
             let cmd = self.compute(&nominal, refused, now_ns);
             self.last_nominal = Some(nominal);
-            let notify = nominal.flags & client_sdk::nominal_flags::CLIENT_POLLS == 0;
+            let notify = nominal.flags & leash_contract::nominal_flags::CLIENT_POLLS == 0;
             if let Some(published_ns) = self.publish(cmd, notify) {
                 self.counters.ticks += 1;
                 self.latency.record(
@@ -389,7 +390,8 @@ impl VehicleWorker {
         self.filtered_seq += 1;
         cmd.seq = self.filtered_seq;
         self.counters.bound_exceeded += u64::from(cmd.bound_exceeded());
-        self.counters.max_brake += u64::from(cmd.flags & client_sdk::command_flags::MAX_BRAKE != 0);
+        self.counters.max_brake +=
+            u64::from(cmd.flags & leash_contract::command_flags::MAX_BRAKE != 0);
         match CommandStatus::from_u8(cmd.status) {
             Some(CommandStatus::Passthrough) => self.counters.passthrough += 1,
             Some(CommandStatus::Modified) => self.counters.modified += 1,
@@ -491,7 +493,7 @@ impl VehicleWorker {
             margin_m: self.filter.margin_m(),
             disturbance_mps2: self.filter.observer().estimate().into(),
             wait_mode: if self.spin_loop {
-                client_sdk::WaitInForce::Spin
+                leash_contract::WaitInForce::Spin
             } else {
                 self.wait.in_force(now)
             } as u8,

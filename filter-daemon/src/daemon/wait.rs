@@ -5,8 +5,8 @@
 //! through [`Hybrid::spun`].
 
 use super::config::{WaitMode, WaitParams};
-use client_sdk::WaitInForce;
-use client_sdk::spin::SpinVerdicts;
+use leash_contract::WaitInForce;
+use leash_transport::spin::SpinVerdicts;
 
 /// Smoothing of the period and jitter estimates: each new interval moves them by 1/8.
 const GAIN: f64 = 1.0 / 8.0;
@@ -82,15 +82,15 @@ pub enum SpinOutcome {
 /// Counters of the hybrid wait, for diagnostics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct WaitCounters {
-    /// See [`client_sdk::Diagnostics::spin_hits`].
+    /// See [`leash_contract::Diagnostics::spin_hits`].
     pub hits: u64,
-    /// See [`client_sdk::Diagnostics::spin_misses`].
+    /// See [`leash_contract::Diagnostics::spin_misses`].
     pub misses: u64,
-    /// See [`client_sdk::Diagnostics::spin_preempted`].
+    /// See [`leash_contract::Diagnostics::spin_preempted`].
     pub preempted: u64,
-    /// See [`client_sdk::Diagnostics::wait_degradations`].
+    /// See [`leash_contract::Diagnostics::wait_degradations`].
     pub degradations: u64,
-    /// See [`client_sdk::Diagnostics::spin_ns`].
+    /// See [`leash_contract::Diagnostics::spin_ns`].
     pub spin_ns: u64,
 }
 
@@ -102,7 +102,7 @@ pub struct Hybrid {
     /// The expected time whose window was spun already.
     spun_for_ns: u64,
     /// The last spins' verdicts: when they degrade the vehicle to event mode, and for how long
-    /// (`client_sdk::spin`, shared with the client's own hybrid wait).
+    /// (`leash_transport::spin`, shared with the client's own hybrid wait).
     verdicts: SpinVerdicts,
     /// The last receipts' verdicts, judged like spins: a late one counts as a spin that lost
     /// its CPU. A starved daemon wakes on the event after its windows have passed, so it

@@ -1,11 +1,11 @@
 //! The iceoryx2 services of one vehicle, opened with the same quality of service by the daemon
 //! and by every client, so that whichever starts first creates them.
 
-use crate::contract::{Diagnostics, FilteredCommand, NominalCommand, VehicleState};
-use crate::service_names::{ServiceNames, VehicleId};
 use iceoryx2::port::event_id::EventId;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use leash_contract::contract::{Diagnostics, FilteredCommand, NominalCommand, VehicleState};
+use leash_contract::service_names::{ServiceNames, VehicleId};
 
 /// A publish-subscribe service of payload `T`.
 pub type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
