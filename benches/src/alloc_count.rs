@@ -2,6 +2,7 @@
 //! filter call alone, and the daemon's serving loop (an embedded daemon against an in-process
 //! client, only the daemon's thread counted).
 
+use crate::workload::stamped;
 use client_sdk::prelude::*;
 use filter_daemon::daemon::{DaemonConfig, LoopMode, RunOptions, spawn};
 use leash_filter::{FilterConfig, SafetyFilter};
@@ -25,38 +26,12 @@ pub fn filter_allocs_per_tick(inputs: &[(VehicleState, NominalCommand)], restamp
     allocs as f64 / inputs.len() as f64
 }
 
-/// Input `k` of a benchmark stream: with `restamp`, stamped 1 ms apart in call order (as an
-/// autopilot calls the filter), so that the observer updates on every tick.
-pub fn stamped(
-    k: usize,
-    (s, n): &(VehicleState, NominalCommand),
-    restamp: bool,
-) -> (VehicleState, NominalCommand) {
-    if !restamp {
-        return (*s, *n);
-    }
-    let stamp_ns = 1_000_000_000 + k as u64 * 1_000_000;
-    let seq = k as u64 + 1;
-    (
-        VehicleState {
-            stamp_ns,
-            seq,
-            ..*s
-        },
-        NominalCommand {
-            stamp_ns,
-            seq,
-            ..*n
-        },
-    )
-}
-
 /// Allocations per tick of the daemon's whole serving loop in `mode` (wake-up or spin,
 /// receive, filter, publish, notify, histograms), in steady state: a daemon embedded on a
 /// thread of this process, only that thread counted; the hybrid client ticks at 1 kHz so that
 /// the daemon's hybrid wait spins. Measured once per mode, then cached.
-pub fn daemon_tick_allocs(mode: crate::roundtrip::Mode) -> Option<f64> {
-    use crate::roundtrip::Mode;
+pub fn daemon_tick_allocs(mode: crate::workload::Mode) -> Option<f64> {
+    use crate::workload::Mode;
     static CACHE: [OnceLock<Option<f64>>; 3] = [OnceLock::new(), OnceLock::new(), OnceLock::new()];
     let slot = match mode {
         Mode::Event => 0,
@@ -90,14 +65,14 @@ pub fn daemon_tick_allocs(mode: crate::roundtrip::Mode) -> Option<f64> {
             .ok()?;
         let period = (mode == Mode::Hybrid).then(|| Duration::from_millis(1));
         let mut next = std::time::Instant::now();
-        let inputs = crate::roundtrip::envelope_inputs(1000);
+        let inputs = crate::workload::envelope_inputs(1000);
         let mut before = 0;
         let mut answered = true;
         for (pass, (s, n)) in inputs.iter().cycle().take(3000).enumerate() {
             if pass == 1000 {
                 before = watched_allocations();
             }
-            crate::roundtrip::pace(&mut next, period);
+            crate::workload::pace(&mut next, period);
             answered &= client.filter(s, n, Duration::from_secs(1)).is_ok();
         }
         let allocs = watched_allocations() - before;

@@ -11,15 +11,17 @@ mod report;
 mod roundtrip;
 mod soak;
 mod udp;
+mod workload;
 
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use leash_filter::config::KeepOutZone;
 use leash_filter::{FilterConfig, SafetyFilter};
 use report::Row;
-use roundtrip::{Mode, Setup};
+use roundtrip::Setup;
 use std::path::PathBuf;
 use std::time::Instant;
+use workload::Mode;
 
 #[global_allocator]
 static GLOBAL: leash_testkit::CountingAlloc = leash_testkit::CountingAlloc;
@@ -115,7 +117,7 @@ fn main() -> anyhow::Result<()> {
 /// Solve time against the number of constraints: k extra keep-out spheres far from the inputs,
 /// through the same API. Returns (k, filter p50 µs, Clarabel-only p50 µs).
 fn keep_out_scaling(ticks: usize) -> anyhow::Result<Vec<(usize, f64, f64)>> {
-    let inputs = roundtrip::envelope_inputs(2048);
+    let inputs = workload::envelope_inputs(2048);
     let mut out = Vec::new();
     for k in [0usize, 1, 2, 4, 8, 16, 32] {
         let mut p50 = [0.0; 2];
@@ -167,8 +169,8 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     std::fs::create_dir_all(&args.out)?;
     let daemon = filter_daemon::process::daemon_binary(args.daemon.as_deref())?;
-    let inputs = roundtrip::envelope_inputs(4096);
-    let flight = roundtrip::flight_inputs()?;
+    let inputs = workload::envelope_inputs(4096);
+    let flight = workload::flight_inputs()?;
     let (free, fixed) = if args.quick {
         (5_000, 1_000)
     } else {

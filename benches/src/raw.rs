@@ -5,7 +5,8 @@
 
 use crate::load::Load;
 use crate::report::Row;
-use crate::roundtrip::{ChildGuard, cpu_seconds, histogram, pace, thread_cpu_seconds};
+use crate::roundtrip::{ChildGuard, cpu_seconds, histogram, thread_cpu_seconds};
+use crate::workload::pace;
 use client_sdk::{FilteredCommand, NominalCommand};
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;

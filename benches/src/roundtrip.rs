@@ -3,56 +3,17 @@
 
 use crate::load::Load;
 use crate::report::Row;
+use crate::workload::{Mode, envelope_inputs, flight_inputs, pace};
 use anyhow::bail;
 use client_sdk::prelude::*;
 use filter_daemon::daemon::{DaemonClock, DaemonConfig};
 use filter_daemon::process::{DaemonLaunch, DaemonProcess, daemon_binary};
 use filter_daemon::stats::DiagnosticsReader;
 use hdrhistogram::Histogram;
-use leash_filter::envelope::{Rng, envelope_state, nominal_command};
 use leash_filter::{FilterConfig, SafetyFilter};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-/// Loop mode of the daemon and the client.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Mode {
-    /// Event wake-ups on both sides (daemon `wait.mode = "event"`, client `WaitMode::Event`).
-    Event,
-    /// The defaults: the daemon's hybrid wait and the client's hybrid wait.
-    Hybrid,
-    /// Busy polling on both sides (`run --spin`, `WaitMode::Spin`).
-    Spin,
-}
-
-impl Mode {
-    /// Name in the report.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Event => "event",
-            Self::Hybrid => "hybrid",
-            Self::Spin => "spin",
-        }
-    }
-
-    /// The client's wait in this mode.
-    pub fn client_wait(self) -> WaitMode {
-        match self {
-            Self::Event => WaitMode::Event,
-            Self::Hybrid => WaitMode::default(),
-            Self::Spin => WaitMode::Spin,
-        }
-    }
-
-    /// The daemon's `[daemon.wait]` mode (spin is the `--spin` loop instead).
-    pub fn daemon_wait(self) -> filter_daemon::daemon::WaitMode {
-        match self {
-            Self::Event => filter_daemon::daemon::WaitMode::Event,
-            Self::Hybrid | Self::Spin => filter_daemon::daemon::WaitMode::Hybrid,
-        }
-    }
-}
 
 /// One daemon configuration to measure.
 #[derive(Debug, Clone)]
@@ -95,45 +56,6 @@ pub struct Args {
     /// The filter-daemon binary; default: next to this binary.
     #[arg(long)]
     pub daemon: Option<PathBuf>,
-}
-
-/// The benchmark inputs: random envelope states, nominal commands up to 30 m/s².
-pub fn envelope_inputs(n: usize) -> Vec<(VehicleState, NominalCommand)> {
-    let filter = SafetyFilter::new(FilterConfig::default()).expect("default config is valid");
-    let mut rng = Rng::new(2024);
-    (0..n)
-        .map(|_| (envelope_state(&filter, &mut rng), nominal_command(&mut rng)))
-        .collect()
-}
-
-/// A flight: the states and nominal commands of the `gusty-boundary` scenario flown in process
-/// (full plant, 2 m/s gusts, a 10 % mass error, a biased tension sensor, 30 s at the boundary),
-/// in order. The stamps are left 0: a client stamps them as it sends (monotonic time), and the
-/// in-process loop restamps them 1 ms apart, so that the observer works as it does in the air.
-pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
-    let path = plant_sim::data::data_file("scenarios", "gusty-boundary.toml")?;
-    let scenario = plant_sim::scenario::Scenario::from_file(&path)?;
-    let filter = SafetyFilter::new(plant_sim::sim::filter_config(&scenario))?;
-    let mut link = plant_sim::sim::FilterLink::InProcess(Box::new(filter));
-    let (_, samples) = plant_sim::sim::run(&scenario, &mut link, 1)?;
-    Ok(samples
-        .iter()
-        .map(|x| {
-            let state = VehicleState {
-                position_m: x.p,
-                velocity_mps: x.v,
-                attitude_rad: x.euler,
-                tether_length_m: x.tether_length_m,
-                tether_tension_n: x.tension_n,
-                ..VehicleState::default()
-            };
-            let nominal = NominalCommand {
-                accel_mps2: x.u_nom,
-                ..NominalCommand::default()
-            };
-            (state, nominal)
-        })
-        .collect())
 }
 
 /// The filter-daemon binary next to this one, or `explicit`.
@@ -204,20 +126,6 @@ pub fn thread_cpu_seconds() -> Option<f64> {
     // SAFETY: a valid timespec to write to.
     let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     (rc == 0).then_some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
-}
-
-/// Waits for the next tick of `period` (none: returns at once) as an autopilot does: asleep
-/// until just before it, then spinning to it.
-pub fn pace(next: &mut Instant, period: Option<Duration>) {
-    if let Some(p) = period {
-        // Sleep to just before the tick, then spin to it: an autopilot sleeps between ticks.
-        *next += p;
-        let early = next.checked_sub(Duration::from_micros(80)).unwrap_or(*next);
-        std::thread::sleep(early.saturating_duration_since(Instant::now()));
-        while Instant::now() < *next {
-            std::hint::spin_loop();
-        }
-    }
 }
 
 /// Round trips through a real daemon. Returns the row and the histogram (ns).
@@ -294,7 +202,7 @@ pub fn measure_daemon(
                 .map(|r| r.latest().ok().flatten().map(|d| WaitCounts::of(&d)))
                 .collect();
         }
-        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], true);
+        let (s, n) = crate::workload::stamped(i, &inputs[i % inputs.len()], true);
         pace(&mut next, period);
         let n_clients = clients.len();
         let client = &mut clients[i % n_clients];
@@ -428,7 +336,7 @@ pub fn measure_in_process(
     let _load = load.then(|| Load::start(2));
     let mut hist = histogram();
     for i in 0..ticks + 2000 {
-        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], restamp);
+        let (s, n) = crate::workload::stamped(i, &inputs[i % inputs.len()], restamp);
         let t = Instant::now();
         std::hint::black_box(filter.filter(&s, &n));
         let ns = t.elapsed().as_nanos() as u64;
@@ -478,7 +386,7 @@ pub fn measure_udp(
     let cpu0 = cpu_seconds(pid);
     let wall0 = Instant::now();
     for i in 0..ticks + 2000 {
-        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], true);
+        let (s, n) = crate::workload::stamped(i, &inputs[i % inputs.len()], true);
         let t = Instant::now();
         let ok = client.filter(&s, &n).is_ok();
         let ns = t.elapsed().as_nanos() as u64;
@@ -700,8 +608,7 @@ pub fn measure_flood(
         let mut sent = 0u64;
         while !flag.load(std::sync::atomic::Ordering::Relaxed) {
             let k = sent as usize;
-            let (s, n) =
-                crate::alloc_count::stamped(k, &flood_inputs[k % flood_inputs.len()], true);
+            let (s, n) = crate::workload::stamped(k, &flood_inputs[k % flood_inputs.len()], true);
             if c.publish_state(&s).is_ok() && c.publish_nominal(&n).is_ok() {
                 sent += 1;
             }
@@ -719,7 +626,7 @@ pub fn measure_flood(
     let mut hist = histogram();
     let t0 = Instant::now();
     for i in 0..ticks + 1000 {
-        let (s, n) = crate::alloc_count::stamped(i, &inputs[i % inputs.len()], true);
+        let (s, n) = crate::workload::stamped(i, &inputs[i % inputs.len()], true);
         let t = Instant::now();
         let ok = client.filter(&s, &n, Duration::from_millis(50)).is_ok();
         let ns = t.elapsed().as_nanos() as u64;

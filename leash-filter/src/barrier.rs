@@ -6,7 +6,6 @@
 //! affine in `u` and written as `normalᵀ·u ≤ bound`. The speed barrier has relative degree one.
 
 use crate::config::VehicleParams;
-use crate::gains::BrakingCurve;
 use nalgebra::Vector3;
 
 /// One half-space `normalᵀ·u ≤ bound` in the acceleration space, m/s².
@@ -41,6 +40,45 @@ impl LinearRow {
 
 /// Position norms below this are treated as this, m: keeps rows bounded at the winch.
 pub const ROW_SCALE_FLOOR_M: f64 = 0.1;
+
+/// The braking curve `s(h) = sign(h)·(sqrt(4·a·L·|h| + s0²) − s0)` of the tether barrier in
+/// `h = L² − ‖p‖²` units (m²/s), and its slope. `s0 = 2·L·v_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakingCurve {
+    /// 4·a·L (tether) or 2·a (ground).
+    pub scale: f64,
+    /// Smoothing s0.
+    pub s0: f64,
+}
+
+impl BrakingCurve {
+    /// Curve of the tether sphere of radius `l`.
+    pub fn tether(braking: f64, l: f64, smoothing: f64) -> Self {
+        Self {
+            scale: 4.0 * braking * l,
+            s0: 2.0 * l * smoothing,
+        }
+    }
+
+    /// Curve of the ground plane.
+    pub fn ground(braking: f64, smoothing: f64) -> Self {
+        Self {
+            scale: 2.0 * braking,
+            s0: smoothing,
+        }
+    }
+
+    /// s(h).
+    pub fn value(&self, h: f64) -> f64 {
+        let r = (self.scale * h.abs() + self.s0 * self.s0).sqrt() - self.s0;
+        if h >= 0.0 { r } else { -r }
+    }
+
+    /// ds/dh.
+    pub fn slope(&self, h: f64) -> f64 {
+        0.5 * self.scale / (self.scale * h.abs() + self.s0 * self.s0).sqrt()
+    }
+}
 
 /// The drift acceleration the filter knows: measured tether tension along the tether, the
 /// weight of the paid-out tether that hangs on the vehicle, and linear drag, m/s². What it

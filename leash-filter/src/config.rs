@@ -371,26 +371,9 @@ pub fn check_open(key: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result
 }
 
 impl FilterConfig {
-    /// Parses TOML text and validates it.
-    #[cfg(feature = "toml")]
-    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    /// Reads, parses and validates a TOML file.
-    #[cfg(feature = "toml")]
-    pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Self::from_toml_str(&text)
-    }
-
-    /// Checks every key against its range, then the derived gains against the feasibility rule.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    /// Checks every key against its range (the whole check, with the barrier's feasibility, is
+    /// [`FilterConfig::validate`], in `validated`).
+    pub fn check_fields(&self) -> Result<(), ConfigError> {
         let v = &self.vehicle;
         check_open("vehicle.mass-kg", v.mass_kg, 0.0, 1000.0, "kg")?;
         check("vehicle.gravity-mps2", v.gravity_mps2, 1.0, 30.0, "m/s²")?;
@@ -688,6 +671,6 @@ impl FilterConfig {
                 "m",
             )?;
         }
-        crate::gains::BarrierGains::derive(self).map(|_| ())
+        Ok(())
     }
 }

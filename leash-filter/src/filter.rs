@@ -14,6 +14,7 @@ use crate::qp::{
     ROW_MIN_THRUST, ROW_SPEED, ROW_TETHER,
 };
 use crate::validate::{check_nominal, check_state};
+use crate::validated::Validated;
 use leash_contract::{
     CommandStatus, FallbackReason, FilteredCommand, NominalCommand, VehicleState, command_flags,
 };
@@ -136,8 +137,7 @@ pub struct RobustInfo {
 impl SafetyFilter {
     /// Validates `config` and builds the solver workspace. All allocation happens here.
     pub fn new(config: FilterConfig) -> Result<Self, ConfigError> {
-        config.validate()?;
-        let gains = BarrierGains::derive(&config)?;
+        let (config, gains) = Validated::new(config)?.into_parts();
         let g = config.vehicle.gravity_mps2;
         let cones = InputCones {
             gravity_mps2: g,

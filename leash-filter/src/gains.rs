@@ -1,7 +1,7 @@
 //! The gain rule: the braking curve, the robust margins and the operating envelope, derived once
 //! from the input limits and the declared disturbance bounds. The derivation is in BARRIER.md.
 
-use crate::barrier::ROW_SCALE_FLOOR_M;
+use crate::barrier::{BrakingCurve, ROW_SCALE_FLOOR_M};
 use crate::config::{ConfigError, FilterConfig};
 use nalgebra::Vector3;
 
@@ -185,45 +185,6 @@ pub fn tether_margin(
         + r.estimate_position_error_m
         + e_v * (period_s + lag_s)
         + e_v * e_v / (2.0 * braking_mps2)
-}
-
-/// The braking curve `s(h) = sign(h)·(sqrt(4·a·L·|h| + s0²) − s0)` of the tether barrier in
-/// `h = L² − ‖p‖²` units (m²/s), and its slope. `s0 = 2·L·v_s`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BrakingCurve {
-    /// 4·a·L (tether) or 2·a (ground).
-    pub scale: f64,
-    /// Smoothing s0.
-    pub s0: f64,
-}
-
-impl BrakingCurve {
-    /// Curve of the tether sphere of radius `l`.
-    pub fn tether(braking: f64, l: f64, smoothing: f64) -> Self {
-        Self {
-            scale: 4.0 * braking * l,
-            s0: 2.0 * l * smoothing,
-        }
-    }
-
-    /// Curve of the ground plane.
-    pub fn ground(braking: f64, smoothing: f64) -> Self {
-        Self {
-            scale: 2.0 * braking,
-            s0: smoothing,
-        }
-    }
-
-    /// s(h).
-    pub fn value(&self, h: f64) -> f64 {
-        let r = (self.scale * h.abs() + self.s0 * self.s0).sqrt() - self.s0;
-        if h >= 0.0 { r } else { -r }
-    }
-
-    /// ds/dh.
-    pub fn slope(&self, h: f64) -> f64 {
-        0.5 * self.scale / (self.scale * h.abs() + self.s0 * self.s0).sqrt()
-    }
 }
 
 /// The tube around a predicted state that the rows see with `barrier.predict-delay`: its

@@ -34,6 +34,7 @@ pub mod observer;
 pub mod predictor;
 pub mod qp;
 pub mod validate;
+pub mod validated;
 
 pub use config::{ConfigError, FilterConfig};
 pub use filter::{CARRY_LIMIT_S, FilterOutcome, SafetyFilter};

@@ -13,3 +13,4 @@ pub mod scenario;
 pub mod sim;
 pub mod sitl;
 pub mod sweep;
+pub mod sweep_report;

@@ -355,7 +355,7 @@ fn main() -> anyhow::Result<()> {
             let jobs =
                 jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             let cells = plant_sim::sweep::run_grid(&g, jobs, true);
-            let md = plant_sim::sweep::write_report(&g, &cells, &out)?;
+            let md = plant_sim::sweep_report::write_report(&g, &cells, &out)?;
             println!("{md}");
             println!("sweep.json, sweep.md and heat maps in {}", out.display());
             let bad = cells.iter().filter(|c| {

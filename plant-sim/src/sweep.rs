@@ -1,6 +1,6 @@
 //! `plant-sim sweep`: the closed loop over a grid the user names in a TOML file, in process,
 //! in parallel, with every cell classified as inside or beyond the filter's declared bounds.
-//! Writes `sweep.json`, `sweep.md` and heat maps.
+//! Its report is `sweep_report`.
 
 use crate::scenario::{Disturbances, Initial, Reference, Scenario, Sensors};
 use crate::sim::{FilterLink, filter_config, run};
@@ -391,102 +391,6 @@ pub fn worst_cell(cells: &[Cell]) -> Option<&Cell> {
         .iter()
         .filter(|c| c.inside_bounds && c.error.is_none())
         .max_by(|a, b| a.max_excess_m.total_cmp(&b.max_excess_m))
-}
-
-/// Writes sweep.json, sweep.md and the heat maps into `dir`; returns the Markdown.
-pub fn write_report(grid: &Grid, cells: &[Cell], dir: &Path) -> anyhow::Result<String> {
-    std::fs::create_dir_all(dir)?;
-    let inside = totals(cells.iter().filter(|c| c.inside_bounds));
-    let beyond = totals(cells.iter().filter(|c| !c.inside_bounds));
-    let json = serde_json::json!({
-        "grid": grid,
-        "inside_bounds": inside,
-        "beyond_bounds": beyond,
-        "worst_cell": worst_cell(cells),
-        "cells": cells,
-    });
-    std::fs::write(dir.join("sweep.json"), serde_json::to_string_pretty(&json)?)?;
-    let mut md = format!(
-        "# Sweep `{}`: {} cells, L_max {} m, {} s each\n\n",
-        grid.name,
-        cells.len(),
-        grid.l_max_m,
-        grid.duration_s
-    );
-    md.push_str("| cells | count | outside L_max | below ground | worst max ‖p‖ − L_max [m] | lowest z [m] | worst unused tether [m] | with fallback | flagged beyond bounds | failed |\n|---|---|---|---|---|---|---|---|---|---|\n");
-    for (label, t) in [
-        ("inside the declared bounds", &inside),
-        ("beyond them", &beyond),
-    ] {
-        md.push_str(&format!(
-            "| {label} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {} |\n",
-            t.cells,
-            t.cells_outside_sphere,
-            t.cells_below_ground,
-            t.worst_excess_m,
-            t.lowest_altitude_m,
-            t.worst_unused_tether_m,
-            t.cells_with_fallback,
-            t.cells_flagged,
-            t.failed
-        ));
-    }
-    if let Some(w) = worst_cell(cells) {
-        md.push_str(&format!(
-            "\nWorst cell inside the bounds: max ‖p‖ − L_max = {:.3} m, min z = {:.3} m, with {}\n",
-            w.max_excess_m,
-            w.min_altitude_m,
-            serde_json::to_string(&w.params)?
-        ));
-    }
-    let silent = cells
-        .iter()
-        .filter(|c| {
-            !c.inside_bounds
-                && (c.violation_ticks > 0 || c.ground_violation_ticks > 0)
-                && c.bound_exceeded_ticks == 0
-                && c.fallback_ticks == 0
-        })
-        .count();
-    md.push_str(&format!(
-        "\nCells beyond the bounds that left the sphere or hit the ground without a flag or a fallback: {silent}\n"
-    ));
-    md.push_str("\nHeat maps (worst over the other axes): `heat-*.svg`.\n");
-    std::fs::write(dir.join("sweep.md"), &md)?;
-    heat_maps(cells, dir)?;
-    Ok(md)
-}
-
-type AxisFn = fn(&CellParams) -> f64;
-type MetricFn = fn(&Cell) -> f64;
-
-fn heat_maps(cells: &[Cell], dir: &Path) -> anyhow::Result<()> {
-    let axes: [(&str, AxisFn); 5] = [
-        ("wind speed + gust [m/s]", |c| c.wind_speed_mps + c.gust_mps),
-        ("mass error", |c| c.mass_error),
-        ("tension bias [N]", |c| c.tension_bias_n),
-        ("control period [ms]", |c| c.control_period_s * 1000.0),
-        ("wind direction [deg]", |c| c.wind_direction_deg),
-    ];
-    let pairs = [(0, 1), (2, 3), (4, 0)];
-    let metrics: [(&str, &str, MetricFn); 3] = [
-        ("excess", "max ‖p‖ − L_max [m]", |c| c.max_excess_m),
-        ("altitude", "min z [m] (negated: higher is worse)", |c| {
-            -c.min_altitude_m
-        }),
-        ("unused", "unused tether at rest [m]", |c| {
-            c.unused_tether_m.unwrap_or(f64::NEG_INFINITY)
-        }),
-    ];
-    for (mkey, mlabel, metric) in metrics {
-        for (i, j) in pairs {
-            let (xl, xf) = axes[i];
-            let (yl, yf) = axes[j];
-            let path = dir.join(format!("heat-{mkey}-{i}{j}.svg"));
-            crate::output::heat_map(&path, cells, xl, xf, yl, yf, mlabel, metric)?;
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -1,0 +1,65 @@
+//! A filter configuration checked whole, once: every key in range (`config`), then the
+//! barrier feasible on the declared envelope, which is deriving its gains (`gains`). The
+//! filter is built from a [`Validated`] configuration and keeps the gains derived here.
+
+use crate::config::{ConfigError, FilterConfig};
+use crate::gains::BarrierGains;
+
+/// A configuration whose every key is in range and whose barrier is feasible, with the gains
+/// derived from it.
+#[derive(Debug, Clone)]
+pub struct Validated {
+    config: FilterConfig,
+    gains: BarrierGains,
+}
+
+impl Validated {
+    /// Checks `config` and derives its gains, or names the key that fails.
+    pub fn new(config: FilterConfig) -> Result<Self, ConfigError> {
+        config.check_fields()?;
+        let gains = BarrierGains::derive(&config)?;
+        Ok(Self { config, gains })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FilterConfig {
+        &self.config
+    }
+
+    /// The gains derived from it.
+    pub fn gains(&self) -> &BarrierGains {
+        &self.gains
+    }
+
+    /// Both, by value.
+    pub fn into_parts(self) -> (FilterConfig, BarrierGains) {
+        (self.config, self.gains)
+    }
+}
+
+impl FilterConfig {
+    /// Checks every key against its range, then the derived gains against the feasibility
+    /// rule: what [`crate::SafetyFilter::new`] requires.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.check_fields()?;
+        BarrierGains::derive(self).map(|_| ())
+    }
+
+    /// Parses TOML text and validates it.
+    #[cfg(feature = "toml")]
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a TOML file.
+    #[cfg(feature = "toml")]
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text)
+    }
+}
