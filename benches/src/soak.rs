@@ -10,7 +10,7 @@ use anyhow::bail;
 use client_sdk::prelude::*;
 use filter_daemon::process::{DaemonLaunch, daemon_binary};
 use plant_sim::scenario::Scenario;
-use plant_sim::sim::{FilterLink, filter_config, run};
+use plant_sim::sim::{FilterLink, run};
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -127,7 +127,7 @@ pub fn run_soak(args: &Args) -> anyhow::Result<SoakReport> {
     let mut configs: Vec<filter_daemon::FilterConfig> = Vec::new();
     let mut daemon_of = Vec::with_capacity(scenarios.len());
     for sc in &scenarios {
-        let cfg = filter_config(sc);
+        let cfg = sc.filter_config();
         let i = configs.iter().position(|c| *c == cfg).unwrap_or_else(|| {
             configs.push(cfg);
             configs.len() - 1

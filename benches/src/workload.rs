@@ -61,7 +61,7 @@ pub fn envelope_inputs(n: usize) -> Vec<(VehicleState, NominalCommand)> {
 pub fn flight_inputs() -> anyhow::Result<Vec<(VehicleState, NominalCommand)>> {
     let path = plant_sim::data::data_file("scenarios", "gusty-boundary.toml")?;
     let scenario = plant_sim::scenario::Scenario::from_file(&path)?;
-    let filter = SafetyFilter::new(plant_sim::sim::filter_config(&scenario))?;
+    let filter = SafetyFilter::new(scenario.filter_config())?;
     let mut link = plant_sim::sim::FilterLink::InProcess(Box::new(filter));
     let (_, samples) = plant_sim::sim::run(&scenario, &mut link, 1)?;
     Ok(samples

@@ -2,7 +2,6 @@
 //! the shared launcher of `filter_daemon::process`.
 
 use crate::scenario::Scenario;
-use crate::sim::filter_config;
 use filter_daemon::daemon::{DaemonClock, DaemonConfig};
 pub use filter_daemon::process::{DaemonLaunch, DaemonProcess, daemon_binary};
 use std::path::Path;
@@ -56,7 +55,7 @@ pub fn start_on_wall_clock(
 fn config(scenario: &Scenario, vehicle: &str, clock: DaemonClock) -> DaemonConfig {
     let mut cfg = DaemonConfig::default();
     cfg.daemon.vehicles = vec![vehicle.to_owned()];
-    cfg.filter = filter_config(scenario);
+    cfg.filter = scenario.filter_config();
     cfg.daemon.clock = clock;
     cfg
 }

@@ -9,7 +9,7 @@ use plant_sim::daemon_process::{daemon_binary, start_for_scenario, start_on_wall
 use plant_sim::output;
 use plant_sim::scenario::Scenario;
 use plant_sim::sim::{
-    FilterLink, RunSummary, Sample, TickSample, default_tick_every, filter_config, run_recorded,
+    FilterLink, RunSummary, Sample, TickSample, default_tick_every, run_recorded,
 };
 use std::path::{Path, PathBuf};
 
@@ -146,7 +146,7 @@ enum Cmd {
 fn link_for(mode: Mode, scenario: &Scenario, vehicle: &str) -> anyhow::Result<FilterLink> {
     Ok(match mode {
         Mode::InProcess => {
-            FilterLink::InProcess(Box::new(SafetyFilter::new(filter_config(scenario))?))
+            FilterLink::InProcess(Box::new(SafetyFilter::new(scenario.filter_config())?))
         }
         Mode::Off => FilterLink::Off,
         Mode::Lockstep | Mode::Realtime => FilterLink::Daemon {

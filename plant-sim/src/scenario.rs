@@ -2,6 +2,7 @@
 //! override, vehicle parameters, a reference, and disturbances.
 
 use crate::plant::PlantParams;
+use leash_filter::FilterConfig;
 use leash_filter::envelope::Rng;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -417,6 +418,59 @@ impl Gusts {
             w[axis] += self.amplitude * g / 1.833;
         }
         w
+    }
+}
+
+/// What a scenario implies for the filter and the plant.
+impl Scenario {
+    /// The filter configuration a scenario implies: the defaults with its L_max, its model vehicle
+    /// (the filter knows the model, not the plant's mass error), its control period, and the keys
+    /// of its `[filter]` table.
+    pub fn filter_config(&self) -> FilterConfig {
+        let mut cfg = FilterConfig::default();
+        let v = &self.vehicle;
+        cfg.barrier.l_max_m = self.l_max();
+        cfg.barrier.sample_period_s = self.control_steps() as f64 * self.dt_s;
+        cfg.vehicle.mass_kg = v.mass_kg;
+        cfg.vehicle.gravity_mps2 = v.gravity_mps2;
+        cfg.vehicle.drag_coeff_nspm = v.drag_coeff_nspm;
+        cfg.vehicle.tether_density_kgpm = if v.tether_weight {
+            v.tether_density_kgpm
+        } else {
+            0.0
+        };
+        cfg.limits.thrust_to_weight = v.thrust_to_weight;
+        cfg.envelope.max_range_m = cfg.envelope.max_range_m.max(4.0 * self.l_max());
+        let k = &self.filter;
+        let b = &mut cfg.barrier;
+        b.envelope_speed_mps = k.envelope_speed_mps.or(b.envelope_speed_mps);
+        b.braking_accel_mps2 = k.braking_accel_mps2.or(b.braking_accel_mps2);
+        b.recovery_rate_per_s = k.recovery_rate_per_s.unwrap_or(b.recovery_rate_per_s);
+        b.curve_smoothing_mps = k.curve_smoothing_mps.unwrap_or(b.curve_smoothing_mps);
+        b.inner_loop_lag_s = k.inner_loop_lag_s.unwrap_or(b.inner_loop_lag_s);
+        b.extra_margin_m = k.extra_margin_m.unwrap_or(b.extra_margin_m);
+        b.ground_z_min_m = k.ground_z_min_m.unwrap_or(b.ground_z_min_m);
+        let r = &mut cfg.robust;
+        r.max_disturbance_mps2 = k.max_disturbance_mps2.unwrap_or(r.max_disturbance_mps2);
+        r.max_disturbance_rate_mps3 = k
+            .max_disturbance_rate_mps3
+            .unwrap_or(r.max_disturbance_rate_mps3);
+        r.tension_error_n = k.tension_error_n.unwrap_or(r.tension_error_n);
+        r.mass_error = k.mass_error.unwrap_or(r.mass_error);
+        r.velocity_noise_mps = k.velocity_noise_mps.unwrap_or(r.velocity_noise_mps);
+        r.observer_bandwidth_per_s = k
+            .observer_bandwidth_per_s
+            .unwrap_or(r.observer_bandwidth_per_s);
+        cfg
+    }
+
+    /// The plant as it really is: the scenario's model vehicle with its mass error applied (the
+    /// autopilot and the filter know only the model).
+    pub fn true_plant(&self) -> PlantParams {
+        PlantParams {
+            mass_kg: self.vehicle.mass_kg * (1.0 + self.disturbance.mass_mismatch),
+            ..self.vehicle.clone()
+        }
     }
 }
 

@@ -1,11 +1,11 @@
 //! The closed loop: plant, autopilot, and the filter in one of its modes.
 
 use crate::controller::{ControllerGains, actuate, nominal_accel, winch_force};
-use crate::plant::{PlantParams, PlantState};
+use crate::plant::PlantState;
 use crate::scenario::{Gusts, ReferenceGen, Scenario};
 use client_sdk::prelude::*;
 use hdrhistogram::Histogram;
-use leash_filter::{FilterConfig, SafetyFilter};
+use leash_filter::SafetyFilter;
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -43,56 +43,6 @@ impl FilterLink {
 /// Stamps of lockstep and in-process runs: simulated time after this epoch, ns (the daemon runs
 /// with `clock = "stamps"` for them).
 pub const SIM_EPOCH_NS: u64 = 1_000_000_000_000;
-
-/// The filter configuration a scenario implies: the defaults with its L_max, its model vehicle
-/// (the filter knows the model, not the plant's mass error), its control period, and the keys
-/// of its `[filter]` table.
-pub fn filter_config(scenario: &Scenario) -> FilterConfig {
-    let mut cfg = FilterConfig::default();
-    let v = &scenario.vehicle;
-    cfg.barrier.l_max_m = scenario.l_max();
-    cfg.barrier.sample_period_s = scenario.control_steps() as f64 * scenario.dt_s;
-    cfg.vehicle.mass_kg = v.mass_kg;
-    cfg.vehicle.gravity_mps2 = v.gravity_mps2;
-    cfg.vehicle.drag_coeff_nspm = v.drag_coeff_nspm;
-    cfg.vehicle.tether_density_kgpm = if v.tether_weight {
-        v.tether_density_kgpm
-    } else {
-        0.0
-    };
-    cfg.limits.thrust_to_weight = v.thrust_to_weight;
-    cfg.envelope.max_range_m = cfg.envelope.max_range_m.max(4.0 * scenario.l_max());
-    let k = &scenario.filter;
-    let b = &mut cfg.barrier;
-    b.envelope_speed_mps = k.envelope_speed_mps.or(b.envelope_speed_mps);
-    b.braking_accel_mps2 = k.braking_accel_mps2.or(b.braking_accel_mps2);
-    b.recovery_rate_per_s = k.recovery_rate_per_s.unwrap_or(b.recovery_rate_per_s);
-    b.curve_smoothing_mps = k.curve_smoothing_mps.unwrap_or(b.curve_smoothing_mps);
-    b.inner_loop_lag_s = k.inner_loop_lag_s.unwrap_or(b.inner_loop_lag_s);
-    b.extra_margin_m = k.extra_margin_m.unwrap_or(b.extra_margin_m);
-    b.ground_z_min_m = k.ground_z_min_m.unwrap_or(b.ground_z_min_m);
-    let r = &mut cfg.robust;
-    r.max_disturbance_mps2 = k.max_disturbance_mps2.unwrap_or(r.max_disturbance_mps2);
-    r.max_disturbance_rate_mps3 = k
-        .max_disturbance_rate_mps3
-        .unwrap_or(r.max_disturbance_rate_mps3);
-    r.tension_error_n = k.tension_error_n.unwrap_or(r.tension_error_n);
-    r.mass_error = k.mass_error.unwrap_or(r.mass_error);
-    r.velocity_noise_mps = k.velocity_noise_mps.unwrap_or(r.velocity_noise_mps);
-    r.observer_bandwidth_per_s = k
-        .observer_bandwidth_per_s
-        .unwrap_or(r.observer_bandwidth_per_s);
-    cfg
-}
-
-/// The plant as it really is: the scenario's model vehicle with its mass error applied (the
-/// autopilot and the filter know only the model).
-pub fn true_plant(scenario: &Scenario) -> PlantParams {
-    PlantParams {
-        mass_kg: scenario.vehicle.mass_kg * (1.0 + scenario.disturbance.mass_mismatch),
-        ..scenario.vehicle.clone()
-    }
-}
 
 /// One telemetry row.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -298,9 +248,9 @@ pub fn run_recorded(
 ) -> anyhow::Result<(RunSummary, Vec<Sample>, Vec<TickSample>)> {
     let dt = scenario.dt_s;
     let model = scenario.vehicle.clone();
-    let plant = true_plant(scenario);
+    let plant = scenario.true_plant();
     let gains = ControllerGains::default();
-    let limits = filter_config(scenario);
+    let limits = scenario.filter_config();
     let control_steps = scenario.control_steps();
     let mut sensors = SensorModel::new(scenario);
     let limit_check = SafetyFilter::new(limits.clone())?;

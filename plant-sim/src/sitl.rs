@@ -218,7 +218,7 @@ pub fn run(
     };
     let dt = scenario.dt_s;
     let model = scenario.vehicle.clone();
-    let plant = crate::sim::true_plant(scenario);
+    let plant = scenario.true_plant();
     let gains = ControllerGains::default();
     let gusts = Gusts::new(&scenario.disturbance);
     let p0 = Vector3::from(scenario.initial.position_m);

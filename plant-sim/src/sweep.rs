@@ -3,7 +3,7 @@
 //! Its report is `sweep_report`.
 
 use crate::scenario::{Disturbances, Initial, Reference, Scenario, Sensors};
-use crate::sim::{FilterLink, filter_config, run};
+use crate::sim::{FilterLink, run};
 use filter_daemon::SafetyFilter;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -244,7 +244,7 @@ impl Grid {
 /// theirs, the period within the 20 ms the margin is widened for, and the noise within the
 /// declared velocity noise.
 pub fn inside_bounds(scenario: &Scenario, c: &CellParams) -> bool {
-    let cfg = filter_config(scenario);
+    let cfg = scenario.filter_config();
     let r = &cfg.robust;
     let v = &scenario.vehicle;
     let air = c.wind_speed_mps + c.gust_mps;
@@ -305,7 +305,7 @@ pub fn run_grid(grid: &Grid, jobs: usize, progress: bool) -> Vec<Cell> {
 fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
     let sc = grid.scenario(c);
     let inside = inside_bounds(&sc, c);
-    let outcome = SafetyFilter::new(filter_config(&sc))
+    let outcome = SafetyFilter::new(sc.filter_config())
         .map_err(anyhow::Error::from)
         .and_then(|f| run(&sc, &mut FilterLink::InProcess(Box::new(f)), 0));
     match outcome {

@@ -7,7 +7,7 @@ use filter_daemon::daemon::DaemonConfig;
 use plant_sim::daemon_process::{daemon_binary, start_for_scenario};
 use plant_sim::output::write_telemetry;
 use plant_sim::scenario::Scenario;
-use plant_sim::sim::{FilterLink, TickSample, filter_config, run_recorded};
+use plant_sim::sim::{FilterLink, TickSample, run_recorded};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -33,7 +33,7 @@ fn replay_check(dir: &Path, sc: &Scenario, ticks: &[TickSample]) -> String {
     write_telemetry(&telemetry, ticks).unwrap();
     let config = dir.join("filter.toml");
     let cfg = DaemonConfig {
-        filter: filter_config(sc),
+        filter: sc.filter_config(),
         ..DaemonConfig::default()
     };
     std::fs::write(&config, toml::to_string(&cfg).unwrap()).unwrap();
@@ -69,7 +69,7 @@ fn scratch(name: &str) -> PathBuf {
 #[test]
 fn an_in_process_run_replays_bit_for_bit() {
     let sc = scenario();
-    let mut cfg = filter_config(&sc);
+    let mut cfg = sc.filter_config();
     cfg.solver.time_limit_us = 1_000_000; // as replay does: no answer depends on machine load
     let mut link = FilterLink::InProcess(Box::new(SafetyFilter::new(cfg).unwrap()));
     let (_, _, ticks) = run_recorded(&sc, &mut link, 0, 1).unwrap();

@@ -6,12 +6,12 @@ use filter_daemon::SafetyFilter;
 use nalgebra::Vector3;
 use plant_sim::daemon_process::{daemon_binary, start_for_scenario};
 use plant_sim::scenario::Scenario;
-use plant_sim::sim::{FilterLink, RunSummary, filter_config, run};
+use plant_sim::sim::{FilterLink, RunSummary, run};
 use std::path::PathBuf;
 use std::time::Duration;
 
 fn in_process(sc: &Scenario) -> RunSummary {
-    let mut cfg = filter_config(sc);
+    let mut cfg = sc.filter_config();
     cfg.solver.time_limit_us = 1_000_000; // wall time is for benchmarks
     let mut link = FilterLink::InProcess(Box::new(SafetyFilter::new(cfg).unwrap()));
     run(sc, &mut link, 0).unwrap().0
@@ -97,7 +97,7 @@ fn a_fast_entry_gets_the_flagged_maximum_brake() {
         .into_iter()
         .find(|s| s.name == "fast-entry")
         .unwrap();
-    let cfg = filter_config(&sc);
+    let cfg = sc.filter_config();
     let mut link = FilterLink::InProcess(Box::new(SafetyFilter::new(cfg.clone()).unwrap()));
     let (s, samples) = run(&sc, &mut link, 1).unwrap();
     let v0 = sc.initial.velocity_mps[0];
