@@ -6,6 +6,7 @@ use crate::report::Row;
 use crate::workload::{Mode, envelope_inputs, flight_inputs, pace};
 use anyhow::bail;
 use client_sdk::prelude::*;
+use filter_daemon::daemon::realtime::{Affinity, pin_thread};
 use filter_daemon::daemon::{DaemonClock, DaemonConfig};
 use filter_daemon::process::{DaemonLaunch, DaemonProcess, daemon_binary};
 use filter_daemon::stats::DiagnosticsReader;
@@ -545,25 +546,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Pins the calling thread to `cpu`; returns the mask it had, for [`restore_affinity`].
-fn pin_current_thread(cpu: usize) -> Option<libc::cpu_set_t> {
-    // SAFETY: plain affinity calls on the calling thread with properly sized masks.
-    unsafe {
-        let mut old: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut old) != 0 {
-            return None;
-        }
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        (libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0)
-            .then_some(old)
-    }
+/// Pins the calling thread to `cpu` (`realtime::pin_thread`); returns the mask it had.
+fn pin_current_thread(cpu: usize) -> Option<Affinity> {
+    let old = Affinity::of_this_thread().ok()?;
+    pin_thread(0, cpu).ok().map(|()| old)
 }
 
-fn restore_affinity(old: Option<libc::cpu_set_t>) {
+fn restore_affinity(old: Option<Affinity>) {
     if let Some(old) = old {
-        // SAFETY: restores a mask read by sched_getaffinity.
-        unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &old) };
+        let _ = old.restore();
     }
 }
 

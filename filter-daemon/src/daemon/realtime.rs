@@ -52,6 +52,44 @@ pub fn pin_thread(tid: libc::pid_t, cpu: usize) -> std::io::Result<()> {
     }
 }
 
+/// A thread's CPU mask as it was before a pin, to put back with [`Affinity::restore`].
+#[derive(Clone, Copy)]
+pub struct Affinity(libc::cpu_set_t);
+
+impl std::fmt::Debug for Affinity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Affinity { .. }")
+    }
+}
+
+impl Affinity {
+    /// The calling thread's mask now.
+    pub fn of_this_thread() -> std::io::Result<Self> {
+        // SAFETY: a zeroed cpu_set_t is a valid set for the kernel to fill.
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        // SAFETY: `set` is a valid, writable cpu_set_t of the size given.
+        let rc =
+            unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+        if rc == 0 {
+            Ok(Self(set))
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+
+    /// Gives the calling thread this mask again.
+    pub fn restore(&self) -> std::io::Result<()> {
+        // SAFETY: a mask the kernel gave, of the size given.
+        let rc =
+            unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+}
+
 /// Applies `opts` to the calling thread and process.
 pub fn apply(opts: &RealtimeOptions) -> RealtimeGuard {
     let mut refused = Vec::new();
