@@ -5,15 +5,11 @@ use clap::{Parser, Subcommand};
 use filter_daemon::daemon::realtime::{self, RealtimeOptions};
 use filter_daemon::daemon::{Daemon, DaemonClock, DaemonConfig, LoopMode, RunOptions};
 use filter_daemon::record::{RecordLimits, record};
-use filter_daemon::stats::{DiagnosticsReader, VehicleStats, discover_vehicles};
 use filter_daemon::{ConfigError, SafetyFilter};
-use iceoryx2::prelude::*;
 use leash_contract::VehicleId;
-use std::collections::BTreeMap;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Exit codes (sysexits.h), also listed by `--help`.
 mod exit {
@@ -94,8 +90,8 @@ enum Command {
         #[arg(long = "vehicle")]
         vehicles: Vec<String>,
         /// `text` for people, `json` (a list of objects, one per vehicle) for scripts.
-        #[arg(long, value_enum, default_value_t = StatsFormat::Text)]
-        format: StatsFormat,
+        #[arg(long, value_enum, default_value_t = filter_daemon::stats::StatsFormat::Text)]
+        format: filter_daemon::stats::StatsFormat,
         /// A live view: one line per vehicle with rates, status counts, latency and misses,
         /// refreshed every --period-s until interrupted (or --count refreshes).
         #[arg(long)]
@@ -141,12 +137,6 @@ enum Command {
         #[arg(long)]
         check: bool,
     },
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum StatsFormat {
-    Text,
-    Json,
 }
 
 fn bad_config(e: &ConfigError) -> ExitCode {
@@ -229,7 +219,7 @@ fn main() -> ExitCode {
                 eprintln!("filter-daemon: --period-s must be a positive number of seconds");
                 return ExitCode::from(exit::USAGE);
             }
-            stats(
+            filter_daemon::stats::view(
                 &vehicles,
                 format,
                 watch.then_some((Duration::from_secs_f64(period_s), count)),
@@ -379,177 +369,6 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
         cfg.daemon.max_state_age_ms, cfg.daemon.watchdog_timeout_ms, cfg.daemon.fallback_rate_hz
     );
     println!("  tick budget            {} µs", cfg.daemon.tick_budget_us);
-}
-
-fn stats(
-    vehicles: &[String],
-    format: StatsFormat,
-    watch: Option<(Duration, Option<u64>)>,
-    timeout: Duration,
-) -> anyhow::Result<()> {
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
-    let discovered = vehicles.is_empty();
-    let ids = if discovered {
-        let found = discover_vehicles(&node);
-        if found.is_empty() {
-            anyhow::bail!("no vehicle is served on this host (no leash/*/diagnostics service)");
-        }
-        found
-    } else {
-        vehicles
-            .iter()
-            .map(|v| VehicleId::new(v).with_context(|| format!("--vehicle {v:?}")))
-            .collect::<anyhow::Result<_>>()?
-    };
-    let mut readers = Vec::with_capacity(ids.len());
-    for id in &ids {
-        match DiagnosticsReader::open(&node, id) {
-            Ok(r) => readers.push(r),
-            // Discovered, then gone before it could be opened: its daemon has just stopped.
-            Err(e) if discovered => eprintln!("filter-daemon: vehicle {id} left out: {e:#}"),
-            Err(e) => return Err(e),
-        }
-    }
-    if readers.is_empty() {
-        anyhow::bail!("no vehicle is served on this host any more");
-    }
-    // The first sample of every vehicle, within the timeout (diagnostics keep one in history).
-    let start = Instant::now();
-    let mut latest: Vec<Option<leash_contract::Diagnostics>> = vec![None; readers.len()];
-    while latest.iter().any(Option::is_none) {
-        for (slot, r) in latest.iter_mut().zip(&readers) {
-            if let Some(d) = r.latest()? {
-                *slot = Some(d);
-            }
-        }
-        if latest.iter().any(Option::is_none) && start.elapsed() >= timeout {
-            let silent: Vec<&str> = latest
-                .iter()
-                .zip(&readers)
-                .filter(|(d, _)| d.is_none())
-                .map(|(_, r)| r.vehicle.as_str())
-                .collect();
-            // A vehicle asked for by name must answer. One found by discovery may be a
-            // daemon that is stopping or has died, leaving its service behind: say so and
-            // report the others, unless none answered.
-            if !discovered || silent.len() == readers.len() {
-                anyhow::bail!(
-                    "no diagnostics from vehicle {} within {timeout:?}",
-                    silent.join(", ")
-                );
-            }
-            eprintln!(
-                "filter-daemon: no diagnostics from vehicle {} within {timeout:?}; left out",
-                silent.join(", ")
-            );
-            let kept: Vec<bool> = latest.iter().map(Option::is_some).collect();
-            let mut keep = kept.iter();
-            readers.retain(|_| *keep.next().unwrap_or(&false));
-            latest.retain(Option::is_some);
-        }
-        if node.wait(Duration::from_millis(20)).is_err() {
-            return Ok(());
-        }
-    }
-    let report = |latest: &[Option<leash_contract::Diagnostics>]| -> Vec<VehicleStats> {
-        latest
-            .iter()
-            .zip(&readers)
-            .filter_map(|(d, r)| {
-                d.as_ref()
-                    .map(|d| VehicleStats::from_diagnostics(&r.vehicle, d))
-            })
-            .collect()
-    };
-    let Some((period, count)) = watch else {
-        let stats = report(&latest);
-        match format {
-            StatsFormat::Json => println!("{}", serde_json::to_string_pretty(&stats)?),
-            StatsFormat::Text => stats.iter().for_each(|s| print!("{}", s.to_text())),
-        }
-        return Ok(());
-    };
-    // --watch: rates between the two newest samples of each vehicle.
-    let mut previous: BTreeMap<String, VehicleStats> = BTreeMap::new();
-    let mut rates: BTreeMap<String, f64> = BTreeMap::new();
-    let terminal = std::io::stdout().is_terminal();
-    let mut refreshes = 0u64;
-    loop {
-        for (slot, r) in latest.iter_mut().zip(&readers) {
-            if let Some(d) = r.latest()? {
-                *slot = Some(d);
-            }
-        }
-        let stats = report(&latest);
-        for s in &stats {
-            if let Some(p) = previous.get(&s.vehicle)
-                && s.uptime_s > p.uptime_s
-            {
-                let rate = (s.ticks.saturating_sub(p.ticks)) as f64 / (s.uptime_s - p.uptime_s);
-                rates.insert(s.vehicle.clone(), rate);
-            }
-            if previous
-                .get(&s.vehicle)
-                .is_none_or(|p| p.uptime_s != s.uptime_s)
-            {
-                previous.insert(s.vehicle.clone(), s.clone());
-            }
-        }
-        match format {
-            StatsFormat::Json => println!("{}", serde_json::to_string(&stats)?),
-            StatsFormat::Text => {
-                if terminal {
-                    print!("\x1b[2J\x1b[H"); // clear the screen, as `top` does
-                }
-                println!(
-                    "{:<16} {:<8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>6} {:>6} {:>8} {:>8} {:>8} {:>8}",
-                    "vehicle",
-                    "state",
-                    "up s",
-                    "ticks/s",
-                    "passthru",
-                    "modified",
-                    "fallback",
-                    "misses",
-                    "rej",
-                    "e2e p50",
-                    "p99",
-                    "p99.9",
-                    "max µs"
-                );
-                for s in &stats {
-                    let e2e = s.latency.get("end_to_end");
-                    let p = |f: fn(&filter_daemon::stats::Percentiles) -> f64| e2e.map_or(0.0, f);
-                    println!(
-                        "{:<16} {:<8} {:>8.1} {:>8.1} {:>9} {:>9} {:>8} {:>6} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
-                        s.vehicle,
-                        s.state,
-                        s.uptime_s,
-                        rates.get(&s.vehicle).copied().unwrap_or(0.0),
-                        s.passthrough,
-                        s.modified,
-                        s.fallback,
-                        s.deadline_misses,
-                        s.rejected_samples,
-                        p(|p| p.p50_us),
-                        p(|p| p.p99_us),
-                        p(|p| p.p999_us),
-                        p(|p| p.max_us),
-                    );
-                }
-                if !terminal {
-                    println!();
-                }
-            }
-        }
-        refreshes += 1;
-        if count.is_some_and(|n| refreshes >= n) || node.wait(period).is_err() {
-            return Ok(());
-        }
-    }
 }
 
 fn record_cmd(
