@@ -12,8 +12,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::{DEADLINE, hover_state as hover};
+
 const DAEMON: &str = env!("CARGO_BIN_EXE_filter-daemon");
-const DEADLINE: Duration = Duration::from_millis(200);
 
 fn vehicle(test: &str) -> String {
     format!("f{}-{test}", std::process::id())
@@ -35,19 +37,12 @@ fn start_daemon(v: &str) -> DaemonProcess {
 }
 
 fn connected(v: &str) -> Client {
-    let start = Instant::now();
-    loop {
-        if let Ok(c) = Client::builder().vehicle(v).deadline(DEADLINE).create()
-            && c.daemon_connected()
-        {
-            return c;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "daemon for {v} did not come up"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let c = common::client(v);
+    assert!(
+        c.wait_connected(Duration::from_secs(20)),
+        "daemon for {v} did not come up"
+    );
+    c
 }
 
 fn fds(pid: u32) -> usize {
@@ -125,14 +120,6 @@ fn iceoryx2_files_naming(ids: &BTreeSet<String>) -> Vec<PathBuf> {
         walk(Path::new(root), ids, &mut found);
     }
     found
-}
-
-fn hover() -> VehicleState {
-    VehicleState {
-        position_m: [2.0, 1.0, 5.0],
-        tether_length_m: 6.0,
-        ..VehicleState::default()
-    }
 }
 
 /// Runs as a client in a child process when LEASH_FAULT_VEHICLE is set; a no-op otherwise.

@@ -370,6 +370,31 @@ pub fn check_open(key: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result
     }
 }
 
+/// Parses TOML `text` into `T` and checks it with `check`: what every configuration file of
+/// Leash goes through (the filter's, the daemon's).
+#[cfg(feature = "toml")]
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    check: impl FnOnce(&T) -> Result<(), ConfigError>,
+) -> Result<T, ConfigError> {
+    let cfg: T = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+    check(&cfg)?;
+    Ok(cfg)
+}
+
+/// Reads the TOML file at `path` and parses and checks it as [`parse_toml`] does.
+#[cfg(feature = "toml")]
+pub fn read_toml<T: serde::de::DeserializeOwned>(
+    path: &std::path::Path,
+    check: impl FnOnce(&T) -> Result<(), ConfigError>,
+) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    parse_toml(&text, check)
+}
+
 impl FilterConfig {
     /// Checks every key against its range (the whole check, with the barrier's feasibility, is
     /// [`FilterConfig::validate`], in `validated`).

@@ -48,18 +48,12 @@ impl FilterConfig {
     /// Parses TOML text and validates it.
     #[cfg(feature = "toml")]
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
+        crate::config::parse_toml(text, Self::validate)
     }
 
     /// Reads, parses and validates a TOML file.
     #[cfg(feature = "toml")]
     pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Self::from_toml_str(&text)
+        crate::config::read_toml(path, Self::validate)
     }
 }

@@ -151,18 +151,12 @@ fn positive(key: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> 
 impl DaemonConfig {
     /// Parses and validates TOML text.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
+        leash_filter::config::parse_toml(text, Self::validate)
     }
 
     /// Reads, parses and validates a file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            path: path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Self::from_toml_str(&text)
+        leash_filter::config::read_toml(path, Self::validate)
     }
 
     /// Checks every key; the filter section is checked under the `filter.` prefix.
