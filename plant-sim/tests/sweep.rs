@@ -1,5 +1,5 @@
 //! A reduced sweep in `cargo test`: a few dozen cells of short flights through the full plant,
-//! asserting what the default sweep shows in full (`plant-sim sweep`, README): no tick outside
+//! asserting what the default sweep shows in full (`plant-sim sweep`, plant-sim/README.md): no tick outside
 //! L_max or below the ground inside the declared bounds, the tether used at rest, and cells
 //! beyond the bounds flagged. Nothing here is timed.
 
