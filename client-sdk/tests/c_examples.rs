@@ -14,24 +14,16 @@ fn profile_dir() -> PathBuf {
     exe.parent().unwrap().parent().unwrap().to_owned()
 }
 
-/// `libclient_sdk.a`. `cargo test` links tests against the rlib only, so the static library
-/// is built here, once, with the same cargo, into a target directory of its own
-/// (`<target>/capi`): building `-p client-sdk` alone resolves other features than the
-/// workspace and would leave a second `client_sdk` beside the one the doctests link.
+/// `libclient_sdk.a`, which the build of this very test emits beside the rlib (the library's
+/// crate types are lib, staticlib and cdylib, built in one compilation): the same code and
+/// features the test links, and no second build.
 fn static_lib() -> PathBuf {
-    static BUILT: std::sync::Once = std::sync::Once::new();
-    let target = profile_dir().parent().unwrap().join("capi");
-    let lib = target.join("debug/libclient_sdk.a");
-    BUILT.call_once(|| {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .args(["build", "-q", "-p", "client-sdk", "--lib", "--target-dir"])
-            .arg(&target)
-            .status()
-            .expect("run cargo build");
-        assert!(status.success(), "cargo build -p client-sdk --lib failed");
-    });
-    assert!(lib.exists(), "{} missing after the build", lib.display());
+    let lib = profile_dir().join("deps/libclient_sdk.a");
+    assert!(
+        lib.exists(),
+        "{} missing: the client-sdk library builds it with the tests",
+        lib.display()
+    );
     lib
 }
 
