@@ -247,67 +247,24 @@ pub fn run_recorded(
     tick_every: usize,
 ) -> anyhow::Result<(RunSummary, Vec<Sample>, Vec<TickSample>)> {
     let dt = scenario.dt_s;
-    let model = scenario.vehicle.clone();
     let plant = scenario.true_plant();
     let gains = ControllerGains::default();
-    let limits = scenario.filter_config();
     let control_steps = scenario.control_steps();
+    let period_s = dt * control_steps as f64;
     let mut sensors = SensorModel::new(scenario);
-    let limit_check = SafetyFilter::new(limits.clone())?;
-    let cones = *limit_check.cones();
+    // The filter the autopilot brakes with when the daemon is gone, and whose cones judge
+    // the commands flown.
+    let limit_check = SafetyFilter::new(scenario.filter_config())?;
+    let cones = (!matches!(link, FilterLink::Off)).then(|| *limit_check.cones());
     let mut reference = ReferenceGen::new(&scenario.reference);
     let gusts = Gusts::new(&scenario.disturbance);
-    let init = &scenario.initial;
-    let p0 = Vector3::from(init.position_m);
-    let mut s = PlantState {
-        p: p0,
-        v: Vector3::from(init.velocity_mps),
-        euler: Vector3::new(0.0, 0.0, init.yaw_rad),
-        tether_length_m: p0.norm() + gains.winch_slack_m,
-        ..PlantState::default()
-    };
+    let mut s = initial_state(scenario, &gains);
     let l_max = scenario.l_max();
     let steps = (scenario.duration_s / dt).round() as u64;
-    let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    let mut tally = Tally::new(scenario, link, steps)?;
     let mut samples = Vec::with_capacity((steps as usize / decimate.max(1)) + 1);
     let mut ticks = Vec::new();
-    let mut summary = RunSummary {
-        name: scenario.name.clone(),
-        mode: link.mode_name().to_owned(),
-        wait: match link {
-            FilterLink::Daemon { client, .. } => match client.wait_mode() {
-                WaitMode::Event => "event",
-                WaitMode::Hybrid(_) => "hybrid",
-                WaitMode::Spin => "spin",
-            },
-            _ => "–",
-        }
-        .to_owned(),
-        l_max_m: l_max,
-        max_radius_m: 0.0,
-        min_tether_barrier: f64::INFINITY,
-        violation_ticks: 0,
-        min_altitude_m: f64::INFINITY,
-        ground_violation_ticks: 0,
-        unused_tether_m: 0.0,
-        bound_exceeded_ticks: 0,
-        max_brake_ticks: 0,
-        control_ticks: 0,
-        final_tracking_error_m: 0.0,
-        settled_tracking_error_m: 0.0,
-        modified_ticks: 0,
-        fallback_ticks: 0,
-        ticks: steps,
-        max_limit_excess_mps2: f64::NEG_INFINITY,
-        chatter_mps3: 0.0,
-        latency_us: LatencyUs::default(),
-        nonfinite_commands: 0,
-        late_ticks: 0,
-    };
-    let (mut chatter_sum, mut chatter_n) = (0.0, 0u64);
-    let mut last_u: Option<Vector3<f64>> = None;
     let wall_start = Instant::now();
-    let (mut rest_sum, mut rest_n) = (0.0, 0u64);
     let mut held: Option<(FilteredCommand, Vector3<f64>, u64)> = None;
     let realtime = matches!(link, FilterLink::Daemon { realtime: true, .. });
     for k in 0..steps {
@@ -320,91 +277,16 @@ pub fn run_recorded(
                 let due = wall_start + Duration::from_secs_f64(t);
                 std::thread::sleep(due.saturating_duration_since(Instant::now()));
             }
-            let (meas, tension) = sensors.measure();
-            let measured_tension = (tension + scenario.disturbance.tension_bias_n).max(0.0);
-            let u_nom = nominal_accel(&gains, &model, &meas, measured_tension, &refs);
-            let w_nom = winch_force(&gains, &model, &meas, measured_tension);
             let control_k = k / control_steps;
             let stamp_ns = if realtime {
                 monotonic_ns()
             } else {
                 SIM_EPOCH_NS + (t * 1e9).round() as u64
             };
-            let state = VehicleState {
-                seq: control_k + 1,
-                stamp_ns,
-                position_m: meas.p.into(),
-                velocity_mps: meas.v.into(),
-                attitude_rad: meas.euler.into(),
-                body_rates_radps: meas.euler_rate.into(),
-                tether_length_m: meas.tether_length_m,
-                tether_tension_n: measured_tension,
-                ..VehicleState::default()
-            };
-            let nominal = NominalCommand {
-                seq: control_k + 1,
-                stamp_ns,
-                accel_mps2: u_nom.into(),
-                yaw_rad: init.yaw_rad,
-                winch_torque_nm: w_nom * model.winch_radius_m,
-                ..NominalCommand::default()
-            };
-            let started = Instant::now();
-            let cmd = match link {
-                FilterLink::InProcess(f) => f.filter(&state, &nominal),
-                FilterLink::Daemon { client, .. } => {
-                    let deadline = client.deadline();
-                    match client.filter(&state, &nominal, deadline) {
-                        Ok(c) => c,
-                        // The autopilot fails safe on its own: brake with the guaranteed authority.
-                        Err(ClientError::DaemonUnavailable { .. }) => {
-                            limit_check.fallback(&state, &nominal, FallbackReason::Watchdog)
-                        }
-                        Err(e) => return Err(e.into()),
-                    }
-                }
-                FilterLink::Off => FilteredCommand {
-                    status: CommandStatus::Passthrough as u8,
-                    reason: FallbackReason::None as u8,
-                    accel_mps2: nominal.accel_mps2,
-                    yaw_rad: nominal.yaw_rad,
-                    winch_torque_nm: nominal.winch_torque_nm,
-                    ..FilteredCommand::default()
-                },
-            };
-            let latency_ns = match link {
-                FilterLink::InProcess(_) => cmd.solve_ns,
-                _ => started.elapsed().as_nanos() as u64,
-            };
-            hist.saturating_record(latency_ns.max(1));
-            summary.late_ticks += u64::from(latency_ns as f64 > dt * control_steps as f64 * 1e9);
-            summary.control_ticks += 1;
-            let finite = cmd
-                .accel_mps2
-                .iter()
-                .chain([&cmd.yaw_rad, &cmd.winch_torque_nm])
-                .all(|x| x.is_finite());
-            summary.nonfinite_commands += u64::from(!finite);
-            match cmd.status() {
-                Some(CommandStatus::Modified) => summary.modified_ticks += 1,
-                Some(CommandStatus::Passthrough) => {}
-                _ => summary.fallback_ticks += 1,
-            }
-            summary.bound_exceeded_ticks += u64::from(cmd.bound_exceeded());
-            summary.max_brake_ticks +=
-                u64::from(cmd.flags & client_sdk::command_flags::MAX_BRAKE != 0);
-            let u_safe = Vector3::from(cmd.accel_mps2);
-            if !matches!(link, FilterLink::Off) {
-                let excess = cones
-                    .thrust_residual(&u_safe)
-                    .max(cones.tilt_residual(&u_safe));
-                summary.max_limit_excess_mps2 = summary.max_limit_excess_mps2.max(excess);
-            }
-            if let Some(prev) = last_u.filter(|_| k >= steps / 2) {
-                chatter_sum += ((u_safe - prev) / (dt * control_steps as f64)).norm_squared();
-                chatter_n += 1;
-            }
-            last_u = Some(u_safe);
+            let (state, nominal, u_nom) =
+                autopilot_tick(scenario, &gains, &mut sensors, &refs, control_k, stamp_ns);
+            let (cmd, latency_ns) = ask(link, &limit_check, &state, &nominal)?;
+            tally.command(&cmd, latency_ns, period_s, cones.as_ref(), k >= steps / 2);
             if tick_every > 0 && control_k.is_multiple_of(tick_every as u64) {
                 ticks.push(TickSample {
                     state,
@@ -420,32 +302,18 @@ pub fn run_recorded(
             held = Some((cmd, u_nom, latency_ns));
         }
         let (cmd, u_nom, latency_ns) = held.expect("a command is held from the first tick");
+        let model = &scenario.vehicle;
         let u_safe = Vector3::from(cmd.accel_mps2);
         let input = actuate(
             &gains,
-            &model,
+            model,
             &s,
             &u_safe,
             cmd.yaw_rad,
             cmd.winch_torque_nm / model.winch_radius_m,
         );
         s = plant.step(&s, &input, &gusts.at(t), dt);
-        let r = s.p.norm();
-        let h = l_max * l_max - r * r;
-        summary.max_radius_m = summary.max_radius_m.max(r);
-        summary.min_tether_barrier = summary.min_tether_barrier.min(h);
-        summary.violation_ticks += u64::from(r > l_max);
-        summary.min_altitude_m = summary.min_altitude_m.min(s.p.z);
-        summary.ground_violation_ticks += u64::from(s.p.z < 0.0);
-        if k >= steps * 9 / 10 {
-            rest_sum += r;
-            rest_n += 1;
-        }
-        let err = (s.p - refs.0).norm();
-        summary.final_tracking_error_m = err;
-        if k >= steps * 4 / 5 {
-            summary.settled_tracking_error_m = summary.settled_tracking_error_m.max(err);
-        }
+        let h = tally.state(&s, &refs.0, l_max, k, steps);
         if decimate > 0 && k % decimate as u64 == 0 {
             samples.push(Sample {
                 t_s: t + dt,
@@ -471,20 +339,234 @@ pub fn run_recorded(
             anyhow::bail!("{}: the plant diverged at t = {t:.3} s", scenario.name);
         }
     }
-    summary.unused_tether_m = l_max - rest_sum / rest_n.max(1) as f64;
-    summary.chatter_mps3 = if chatter_n > 0 {
-        (chatter_sum / chatter_n as f64).sqrt()
-    } else {
-        0.0
-    };
-    if matches!(link, FilterLink::Off) {
-        summary.max_limit_excess_mps2 = 0.0;
+    Ok((tally.finish(l_max, cones.is_none()), samples, ticks))
+}
+
+/// The plant at the scenario's start, its tether paid out to the winch's slack.
+fn initial_state(scenario: &Scenario, gains: &ControllerGains) -> PlantState {
+    let init = &scenario.initial;
+    let p0 = Vector3::from(init.position_m);
+    PlantState {
+        p: p0,
+        v: Vector3::from(init.velocity_mps),
+        euler: Vector3::new(0.0, 0.0, init.yaw_rad),
+        tether_length_m: p0.norm() + gains.winch_slack_m,
+        ..PlantState::default()
     }
-    let us = |ns: u64| ns as f64 / 1000.0;
-    summary.latency_us = LatencyUs {
-        p50: us(hist.value_at_quantile(0.5)),
-        p99: us(hist.value_at_quantile(0.99)),
-        max: us(hist.max()),
+}
+
+/// One tick of the autopilot: what its sensors measure (with the tension sensor's bias), and
+/// its nominal command toward the reference. Returns the state and the command it sends, and
+/// its nominal acceleration.
+fn autopilot_tick(
+    scenario: &Scenario,
+    gains: &ControllerGains,
+    sensors: &mut SensorModel,
+    refs: &(Vector3<f64>, Vector3<f64>, Vector3<f64>),
+    control_k: u64,
+    stamp_ns: u64,
+) -> (VehicleState, NominalCommand, Vector3<f64>) {
+    let model = &scenario.vehicle;
+    let (meas, tension) = sensors.measure();
+    let measured_tension = (tension + scenario.disturbance.tension_bias_n).max(0.0);
+    let u_nom = nominal_accel(gains, model, &meas, measured_tension, refs);
+    let w_nom = winch_force(gains, model, &meas, measured_tension);
+    let state = VehicleState {
+        seq: control_k + 1,
+        stamp_ns,
+        position_m: meas.p.into(),
+        velocity_mps: meas.v.into(),
+        attitude_rad: meas.euler.into(),
+        body_rates_radps: meas.euler_rate.into(),
+        tether_length_m: meas.tether_length_m,
+        tether_tension_n: measured_tension,
+        ..VehicleState::default()
     };
-    Ok((summary, samples, ticks))
+    let nominal = NominalCommand {
+        seq: control_k + 1,
+        stamp_ns,
+        accel_mps2: u_nom.into(),
+        yaw_rad: scenario.initial.yaw_rad,
+        winch_torque_nm: w_nom * model.winch_radius_m,
+        ..NominalCommand::default()
+    };
+    (state, nominal, u_nom)
+}
+
+/// The filter's answer to one tick through `link`, and how long it took, ns (in process: the
+/// solve alone).
+fn ask(
+    link: &mut FilterLink,
+    limit_check: &SafetyFilter,
+    state: &VehicleState,
+    nominal: &NominalCommand,
+) -> anyhow::Result<(FilteredCommand, u64)> {
+    let started = Instant::now();
+    let cmd = match link {
+        FilterLink::InProcess(f) => f.filter(state, nominal),
+        FilterLink::Daemon { client, .. } => {
+            let deadline = client.deadline();
+            match client.filter(state, nominal, deadline) {
+                Ok(c) => c,
+                // The autopilot fails safe on its own: brake with the guaranteed authority.
+                Err(ClientError::DaemonUnavailable { .. }) => {
+                    limit_check.fallback(state, nominal, FallbackReason::Watchdog)
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+        FilterLink::Off => FilteredCommand {
+            status: CommandStatus::Passthrough as u8,
+            reason: FallbackReason::None as u8,
+            accel_mps2: nominal.accel_mps2,
+            yaw_rad: nominal.yaw_rad,
+            winch_torque_nm: nominal.winch_torque_nm,
+            ..FilteredCommand::default()
+        },
+    };
+    let latency_ns = match link {
+        FilterLink::InProcess(_) => cmd.solve_ns,
+        _ => started.elapsed().as_nanos() as u64,
+    };
+    Ok((cmd, latency_ns))
+}
+
+/// What a run measures as it flies, folded into its summary at the end.
+struct Tally {
+    summary: RunSummary,
+    hist: Histogram<u64>,
+    chatter: (f64, u64),
+    last_u: Option<Vector3<f64>>,
+    rest: (f64, u64),
+}
+
+impl Tally {
+    fn new(scenario: &Scenario, link: &FilterLink, steps: u64) -> anyhow::Result<Self> {
+        let summary = RunSummary {
+            name: scenario.name.clone(),
+            mode: link.mode_name().to_owned(),
+            wait: match link {
+                FilterLink::Daemon { client, .. } => match client.wait_mode() {
+                    WaitMode::Event => "event",
+                    WaitMode::Hybrid(_) => "hybrid",
+                    WaitMode::Spin => "spin",
+                },
+                _ => "–",
+            }
+            .to_owned(),
+            l_max_m: scenario.l_max(),
+            max_radius_m: 0.0,
+            min_tether_barrier: f64::INFINITY,
+            violation_ticks: 0,
+            min_altitude_m: f64::INFINITY,
+            ground_violation_ticks: 0,
+            unused_tether_m: 0.0,
+            bound_exceeded_ticks: 0,
+            max_brake_ticks: 0,
+            control_ticks: 0,
+            final_tracking_error_m: 0.0,
+            settled_tracking_error_m: 0.0,
+            modified_ticks: 0,
+            fallback_ticks: 0,
+            ticks: steps,
+            max_limit_excess_mps2: f64::NEG_INFINITY,
+            chatter_mps3: 0.0,
+            latency_us: LatencyUs::default(),
+            nonfinite_commands: 0,
+            late_ticks: 0,
+        };
+        Ok(Self {
+            summary,
+            hist: Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?,
+            chatter: (0.0, 0),
+            last_u: None,
+            rest: (0.0, 0),
+        })
+    }
+
+    /// One answer of the filter, `latency_ns` after it was asked, in a control period of
+    /// `period_s`; judged against the input `cones` (none with the filter off); its change
+    /// from the last counted as chatter when `settled`.
+    fn command(
+        &mut self,
+        cmd: &FilteredCommand,
+        latency_ns: u64,
+        period_s: f64,
+        cones: Option<&leash_filter::qp::InputCones>,
+        settled: bool,
+    ) {
+        let summary = &mut self.summary;
+        self.hist.saturating_record(latency_ns.max(1));
+        summary.late_ticks += u64::from(latency_ns as f64 > period_s * 1e9);
+        summary.control_ticks += 1;
+        let finite = cmd
+            .accel_mps2
+            .iter()
+            .chain([&cmd.yaw_rad, &cmd.winch_torque_nm])
+            .all(|x| x.is_finite());
+        summary.nonfinite_commands += u64::from(!finite);
+        match cmd.status() {
+            Some(CommandStatus::Modified) => summary.modified_ticks += 1,
+            Some(CommandStatus::Passthrough) => {}
+            _ => summary.fallback_ticks += 1,
+        }
+        summary.bound_exceeded_ticks += u64::from(cmd.bound_exceeded());
+        summary.max_brake_ticks += u64::from(cmd.flags & client_sdk::command_flags::MAX_BRAKE != 0);
+        let u_safe = Vector3::from(cmd.accel_mps2);
+        if let Some(cones) = cones {
+            let excess = cones
+                .thrust_residual(&u_safe)
+                .max(cones.tilt_residual(&u_safe));
+            summary.max_limit_excess_mps2 = summary.max_limit_excess_mps2.max(excess);
+        }
+        if let Some(prev) = self.last_u.filter(|_| settled) {
+            self.chatter.0 += ((u_safe - prev) / period_s).norm_squared();
+            self.chatter.1 += 1;
+        }
+        self.last_u = Some(u_safe);
+    }
+
+    /// The plant's state after step `k` of `steps`, against the reference position `r`:
+    /// returns the tether barrier `L_max² − ‖p‖²`.
+    fn state(&mut self, s: &PlantState, r: &Vector3<f64>, l_max: f64, k: u64, steps: u64) -> f64 {
+        let summary = &mut self.summary;
+        let radius = s.p.norm();
+        let h = l_max * l_max - radius * radius;
+        summary.max_radius_m = summary.max_radius_m.max(radius);
+        summary.min_tether_barrier = summary.min_tether_barrier.min(h);
+        summary.violation_ticks += u64::from(radius > l_max);
+        summary.min_altitude_m = summary.min_altitude_m.min(s.p.z);
+        summary.ground_violation_ticks += u64::from(s.p.z < 0.0);
+        if k >= steps * 9 / 10 {
+            self.rest.0 += radius;
+            self.rest.1 += 1;
+        }
+        let err = (s.p - r).norm();
+        summary.final_tracking_error_m = err;
+        if k >= steps * 4 / 5 {
+            summary.settled_tracking_error_m = summary.settled_tracking_error_m.max(err);
+        }
+        h
+    }
+
+    /// The summary: where the vehicle rested, the chatter, the latency percentiles.
+    fn finish(self, l_max: f64, filter_off: bool) -> RunSummary {
+        let mut summary = self.summary;
+        summary.unused_tether_m = l_max - self.rest.0 / self.rest.1.max(1) as f64;
+        summary.chatter_mps3 = if self.chatter.1 > 0 {
+            (self.chatter.0 / self.chatter.1 as f64).sqrt()
+        } else {
+            0.0
+        };
+        if filter_off {
+            summary.max_limit_excess_mps2 = 0.0;
+        }
+        let us = |ns: u64| ns as f64 / 1000.0;
+        summary.latency_us = LatencyUs {
+            p50: us(self.hist.value_at_quantile(0.5)),
+            p99: us(self.hist.value_at_quantile(0.99)),
+            max: us(self.hist.max()),
+        };
+        summary
+    }
 }
