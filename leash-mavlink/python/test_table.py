@@ -110,9 +110,11 @@ def refusal_text(name, why):
 
 
 @pytest.fixture
-def link(rig):
+def link(rig, tmp_path):
+    # The rig's daemon configuration (the shipped filter: L_max 13 m) is the bridge's too, for
+    # the sphere a takeoff must stay inside.
     r = rig("--max-command-hz", "1000", "--max-setpoint-hz", "1000", "--outer-max-jerk-mps3",
-            "1e6")
+            "1e6", "--daemon-config", str(tmp_path / "daemon.toml"))
     r.heartbeat(M.MAV_AUTOPILOT_ARDUPILOTMEGA, ARDUCOPTER_GUIDED)
     time.sleep(0.2)
     r.drain(r.ap, 0.1)
@@ -167,9 +169,16 @@ def test_every_command_row_and_every_other_command(link):
             assert name in CHECKS, f"{name} is checked: give this test a safe and an unsafe case"
             ok, bad = CHECKS[name]
             cases += [(name, ok, "pass"), (name, bad, None)]
+    # A takeoff within --max-takeoff-m (5 m) from 11 m out, whose top leaves the sphere.
+    cases.append(("MAV_CMD_NAV_TAKEOFF", [0, 0, 0, 0, 0, 0, 4.9, (11.0, 0.0, -2.0)],
+                  "above the tether's sphere"))
     for name, params, expect in cases:
         command = getattr(M, name)
-        link.r.app.mav.command_long_send(1, 1, command, 0, *params)
+        # The autopilot's state: at home on the ground, or where the case puts it.
+        where = params[7] if len(params) > 7 else (0.0, 0.0, 0.0)
+        link.r.state(where, (0.0, 0.0, 0.0))
+        time.sleep(0.005)
+        link.r.app.mav.command_long_send(1, 1, command, 0, *params[:7])
         at_ap, at_app = link.collect(0.08)
         forwarded = [m for m in at_ap if m.get_type() == "COMMAND_LONG" and m.command == command]
         acks = [m.result for m in at_app if m.get_type() == "COMMAND_ACK" and m.command == command]
@@ -185,7 +194,7 @@ def test_every_command_row_and_every_other_command(link):
                 assert refusal_text(short, expect) in told, (name, told)
     # The same verdicts through COMMAND_INT, for what passes and what is refused.
     for name, params, expect in cases:
-        if name in CHECKS:
+        if name in CHECKS or len(params) > 7:
             continue
         command = getattr(M, name)
         link.r.app.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, 0, 0,

@@ -400,6 +400,8 @@ def fly(f, filtered, out, instance, lag_s, py):
                                          "--app-listen", f"127.0.0.1:{app_port}",
                                          "--autopilot-listen", f"127.0.0.1:{autopilot_port}",
                                          "--autopilot", f"{sysid}/1", "--winch-ned", "0,0,0",
+                                         # The daemon's sphere, for the takeoff check.
+                                         "--daemon-config", work / "daemon.toml",
                                          # The station speaks as its own system, from its own socket.
                                          "--tether-station", f"{STATION_SYSID}/{M.MAV_COMP_ID_USER11}"], work))
             serial0 = f"udpclient:127.0.0.1:{autopilot_port}"

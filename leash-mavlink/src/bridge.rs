@@ -124,6 +124,9 @@ pub struct BridgeConfig {
     pub allow: Allow,
     /// Highest takeoff an application may ask for, m above home.
     pub max_takeoff_m: f64,
+    /// The radius the daemon keeps the vehicle within (L_eff), when its configuration is
+    /// known (`--daemon-config`): a takeoff's top must be inside it.
+    pub sphere_m: Option<f64>,
     /// The link's MAVLink 2 signing key: the application's frames must be signed with it,
     /// the autopilot's signed ones are checked, and what the bridge sends is signed.
     pub signing_key: Option<[u8; 32]>,
@@ -323,6 +326,8 @@ struct AutopilotLink {
     /// Home's altitude above mean sea level, m, from `GLOBAL_POSITION_INT` (`alt` less
     /// `relative_alt`): what PX4's takeoff altitude is read against.
     home_amsl_m: Option<f64>,
+    /// The vehicle's height above home, m, from the same message.
+    relative_alt_m: Option<f64>,
     /// The local frame's origin from `GPS_GLOBAL_ORIGIN`: latitude and longitude (degrees),
     /// altitude above mean sea level (m). What global setpoints are read against.
     origin: Option<[f64; 3]>,
@@ -736,6 +741,7 @@ impl Bridge {
                 }
                 Some(MavMessage::GLOBAL_POSITION_INT(m)) if from_autopilot => {
                     self.link.home_amsl_m = Some(f64::from(m.alt - m.relative_alt) * 1e-3);
+                    self.link.relative_alt_m = Some(f64::from(m.relative_alt) * 1e-3);
                 }
                 Some(MavMessage::ATTITUDE(m)) => {
                     self.vehicle.rpy = euler_to_leash([m.roll, m.pitch, m.yaw].map(f64::from));
@@ -1252,9 +1258,27 @@ impl Bridge {
                     _ => f64::from(alt),
                 };
                 if !above_home.is_finite() {
-                    Err("give the altitude")
-                } else if above_home > self.cfg.max_takeoff_m {
-                    Err("above --max-takeoff-m")
+                    return Err("give the altitude");
+                }
+                if above_home > self.cfg.max_takeoff_m {
+                    return Err("above --max-takeoff-m");
+                }
+                let Some(l_eff) = self.cfg.sphere_m else {
+                    return Ok(());
+                };
+                // Straight up from where the vehicle is to that height above home: inside the
+                // sphere the daemon keeps, which ArduPilot's or PX4's own takeoff flies to
+                // unfiltered.
+                let fix = self
+                    .vehicle
+                    .fix
+                    .filter(|f| f.at.elapsed() <= self.cfg.max_state_age)
+                    .ok_or("no fresh state")?;
+                let p = fix.p;
+                let up = above_home - self.link.relative_alt_m.unwrap_or(0.0);
+                let top = (p[0] * p[0] + p[1] * p[1] + (p[2] + up).powi(2)).sqrt();
+                if top > l_eff {
+                    Err("above the tether's sphere")
                 } else {
                     Ok(())
                 }

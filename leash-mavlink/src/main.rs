@@ -127,9 +127,13 @@ struct BridgeArgs {
     /// filter; README.md's table says what it moves.
     #[arg(long = "allow", value_name = "NAME")]
     allow: Vec<String>,
-    /// Highest takeoff an application may ask for, m above home (keep it inside the sphere).
+    /// Highest takeoff an application may ask for, m above home.
     #[arg(long, default_value_t = 5.0)]
     max_takeoff_m: f64,
+    /// The daemon's configuration file: its [filter] table gives the sphere the daemon keeps
+    /// (L_eff), and a takeoff whose top, straight up from the vehicle, is outside it is refused.
+    #[arg(long, value_name = "PATH")]
+    daemon_config: Option<std::path::PathBuf>,
     /// Oldest vehicle state filtered with, ms.
     #[arg(long, default_value_t = 100)]
     max_state_age_ms: u64,
@@ -218,6 +222,25 @@ fn identify(a: &IdentifyArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The radius the daemon keeps the vehicle within, L_eff, from the `[filter]` table of its
+/// configuration file (the shipped defaults where it has none).
+fn sphere_of(path: &std::path::Path) -> anyhow::Result<f64> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("--daemon-config {}: {e}", path.display()))?;
+    let table: toml::Table = toml::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("--daemon-config {}: {e}", path.display()))?;
+    let filter = table
+        .get("filter")
+        .cloned()
+        .unwrap_or(toml::Value::Table(toml::Table::new()));
+    let cfg: leash_filter::FilterConfig = filter
+        .try_into()
+        .map_err(|e| anyhow::anyhow!("--daemon-config {}: [filter]: {e}", path.display()))?;
+    let valid = leash_filter::validated::Validated::new(cfg)
+        .map_err(|e| anyhow::anyhow!("--daemon-config {}: [filter]: {e}", path.display()))?;
+    Ok(valid.gains().l_eff_m)
+}
+
 /// `LAT,LON,ALT`: a latitude and longitude in degrees, an altitude above mean sea level in m.
 fn parse_global(text: &str) -> Result<[f64; 3], String> {
     let [lat, lon, alt] = leash_mavlink::convert::parse_ned(text)
@@ -285,6 +308,7 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
         telemetry_hz: cli.telemetry_hz,
         allow: leash_mavlink::policy::Allow::new(&cli.allow).map_err(anyhow::Error::msg)?,
         max_takeoff_m: cli.max_takeoff_m,
+        sphere_m: cli.daemon_config.as_deref().map(sphere_of).transpose()?,
         signing_key: cli
             .signing_key_file
             .as_deref()
@@ -308,5 +332,31 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
             eprintln!("leash-mavlink: {}", bridge.counters());
             return Ok(());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sphere_of;
+
+    #[test]
+    fn the_sphere_comes_from_the_daemons_filter_table_and_a_bad_one_is_named() {
+        let dir = std::env::temp_dir().join(format!("leash-sphere-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let at = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            sphere_of(&p)
+        };
+        let l13 = at("13.toml", "[daemon]\nvehicles = [\"a\"]\n").unwrap();
+        let l30 = at("30.toml", "[filter.barrier]\nl-max-m = 30.0\n").unwrap();
+        assert!(12.0 < l13 && l13 < 13.0, "L_eff {l13} of the default 13 m");
+        assert!(29.0 < l30 && l30 < 30.0, "L_eff {l30} of 30 m");
+        let bad = at("bad.toml", "[filter.barrier]\nl-max-m = -1.0\n").unwrap_err();
+        assert!(bad.to_string().contains("barrier.l-max-m"), "{bad}");
+        let unknown = at("unknown.toml", "[filter.barrier]\nno-such-key = 1\n").unwrap_err();
+        assert!(unknown.to_string().contains("no-such-key"), "{unknown}");
+        assert!(sphere_of(&dir.join("missing.toml")).is_err());
+        let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -208,7 +208,7 @@ pub fn command(cmd: MavCmd) -> (Rule, Option<Check>) {
     match cmd {
         MAV_CMD_DO_SET_MODE => checked("filtered or safety modes", Check::Mode),
         MAV_CMD_COMPONENT_ARM_DISARM => checked("arm, or disarm unforced", Check::Arming),
-        MAV_CMD_NAV_TAKEOFF => checked("takeoff within --max-takeoff-m", Check::Takeoff),
+        MAV_CMD_NAV_TAKEOFF => checked("takeoff inside the sphere", Check::Takeoff),
         MAV_CMD_DO_PAUSE_CONTINUE => checked("pause (hold) only", Check::Pause),
         MAV_CMD_SET_MESSAGE_INTERVAL => checked("not the state streams", Check::Interval),
         // The operator's safety actions.
