@@ -11,6 +11,8 @@ Apps (the first argument):
 - `circle`: position plus velocity setpoints around a circle of `--radius` about the start;
 - `jumps`: an operator's position targets, each jumping `--step` metres further out;
 - `dash`: velocity only, outward at `--speed`;
+- `body`: the dash as a body-frame velocity (`MAV_FRAME_BODY_NED`): forward at `--speed`, the
+  nose held on the bearing;
 - `accel`: acceleration only, outward at `--accel` then a brake the app computes itself from
   its own velocity (it never sees the tether);
 - `global`: the line of `line`, as `SET_POSITION_TARGET_GLOBAL_INT` (latitude, longitude and
@@ -61,6 +63,7 @@ class App:
         self.target = None
         self.home_amsl = None  # from GLOBAL_POSITION_INT: PX4's takeoff altitude is AMSL
         self.fix = None  # the last GLOBAL_POSITION_INT: (lat, lon) in degrees, m above home
+        self.frame = M.MAV_FRAME_LOCAL_NED  # of the local setpoints
 
     def heartbeat(self, force=False):
         now = time.monotonic()
@@ -163,7 +166,7 @@ class App:
 
     def setpoint(self, mask, p=(0, 0, 0), v=(0, 0, 0), acc=(0, 0, 0), yaw=0.0):
         self.m.mav.set_position_target_local_ned_send(
-            0, self.target[0], self.target[1], M.MAV_FRAME_LOCAL_NED, mask,
+            0, self.target[0], self.target[1], self.frame, mask,
             p[0], p[1], p[2], v[0], v[1], v[2], acc[0], acc[1], acc[2], yaw, 0.0)
 
     def global_fix(self):
@@ -215,7 +218,8 @@ class App:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("app", choices=["line", "global", "goto", "flyto", "circle", "jumps", "dash", "accel", "hover"])
+    ap.add_argument("app", choices=["line", "global", "goto", "flyto", "circle", "jumps", "dash", "body", "accel",
+                                    "hover"])
     ap.add_argument("--reach", type=float, default=40.0, help="m out (goto)")
     ap.add_argument("--connect", required=True, help="pymavlink connection string")
     ap.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
@@ -315,6 +319,13 @@ def main():
 
         def pattern(t, _):
             return mask, (0, 0, 0), (d[0] * a.speed, d[1] * a.speed, 0.0), (0, 0, 0), yaw
+    elif a.app == "body":
+        # Forward at the speed in the body frame, nose held on the bearing: out along it.
+        mask = IGNORE_POS | IGNORE_ACC | IGNORE_YAW_RATE
+        app.frame = M.MAV_FRAME_BODY_NED
+
+        def pattern(t, _):
+            return mask, (0, 0, 0), (a.speed, 0.0, 0.0), (0, 0, 0), yaw
     else:
         mask = IGNORE_POS | IGNORE_VEL | IGNORE_YAW_RATE
         # Out at the acceleration until 4 m/s, then coast; z held by the app's own damping.

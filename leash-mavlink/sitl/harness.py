@@ -108,6 +108,8 @@ FLIGHTS = {
     "circle": {"app": "circle", "duration": 35.0},
     "jumps": {"app": "jumps", "duration": 24.0},
     "dash": {"app": "dash", "app_args": ["--speed", "3.0"]},
+    # The dash as a body-frame velocity, nose on the bearing (MAV_FRAME_BODY_NED).
+    "body": {"app": "body", "app_args": ["--speed", "2.0"]},
     "accel": {"app": "accel"},
     # A 5 m tether leaves a 2.5 m sphere after ArduCopter's margin: take off inside it.
     "line-5m": {"app": "line", "l_max": 5.0, "app_args": ["--speed", "1.0"], "takeoff": 2.0},
