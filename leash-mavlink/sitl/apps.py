@@ -11,8 +11,8 @@ Apps (the first argument):
 - `circle`: position plus velocity setpoints around a circle of `--radius` about the start;
 - `jumps`: an operator's position targets, each jumping `--step` metres further out;
 - `dash`: velocity only, outward at `--speed`;
-- `body`: the dash as a body-frame velocity (`MAV_FRAME_BODY_NED`): forward at `--speed`, the
-  nose held on the bearing;
+- `body`: a dash as a body-frame velocity (`MAV_FRAME_BODY_NED`): forward at `--speed`, the
+  heading left as it is;
 - `accel`: acceleration only, outward at `--accel` then a brake the app computes itself from
   its own velocity (it never sees the tether);
 - `global`: the line of `line`, as `SET_POSITION_TARGET_GLOBAL_INT` (latitude, longitude and
@@ -42,6 +42,7 @@ IGNORE_POS = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_
 IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE
 IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
 IGNORE_YAW_RATE = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+IGNORE_YAW = M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 
 
 def offset(lat0, lon0, north, east):
@@ -320,12 +321,13 @@ def main():
         def pattern(t, _):
             return mask, (0, 0, 0), (d[0] * a.speed, d[1] * a.speed, 0.0), (0, 0, 0), yaw
     elif a.app == "body":
-        # Forward at the speed in the body frame, nose held on the bearing: out along it.
-        mask = IGNORE_POS | IGNORE_ACC | IGNORE_YAW_RATE
+        # Forward at the speed in the body frame, the heading left as it is (ArduCopter reads
+        # a body frame's yaw as relative: a yaw in every setpoint would spin it).
+        mask = IGNORE_POS | IGNORE_ACC | IGNORE_YAW | IGNORE_YAW_RATE
         app.frame = M.MAV_FRAME_BODY_NED
 
         def pattern(t, _):
-            return mask, (0, 0, 0), (a.speed, 0.0, 0.0), (0, 0, 0), yaw
+            return mask, (0, 0, 0), (a.speed, 0.0, 0.0), (0, 0, 0), 0.0
     else:
         mask = IGNORE_POS | IGNORE_VEL | IGNORE_YAW_RATE
         # Out at the acceleration until 4 m/s, then coast; z held by the app's own damping.

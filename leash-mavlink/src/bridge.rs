@@ -1381,10 +1381,14 @@ impl Bridge {
             .map(|t| (now - t).as_secs_f64())
             .filter(|&dt| dt < 0.5);
         self.last_setpoint = Some(now);
-        // ArduCopter reads a BODY_OFFSET_NED yaw as relative to the heading; the setpoint the
-        // bridge sends is in local NED, so it carries the absolute one.
+        // ArduCopter reads the yaw of both body frames (BODY_NED, BODY_OFFSET_NED) as relative
+        // to the heading (GCS_Mavlink.cpp, `yaw_relative`); the setpoint the bridge sends is in
+        // local NED, so it carries the absolute one.
         let mut sp = sp.clone();
-        if sp.coordinate_frame == MavFrame::MAV_FRAME_BODY_OFFSET_NED {
+        if matches!(
+            sp.coordinate_frame,
+            MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED
+        ) {
             sp.yaw = (f64::from(sp.yaw) - self.vehicle.rpy[2]) as f32;
         }
         let sp = &sp;
