@@ -24,7 +24,7 @@ fn checkout() -> anyhow::Result<PathBuf> {
 /// Builds the C benchmark against the release static library.
 fn build_c(root: &Path) -> anyhow::Result<PathBuf> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    // A target directory of its own: `-p client-sdk` alone resolves other features than the
+    // A target directory of its own: `-p leash-c` alone resolves other features than the
     // workspace, and would otherwise rebuild the shared release dependencies back and forth.
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map_or(root.join("target"), PathBuf::from)
@@ -36,22 +36,22 @@ fn build_c(root: &Path) -> anyhow::Result<PathBuf> {
             "-q",
             "--release",
             "-p",
-            "client-sdk",
+            "leash-c",
             "--lib",
             "--target-dir",
         ])
         .arg(&target)
         .status()?;
     if !status.success() {
-        bail!("cargo build --release -p client-sdk --lib failed");
+        bail!("cargo build --release -p leash-c --lib failed");
     }
     let bin = target.join("bench_roundtrip_c");
     let status = Command::new("cc")
         .args(["-std=c11", "-O2", "-I"])
         .arg(root.join("client-sdk/include"))
         .arg(root.join("client-sdk/examples/c/bench_roundtrip.c"))
-        .arg(target.join("release/libclient_sdk.a"))
-        .args(client_sdk::capi::NATIVE_STATIC_LIBS)
+        .arg(target.join("release/libleash.a"))
+        .args(client_sdk::NATIVE_STATIC_LIBS)
         .arg("-o")
         .arg(&bin)
         .status()

@@ -8,8 +8,20 @@
 //! assert_eq!(state.contract_version, CONTRACT_VERSION);
 //! ```
 
-pub mod capi;
 pub mod client;
+
+/// The system libraries a C or C++ program linking Leash's static library (`libleash.a`, from
+/// the `leash-c` crate) needs after it on Linux (what `rustc --print native-static-libs`
+/// lists), as linker arguments.
+pub const NATIVE_STATIC_LIBS: &[&str] = &[
+    "-lgcc_s",
+    "-lutil",
+    "-lrt",
+    "-lpthread",
+    "-lm",
+    "-ldl",
+    "-lc",
+];
 /// Rust only: not part of the C API (cbindgen:ignore).
 /// cbindgen:ignore
 pub use leash_transport::spin;

@@ -7,7 +7,7 @@
  * must then brake and hold). Exit 0 when every tick was answered, 3 when the daemon became
  * unavailable, 1 on any other error.
  *
- * Build: cc -std=c11 -I client-sdk/include minimal_autopilot.c target/release/libclient_sdk.a \
+ * Build: cc -std=c11 -I client-sdk/include minimal_autopilot.c target/release/libleash.a \
  *           -lgcc_s -lutil -lrt -lpthread -lm -ldl -lc -o minimal_autopilot
  */
 #define _POSIX_C_SOURCE 200809L

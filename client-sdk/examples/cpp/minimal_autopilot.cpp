@@ -5,7 +5,7 @@
 // Same output and exit codes as examples/c/minimal_autopilot.c.
 //
 // Build (one line): c++ -std=c++17 -I client-sdk/include minimal_autopilot.cpp
-//   target/release/libclient_sdk.a -lgcc_s -lutil -lrt -lpthread -lm -ldl -lc
+//   target/release/libleash.a -lgcc_s -lutil -lrt -lpthread -lm -ldl -lc
 #include "leash.h"
 
 #include <chrono>

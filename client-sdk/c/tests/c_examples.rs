@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-const CRATE: &str = env!("CARGO_MANIFEST_DIR");
+/// client-sdk/, where the header and the examples are.
+const CRATE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 
 /// The profile directory this test binary runs from (target/<profile>/deps/..).
 fn profile_dir() -> PathBuf {
@@ -14,14 +15,14 @@ fn profile_dir() -> PathBuf {
     exe.parent().unwrap().parent().unwrap().to_owned()
 }
 
-/// `libclient_sdk.a`, which the build of this very test emits beside the rlib (the library's
-/// crate types are lib, staticlib and cdylib, built in one compilation): the same code and
-/// features the test links, and no second build.
+/// `libleash.a`, which the build of this very test emits beside the rlib (the library's crate
+/// types are lib, staticlib and cdylib, built in one compilation): the same code and features
+/// the test links, and no second build.
 fn static_lib() -> PathBuf {
-    let lib = profile_dir().join("deps/libclient_sdk.a");
+    let lib = profile_dir().join("deps/libleash.a");
     assert!(
         lib.exists(),
-        "{} missing: the client-sdk library builds it with the tests",
+        "{} missing: the leash-c library builds it with the tests",
         lib.display()
     );
     lib
@@ -48,7 +49,7 @@ fn build(compiler: &str, std: &str, source: &str, out: &Path) {
         .arg(Path::new(CRATE).join("include"))
         .arg(Path::new(CRATE).join(source))
         .arg(static_lib())
-        .args(client_sdk::capi::NATIVE_STATIC_LIBS)
+        .args(client_sdk::NATIVE_STATIC_LIBS)
         .arg("-o")
         .arg(out)
         .status()

@@ -1,6 +1,6 @@
 //! `client-sdk/include/leash.h` is what cbindgen generates from the C API and the contract
 //! today: the test fails when the committed header is stale. `LEASH_BLESS=1 cargo test -p
-//! client-sdk --test header` rewrites it.
+//! leash-c --test header` rewrites it.
 
 use std::path::Path;
 
@@ -16,7 +16,7 @@ fn the_committed_header_is_current() {
         .expect("cbindgen generates the header")
         .write(&mut generated);
     let generated = String::from_utf8(generated).unwrap();
-    let path = crate_dir.join("include/leash.h");
+    let path = crate_dir.join("../include/leash.h");
     if std::env::var_os("LEASH_BLESS").is_some() {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
         std::fs::write(&path, &generated).unwrap();
@@ -24,7 +24,7 @@ fn the_committed_header_is_current() {
     let committed = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         committed == generated,
-        "client-sdk/include/leash.h is stale: run LEASH_BLESS=1 cargo test -p client-sdk --test header"
+        "client-sdk/include/leash.h is stale: run LEASH_BLESS=1 cargo test -p leash-c --test header"
     );
     // The header speaks the contract: the structs, the status codes and the entry points.
     for needle in [
