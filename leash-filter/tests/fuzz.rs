@@ -6,6 +6,8 @@
 //! `LEASH_FUZZ_CASES=1000000 cargo test -p filter-daemon --test fuzz`.
 
 use leash_contract::prelude::*;
+use leash_filter::barrier::LinearRow;
+use leash_filter::qp::ROW_SPEED;
 use leash_filter::{FilterConfig, SafetyFilter};
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -80,9 +82,7 @@ fn arbitrary_bit_patterns_never_break_the_filter() {
             prop_assert!(numbers.into_iter().all(|v| v.is_finite()), "{out:?}");
             prop_assert!(out.status().is_some() && out.reason().is_some());
             if !out.is_fallback() {
-                let problem = filter.problem(&state, &nominal);
-                let violation =
-                    problem.max_violation(&Vector3::from(out.accel_mps2), filter.cones());
+                let violation = violation_of_kept_rows(&filter, &state, &nominal, &out);
                 prop_assert!(
                     violation <= 1e-6,
                     "violation {violation} for {state:?} {nominal:?}"
@@ -91,4 +91,43 @@ fn arbitrary_bit_patterns_never_break_the_filter() {
             Ok(())
         })
         .unwrap();
+}
+
+/// The largest violation of `out` over the rows the filter kept: all of them, but the speed
+/// row where the answer says it was dropped (flagged `SPEED_RELAXED`: with it the rows had
+/// no solution, and it never outranks the tether and the ground).
+fn violation_of_kept_rows(
+    filter: &SafetyFilter,
+    state: &VehicleState,
+    nominal: &NominalCommand,
+    out: &FilteredCommand,
+) -> f64 {
+    let mut problem = filter.problem(state, nominal);
+    if out.flags & command_flags::SPEED_RELAXED != 0 {
+        problem.rows[ROW_SPEED] = LinearRow::SLACK;
+    }
+    problem.max_violation(&Vector3::from(out.accel_mps2), filter.cones())
+}
+
+/// A case the fuzz found: 48.5 m out, 17.9 m/s back toward the winch, where no command slows
+/// the vehicle to the speed limit within the cones. The speed row is dropped and flagged, the
+/// tether, ground and thrust rows hold, and the command passes through.
+#[test]
+fn a_fast_return_from_far_outside_drops_only_the_speed_row() {
+    let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let state = VehicleState {
+        position_m: [0.0, 48.496201281835994, 4.770755853558003],
+        velocity_mps: [0.0, -17.858098596070345, 0.0],
+        ..VehicleState::default()
+    };
+    let nominal = NominalCommand::default();
+    let out = filter.filter(&state, &nominal);
+    assert!(!out.is_fallback(), "{out:?}");
+    assert_ne!(out.flags & command_flags::SPEED_RELAXED, 0, "{out:?}");
+    let all_rows = filter
+        .problem(&state, &nominal)
+        .max_violation(&Vector3::from(out.accel_mps2), filter.cones());
+    assert!(all_rows > 1.0, "the speed row is violated: {all_rows}");
+    let kept = violation_of_kept_rows(&filter, &state, &nominal, &out);
+    assert!(kept <= 1e-6, "the kept rows hold: {kept}");
 }
