@@ -33,6 +33,7 @@ pub mod gains;
 pub mod observer;
 pub mod predictor;
 pub mod qp;
+pub mod supervisor;
 pub mod validate;
 pub mod validated;
 
@@ -40,6 +41,7 @@ pub use config::{ConfigError, FilterConfig};
 pub use filter::{CARRY_LIMIT_S, FilterOutcome, SafetyFilter};
 pub use gains::BarrierGains;
 pub use leash_contract as contract;
+pub use supervisor::{Arrival, StateAge, Supervisor};
 
 /// The filter and the contract types it reads and writes, in one import.
 pub mod prelude {

@@ -1,9 +1,11 @@
 //! After construction and a warm-up, `SafetyFilter::filter` performs no heap allocation, on every
-//! path: passthrough, exact fast path, Clarabel, infeasible, and every fallback.
+//! path: passthrough, exact fast path, Clarabel, infeasible, and every fallback; nor does the
+//! `Supervisor` around it (states offered, refused and restarted, commands, silences, warm-ups).
 
 mod common;
 use common::{Rng, envelope_state, nominal_command};
 use leash_contract::prelude::*;
+use leash_filter::supervisor::{Arrival, StateAge, Supervisor};
 use leash_filter::{FilterConfig, SafetyFilter};
 use leash_testkit::{CountingAlloc, count_allocations};
 
@@ -123,9 +125,49 @@ fn count_steady_state_allocations(config: FilterConfig) -> (u64, u32) {
     (allocs, clarabel_ticks)
 }
 
-/// Both paths, one after the other (the counter is global, so not in parallel tests).
+/// One pass of the supervisor over the inputs, on every path it decides: fresh, stale (every
+/// 7th command 50 ms late), refused states (every 11th), refused commands (every 13th),
+/// silences (every 17th), a restarted stream (every 500th) and a warm-up before each tick.
+fn supervise(sup: &mut Supervisor, inputs: &[(VehicleState, NominalCommand)]) -> f64 {
+    let mut checksum = 0.0;
+    for (k, (s, n)) in inputs.iter().enumerate() {
+        if k % 11 == 0 {
+            sup.refuse_state(FallbackReason::OutOfOrder);
+        } else {
+            sup.offer_state(*s, k % 500 == 0);
+        }
+        sup.warm();
+        let now = s.stamp_ns + if k % 7 == 0 { 50_000_000 } else { 1_000_000 };
+        let refused = (k % 13 == 0).then_some(FallbackReason::ContractMismatch);
+        let arrival = if k % 17 == 0 {
+            Arrival::Silence
+        } else {
+            Arrival::Command {
+                nominal: n,
+                refused,
+            }
+        };
+        checksum += sup.tick(arrival, now).accel_mps2[0];
+    }
+    checksum
+}
+
+/// All the paths, one after the other (the counter is global, so not in parallel tests).
 #[test]
 fn steady_state_filter_does_not_allocate() {
+    let filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let supervised = inputs(&filter);
+    let mut sup = Supervisor::new(filter, StateAge::default());
+    let warm = supervise(&mut sup, &supervised);
+    let resets = sup.filter().observer().resets();
+    let (checksum, allocs) = count_allocations(|| supervise(&mut sup, &supervised));
+    assert!(warm.is_finite() && checksum.is_finite());
+    assert!(
+        sup.filter().observer().resets() > resets,
+        "restarts were supervised"
+    );
+    assert_eq!(allocs, 0, "{allocs} allocations in the supervisor");
+
     let (allocs, _) = count_steady_state_allocations(FilterConfig::default());
     assert_eq!(allocs, 0, "{allocs} allocations with the exact path on");
     // With the exact path off every modified tick goes through Clarabel.

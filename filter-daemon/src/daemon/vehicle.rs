@@ -1,6 +1,7 @@
-//! One vehicle served by the daemon: its ports, its filter workspace, its counters and
-//! histograms. `process_nominals` is the per-tick hot path: receive, filter, publish, record; it
-//! does not allocate, lock or log.
+//! One vehicle served by the daemon: its ports, its filter, its counters and histograms.
+//! `process_nominals` is the per-tick hot path: receive, hand to the filter's [`Supervisor`]
+//! (which decides the command and its reason), publish, record; it does not allocate, lock or
+//! log. What is decided lives in `leash-filter`; what is received, sent and counted, here.
 
 use super::config::DaemonParams;
 use super::latency::{LatencyStats, summarize};
@@ -15,6 +16,7 @@ use leash_contract::{
     CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
     NominalCommand, VehicleId, VehicleState,
 };
+use leash_filter::supervisor::{Arrival, StateAge, Supervisor};
 use leash_transport::monotonic_ns;
 use leash_transport::transport::{TransportError, VehicleServices, event_ids};
 
@@ -81,16 +83,8 @@ pub struct VehicleWorker {
     filtered_notifier: Notifier<ipc::Service>,
     diagnostics_pub: Publisher<ipc::Service, Diagnostics, ()>,
     services: VehicleServices,
-    filter: SafetyFilter,
+    supervisor: Supervisor,
     params: DaemonParams,
-    last_state: Option<VehicleState>,
-    /// The state stream's period measured from successive stamps, as a peak that rises at
-    /// once and decays by 1 % per state, ns (0 until two states came).
-    state_period_peak_ns: f64,
-    /// The last nominal command answered (for [`VehicleWorker::warm`]).
-    last_nominal: Option<NominalCommand>,
-    /// Why the newest state sample was refused, until an acceptable one arrives.
-    state_refused: Option<FallbackReason>,
     state_seq: SeqTracker,
     nominal_seq: SeqTracker,
     last_nominal_rx_ns: u64,
@@ -134,7 +128,13 @@ impl VehicleWorker {
         let id_str = id.to_string();
         let id_str = id_str.as_str();
         let n = &services.names;
-        let filter = SafetyFilter::new(filter_config.clone())?;
+        let supervisor = Supervisor::new(
+            SafetyFilter::new(filter_config.clone())?,
+            StateAge {
+                max_age_ns: params.max_state_age_ms * 1e6,
+                max_future_skew_ns: params.max_future_skew_ms * 1e6,
+            },
+        );
         let state_sub = services
             .state
             .subscriber_builder()
@@ -173,12 +173,8 @@ impl VehicleWorker {
             filtered_notifier,
             diagnostics_pub,
             services,
-            filter,
+            supervisor,
             params: params.clone(),
-            last_state: None,
-            state_period_peak_ns: 0.0,
-            last_nominal: None,
-            state_refused: None,
             state_seq: SeqTracker::default(),
             nominal_seq: SeqTracker::default(),
             last_nominal_rx_ns: 0,
@@ -218,7 +214,8 @@ impl VehicleWorker {
         &self.id
     }
 
-    /// Takes every queued state sample and keeps the newest acceptable one. No allocation.
+    /// Takes every queued state sample: each is refused at the transport (contract version,
+    /// order) or offered to the supervisor. No allocation.
     pub fn drain_states(&mut self) {
         while let Ok(Some(sample)) = self.state_sub.receive() {
             let s = *sample.payload();
@@ -230,30 +227,15 @@ impl VehicleWorker {
             } else {
                 None
             };
-            if refused.is_some() {
-                // Not silently dropped: the newest state was refused, so the next command is
-                // answered with a fallback naming why, not against an older state.
-                self.counters.rejected_samples += 1;
-                self.state_refused = refused;
-                continue;
-            }
-            self.state_refused = None;
-            // A new publisher is a restarted state stream: what the observer learned is stale.
-            if restarted {
-                self.filter.reset_observer();
-                self.state_period_peak_ns = 0.0;
-            }
-            if let Some(last) = self.last_state
-                && s.stamp_ns > last.stamp_ns
-            {
-                let dt = (s.stamp_ns - last.stamp_ns) as f64;
-                // Gaps the observer treats as a restart are not a period.
-                if dt <= self.filter.config().robust.observer_max_gap_s * 1e9 {
-                    self.state_period_peak_ns =
-                        dt.max(self.state_period_peak_ns * 0.99 + dt * 0.01);
+            match refused {
+                // Not silently dropped: the next command is a fallback naming why.
+                Some(reason) => {
+                    self.counters.rejected_samples += 1;
+                    self.supervisor.refuse_state(reason);
                 }
+                // A new publisher is a restarted state stream.
+                None => self.supervisor.offer_state(s, restarted),
             }
-            self.last_state = Some(s);
         }
     }
 
@@ -299,13 +281,15 @@ impl VehicleWorker {
             if refused.is_some() {
                 self.counters.rejected_samples += 1;
             }
-            let refused = refused.or(self.state_refused);
             let now_ns = match self.params.clock {
                 super::config::DaemonClock::Monotonic => received_ns,
                 super::config::DaemonClock::Stamps => nominal.stamp_ns,
             };
-            let cmd = self.compute(&nominal, refused, now_ns);
-            self.last_nominal = Some(nominal);
+            let arrival = Arrival::Command {
+                nominal: &nominal,
+                refused,
+            };
+            let cmd = self.supervisor.tick(arrival, now_ns);
             let notify = nominal.flags & leash_contract::nominal_flags::CLIENT_POLLS == 0;
             if let Some(published_ns) = self.publish(cmd, notify) {
                 self.counters.ticks += 1;
@@ -320,68 +304,15 @@ impl VehicleWorker {
         answered
     }
 
-    /// Builds the last tick's rows and solves them on the exact path, reading the real
-    /// filter's data and writing nothing (no observer update, nothing published, no
-    /// allocation), so that the code and data of a tick are in cache when the expected command
-    /// comes. The hybrid wait calls it as its window opens: after 10 ms asleep the daemon's
-    /// tick took 22 µs at the median against 6 µs at 1 kHz, cold caches on a shared host.
+    /// Warms the caches for the expected command ([`Supervisor::warm`]); the hybrid wait
+    /// calls it as its window opens.
     pub fn warm(&self) {
-        if let (Some(s), Some(n)) = (self.last_state, self.last_nominal) {
-            let p = self.filter.problem(&s, &n);
-            let w = self.filter.weights();
-            std::hint::black_box(leash_filter::exact::solve_exact(
-                &p,
-                &w,
-                self.filter.cones(),
-            ));
-        }
+        self.supervisor.warm();
     }
 
-    /// The oldest a state may be when a command comes, ns: `max-state-age-ms`, or one and a
-    /// half of the state stream's measured period when that is longer (a state may be a whole
-    /// period old when the command computed after it comes), but never past the observer's
-    /// gap limit. The filter measures the age it then flies with and widens its margin for it.
+    /// The oldest a state may be when a command comes, ns ([`Supervisor::max_state_age_ns`]).
     pub fn max_state_age_ns(&self) -> f64 {
-        let configured = self.params.max_state_age_ms * 1e6;
-        let gap = self.filter.config().robust.observer_max_gap_s * 1e9;
-        configured.max((1.5 * self.state_period_peak_ns).min(gap))
-    }
-
-    /// The freshest state if it is inside the age window at `now_ns`.
-    fn fresh_state(&self, now_ns: u64) -> Option<VehicleState> {
-        let s = self.last_state?;
-        let age_ns = now_ns as i128 - s.stamp_ns as i128;
-        let max_age = self.max_state_age_ns() as i128;
-        let max_skew = (self.params.max_future_skew_ms * 1e6) as i128;
-        (age_ns <= max_age && -age_ns <= max_skew).then_some(s)
-    }
-
-    fn compute(
-        &mut self,
-        nominal: &NominalCommand,
-        refused: Option<FallbackReason>,
-        now_ns: u64,
-    ) -> FilteredCommand {
-        let fresh = self.fresh_state(now_ns);
-        // Without a usable state the fallback brakes against the last state's velocity carried
-        // forward: a hold (u = −f − d̂) would keep the vehicle moving at it.
-        let last = self.last_state;
-        let cmd = match (refused, fresh) {
-            (Some(reason), Some(s)) => self.filter.fallback(&s, nominal, reason),
-            (Some(reason), None) => {
-                self.filter
-                    .fallback_stale(last.as_ref(), nominal, reason, now_ns)
-            }
-            (None, None) => self.filter.fallback_stale(
-                last.as_ref(),
-                nominal,
-                FallbackReason::StaleState,
-                now_ns,
-            ),
-            (None, Some(s)) => return self.filter.filter(&s, nominal),
-        };
-        self.filter.note_applied(&cmd, now_ns);
-        cmd
+        self.supervisor.max_state_age_ns()
     }
 
     /// Stamps, publishes and notifies. Returns the publication time, or `None` if iceoryx2
@@ -430,24 +361,7 @@ impl VehicleWorker {
         }
         self.last_fallback_ns = now_ns;
         self.drain_states();
-        let nominal = NominalCommand {
-            seq: 0,
-            stamp_ns: 0,
-            ..NominalCommand::default()
-        };
-        let last = self.last_state;
-        let cmd = match self.fresh_state(now_ns) {
-            Some(state) => self
-                .filter
-                .fallback(&state, &nominal, FallbackReason::Watchdog),
-            None => self.filter.fallback_stale(
-                last.as_ref(),
-                &nominal,
-                FallbackReason::Watchdog,
-                now_ns,
-            ),
-        };
-        self.filter.note_applied(&cmd, now_ns);
+        let cmd = self.supervisor.tick(Arrival::Silence, now_ns);
         self.publish(cmd, true).is_some()
     }
 
@@ -460,12 +374,12 @@ impl VehicleWorker {
 
     /// The filter's configuration.
     pub fn filter_config(&self) -> &leash_filter::FilterConfig {
-        self.filter.config()
+        self.supervisor.filter().config()
     }
 
     /// With `barrier.predict-delay`: what the prediction did, and how it checked out.
     pub fn prediction(&self) -> Option<leash_filter::predictor::PredictionStats> {
-        self.filter.prediction_stats()
+        self.supervisor.filter().prediction_stats()
     }
 
     /// The diagnostics sample of this vehicle now.
@@ -489,9 +403,9 @@ impl VehicleWorker {
             end_to_end: summarize(&self.latency.end_to_end),
             bound_exceeded: self.counters.bound_exceeded,
             max_brake: self.counters.max_brake,
-            command_period_s: self.filter.measured_period_s(),
-            margin_m: self.filter.margin_m(),
-            disturbance_mps2: self.filter.observer().estimate().into(),
+            command_period_s: self.supervisor.filter().measured_period_s(),
+            margin_m: self.supervisor.filter().margin_m(),
+            disturbance_mps2: self.supervisor.filter().observer().estimate().into(),
             wait_mode: if self.spin_loop {
                 leash_contract::WaitInForce::Spin
             } else {
@@ -537,6 +451,6 @@ impl VehicleWorker {
 
     /// The filter, e.g. for its configuration.
     pub fn filter(&self) -> &SafetyFilter {
-        &self.filter
+        self.supervisor.filter()
     }
 }
