@@ -137,7 +137,15 @@ pub struct RobustInfo {
 impl SafetyFilter {
     /// Validates `config` and builds the solver workspace. All allocation happens here.
     pub fn new(config: FilterConfig) -> Result<Self, ConfigError> {
-        let (config, gains) = Validated::new(config)?.into_parts();
+        Self::from_validated(Validated::new(config)?)
+    }
+
+    /// Builds the solver workspace for a configuration validated before, with the gains
+    /// derived then: a fresh filter (its own observer, history and Clarabel workspace) without
+    /// deriving the gains again (about 7 ms), for a caller that builds many from one
+    /// configuration.
+    pub fn from_validated(validated: Validated) -> Result<Self, ConfigError> {
+        let (config, gains) = validated.into_parts();
         let g = config.vehicle.gravity_mps2;
         let cones = InputCones {
             gravity_mps2: g,

@@ -5,15 +5,22 @@
 use leash_contract::prelude::*;
 use leash_filter::exact::solve_exact;
 use leash_filter::qp::{QpOutcome, QpProblem};
+use leash_filter::validated::Validated;
 use leash_filter::{FilterConfig, FilterOutcome, SafetyFilter};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 
+/// A fresh filter per case (its own observer and workspace), from one configuration validated
+/// once: deriving the gains takes 7 ms, 8000 times over.
 fn filter() -> SafetyFilter {
-    let mut cfg = FilterConfig::default();
-    cfg.solver.time_limit_us = 1_000_000; // wall time is not under test here
-    SafetyFilter::new(cfg).unwrap()
+    static VALIDATED: std::sync::OnceLock<Validated> = std::sync::OnceLock::new();
+    let validated = VALIDATED.get_or_init(|| {
+        let mut cfg = FilterConfig::default();
+        cfg.solver.time_limit_us = 1_000_000; // wall time is not under test here
+        Validated::new(cfg).unwrap()
+    });
+    SafetyFilter::from_validated(validated.clone()).unwrap()
 }
 
 /// States of the documented envelope, drawn component-wise and filtered.
