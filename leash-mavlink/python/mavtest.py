@@ -29,5 +29,5 @@ def free_port():
 def bridge_counters(log_path):
     """The counters the bridge printed last (it prints them once a second), as integers."""
     time.sleep(1.1)
-    last = log_path.read_text().strip().splitlines()[-1]
+    last = [ln for ln in log_path.read_text().splitlines() if "=" in ln][-1]
     return {k: int(v) for k, v in (kv.split("=") for kv in last.split(": ", 1)[1].split())}

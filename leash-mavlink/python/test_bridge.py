@@ -74,8 +74,12 @@ class Rig:
              "--app-listen", f"127.0.0.1:{app_port}",
              "--autopilot-listen", f"127.0.0.1:{ap_port}", *extra],
             stdout=subprocess.DEVNULL, stderr=open(self.bridge_log, "w"))
-        time.sleep(0.3)
-        assert self.bridge.poll() is None, self.bridge_log.read_text()
+        # Frames sent before the bridge binds are lost: wait until it says it serves.
+        deadline = time.monotonic() + 30
+        while "leash-mavlink: serving" not in self.bridge_log.read_text():
+            assert self.bridge.poll() is None, self.bridge_log.read_text()
+            assert time.monotonic() < deadline, "the bridge did not start"
+            time.sleep(0.01)
         self.app = mavutil.mavlink_connection(f"udpout:127.0.0.1:{app_port}",
                                               source_system=255, source_component=190)
         self.ap = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ap_port}",

@@ -80,8 +80,12 @@ class Bridge:
              "--autopilot-listen", f"127.0.0.1:{autopilot_port}"],
             stderr=self.log,
         )
-        time.sleep(0.3)
-        assert self.proc.poll() is None, self.log_path.read_text()
+        # Frames sent before the bridge binds are lost: wait until it says it serves.
+        deadline = time.monotonic() + 30
+        while "leash-mavlink: serving" not in self.log_path.read_text():
+            assert self.proc.poll() is None, self.log_path.read_text()
+            assert time.monotonic() < deadline, "the bridge did not start"
+            time.sleep(0.01)
 
     def counters(self):
         return bridge_counters(self.log_path)

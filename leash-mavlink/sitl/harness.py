@@ -406,6 +406,7 @@ def fly(f, filtered, out, instance, lag_s, py):
                                          "--daemon-config", work / "daemon.toml",
                                          # The station speaks as its own system, from its own socket.
                                          "--tether-station", f"{STATION_SYSID}/{M.MAV_COMP_ID_USER11}"], work))
+            wait_for(procs[-1], "leash-mavlink: serving", 20)
             serial0 = f"udpclient:127.0.0.1:{autopilot_port}"
             connect = f"udpout:127.0.0.1:{app_port}"
         else:
@@ -502,7 +503,7 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
     bridge = next((p for p in procs if p.name == "bridge"), None)
     counters = {}
     if bridge:
-        lines = [ln for ln in bridge.text().splitlines() if ln.startswith("leash-mavlink: ")]
+        lines = [ln for ln in bridge.text().splitlines() if ln.startswith("leash-mavlink: ") and "=" in ln]
         if lines:
             counters = dict(kv.split("=") for kv in lines[-1].split(": ", 1)[1].split())
     fallbacks = {}

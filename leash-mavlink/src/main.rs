@@ -272,7 +272,7 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
     let cfg = BridgeConfig {
         app_listen: cli.app_listen,
         autopilot_listen: cli.autopilot_listen,
-        vehicle: cli.vehicle,
+        vehicle: cli.vehicle.clone(),
         frames: cli.winch.frames(),
         winch_global: cli.winch_global,
         tether: match cli.tether_source {
@@ -317,6 +317,11 @@ fn bridge(cli: BridgeArgs) -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("--signing-key-file {e}"))?,
     };
     let mut bridge = Bridge::new(cfg)?;
+    // Both sockets are bound and the daemon's client is made: frames are read from here on.
+    eprintln!(
+        "leash-mavlink: serving vehicle {}: applications on {}, the autopilot on {}",
+        cli.vehicle, cli.app_listen, cli.autopilot_listen
+    );
     let start = Instant::now();
     let mut printed = Instant::now();
     loop {

@@ -234,7 +234,17 @@ impl Rig {
                 .spawn()
                 .unwrap(),
         );
-        std::thread::sleep(Duration::from_millis(300)); // the bridge binds
+        // Frames sent before the bridge binds are lost: wait for it to say it serves (a fixed
+        // 300 ms was too short for twelve rigs starting at once on two cores).
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        while !std::fs::read_to_string(&log).is_ok_and(|l| l.contains("leash-mavlink: serving")) {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the bridge did not start: {:?}",
+                std::fs::read_to_string(&log)
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
         let app = UdpSocket::bind("127.0.0.1:0").unwrap();
         let ap = UdpSocket::bind("127.0.0.1:0").unwrap();
         for s in [&app, &ap] {
@@ -267,7 +277,11 @@ impl Rig {
     fn counters(&self) -> String {
         std::thread::sleep(Duration::from_millis(1100));
         let log = std::fs::read_to_string(&self.log).unwrap();
-        log.lines().last().unwrap_or_default().to_owned()
+        // The last counters line (the first line says the bridge serves).
+        log.lines()
+            .rfind(|l| l.contains('='))
+            .unwrap_or_default()
+            .to_owned()
     }
 }
 
@@ -1300,7 +1314,7 @@ fn a_spoofed_autopilot_or_tether_station_is_dropped_and_counted() {
     std::thread::sleep(Duration::from_millis(10));
     app.send(&outward_setpoint(1)).unwrap();
     let sp = first_setpoint(&recv_all(ap, Duration::from_millis(300))).expect("a setpoint");
-    assert!(sp.afx < 0.0, "{sp:?}");
+    assert!(sp.afx < 0.0, "{sp:?}\n{}", rig.counters());
 
     let c = rig.counters();
     // Three states carried 1/1's tether values (2 each), the spoofed autopilot sent twice, the
