@@ -13,6 +13,9 @@
 # Any of these failing fails the script (exit 1), with the journal printed.
 #
 #   deploy/boot-units.sh [--workdir DIR]      (root; needs a release build)
+#   deploy/boot-units.sh --tree-only [--workdir DIR]
+#                                             (only the Debian tree; CI builds it in the
+#                                             background while it compiles)
 #
 # Needs debootstrap, systemd-nspawn (systemd-container) and nsenter; as root on Debian it
 # installs the first two itself. The Debian tree is kept in DIR/rootfs (default
@@ -20,10 +23,12 @@
 set -eu
 repo=$(cd "$(dirname "$0")/.." && pwd)
 work=$repo/target/unit-boot
+tree_only=0
 while [ $# -gt 0 ]; do
     case "$1" in
         --workdir) work=$2; shift 2 ;;
-        -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+        --tree-only) tree_only=1; shift ;;
+        -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
         *) echo "boot-units.sh: unknown argument $1 (see --help)" >&2; exit 64 ;;
     esac
 done
@@ -59,6 +64,10 @@ if [ ! -x "$rootfs/lib/systemd/systemd" ]; then
     debootstrap --variant=minbase --include=systemd,systemd-sysv bookworm "$rootfs.partial" "$mirror" \
         > "$work/debootstrap.log" 2>&1 || { tail -20 "$work/debootstrap.log"; fail "debootstrap"; }
     mv "$rootfs.partial" "$rootfs"
+fi
+if [ "$tree_only" = 1 ]; then
+    say "the Debian tree is ready in $rootfs"
+    exit 0
 fi
 rm -f "$rootfs/var/log/leash/sil/summary.json"
 
