@@ -114,7 +114,11 @@ fn violation_of_kept_rows(
 /// tether, ground and thrust rows hold, and the command passes through.
 #[test]
 fn a_fast_return_from_far_outside_drops_only_the_speed_row() {
-    let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let mut cfg = FilterConfig::default();
+    // Wall time is for the benchmarks: on a loaded machine the first (cold) Clarabel solve of
+    // a test build took 4.2 ms, past the default limit, and the answer was a fallback.
+    cfg.solver.time_limit_us = 1_000_000;
+    let mut filter = SafetyFilter::new(cfg).unwrap();
     let state = VehicleState {
         position_m: [0.0, 48.496201281835994, 4.770755853558003],
         velocity_mps: [0.0, -17.858098596070345, 0.0],
