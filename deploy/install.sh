@@ -6,6 +6,7 @@
 # Puts every file where the units and the binaries look for it:
 #   PREFIX/bin/{filter-daemon,plant-sim}
 #   PREFIX/share/leash/{scenarios,sweeps}/     plant-sim's data, found beside the binary
+#   PREFIX/share/leash/scenarios/tether/       the tether's-limits scenarios
 #   PREFIX/share/doc/leash/                    README.md, deploy/README.md
 #   /etc/leash/filter-daemon.toml              kept if it exists (the new one goes beside it)
 #   /etc/systemd/system/{filter-daemon@.service,plant-sim.service}
@@ -45,6 +46,8 @@ for data in scenarios sweeps; do
     install -d "$root$prefix/share/leash/$data"
     install -m 0644 plant-sim/$data/*.toml "$root$prefix/share/leash/$data/"
 done
+install -d "$root$prefix/share/leash/scenarios/tether"
+install -m 0644 plant-sim/scenarios/tether/*.toml "$root$prefix/share/leash/scenarios/tether/"
 install -m 0644 README.md "$root$prefix/share/doc/leash/"
 install -m 0644 deploy/README.md "$root$prefix/share/doc/leash/deploy/"
 

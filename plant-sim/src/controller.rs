@@ -113,12 +113,23 @@ pub fn inner_loop(
     (thrust, torque)
 }
 
-/// Winch law: hold the paid-out length at distance plus slack, cancelling the measured tension.
+/// What the winch's own controller does (Leash does not command the winch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WinchLaw {
+    /// Hold the paid-out length at distance plus slack.
+    Follow,
+    /// Hold the drum still (a braked drum).
+    Hold,
+}
+
+/// Winch law: follow (hold the paid-out length at distance plus slack) or hold the drum, at
+/// no more than the drum's speed limit, cancelling the measured tension.
 pub fn winch_force(
     gains: &ControllerGains,
     params: &PlantParams,
     s: &PlantState,
     measured_tension_n: f64,
+    law: WinchLaw,
 ) -> f64 {
     let dist = s.p.norm();
     let radial_speed = if dist > 1e-9 {
@@ -127,7 +138,12 @@ pub fn winch_force(
         0.0
     };
     let length_error = s.tether_length_m - (dist + gains.winch_slack_m);
-    let rate_ref = radial_speed - gains.winch_gain_per_s * length_error;
+    let rate_ref = match law {
+        WinchLaw::Follow => radial_speed - gains.winch_gain_per_s * length_error,
+        WinchLaw::Hold => 0.0,
+    };
+    let limit = params.drum_speed_limit_mps.unwrap_or(f64::INFINITY);
+    let rate_ref = rate_ref.clamp(-limit, limit);
     let rw = params.winch_radius_m;
     // I_w·ϑ̈ = −β·ϑ̇ + r_w·(U + T): choose ϑ̈ to drive the rate to its reference in ~50 ms.
     let theta_ddot = (rate_ref - s.tether_rate_mps) / rw * 20.0;

@@ -387,6 +387,49 @@ pub fn scenario_plots(
             ],
         )?;
     }
+    if let Some(off) = off {
+        let series = |v: &[Sample], f: fn(&Sample) -> f64| {
+            v.iter().map(|s| (s.t_s, f(s))).collect::<Vec<_>>()
+        };
+        let on_off = |f: fn(&Sample) -> f64, limit: Option<(&'static str, f64)>| {
+            let mut v = vec![
+                Series {
+                    label: "filter on",
+                    points: series(on, f),
+                    dashed: false,
+                },
+                Series {
+                    label: "filter off",
+                    points: series(off, f),
+                    dashed: false,
+                },
+            ];
+            v.extend(limit.map(|(label, x)| Series {
+                label,
+                points: flat(x),
+                dashed: true,
+            }));
+            v
+        };
+        plot(
+            format!("{name}-tension.svg"),
+            format!("{name}: tether tension, filter on against off"),
+            "T [N]",
+            on_off(
+                |s| s.tension_n,
+                summary.working_load_n.map(|x| ("T_max", x)),
+            ),
+        )?;
+        plot(
+            format!("{name}-payout.svg"),
+            format!("{name}: drum payout speed, filter on against off"),
+            "dℓ/dt [m/s]",
+            on_off(
+                |s| s.payout_mps,
+                summary.drum_speed_limit_mps.map(|x| ("drum limit", x)),
+            ),
+        )?;
+    }
     let path = dir.join(format!("{name}-trajectory.svg"));
     trajectory_plot(&path, name, on, l)?;
     files.push(path);
@@ -426,13 +469,14 @@ pub fn latency_plot(path: &Path, runs: &[(String, Vec<f64>)]) -> anyhow::Result<
 /// The summary as a Markdown table.
 pub fn markdown_table(runs: &[RunSummary]) -> String {
     let mut out = String::from(
-        "| scenario | mode | wait | L_max [m] | max ‖p‖ [m] | ticks over L_max | min z [m] | ticks below ground | unused tether [m] | settled error [m] | modified | fallback (max brake) | flagged beyond bounds | control ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | mode | wait | L_max [m] | max ‖p‖ [m] | ticks over L_max | min z [m] | ticks below ground | max tension [N] (ticks over T_max) | max payout [m/s] (ticks over the drum's limit) | unused tether [m] | settled error [m] | modified | fallback (max brake) | flagged beyond bounds | control ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         out.push_str(&format!(
-            "| {} | {} | {} | {:.1} | {:.3} | {} | {:.3} | {} | {:.3} | {:.3} | {} | {} ({}) | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
+            "| {} | {} | {} | {:.1} | {:.3} | {} | {:.3} | {} | {:.1} ({}) | {:.2} ({}) | {:.3} | {:.3} | {} | {} ({}) | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
             r.name, r.mode, r.wait, r.l_max_m, r.max_radius_m, r.violation_ticks, r.min_altitude_m,
-            r.ground_violation_ticks, r.unused_tether_m, r.settled_tracking_error_m,
+            r.ground_violation_ticks, r.max_tension_n, r.tension_over_ticks,
+            r.max_payout_speed_mps, r.payout_over_ticks, r.unused_tether_m, r.settled_tracking_error_m,
             r.modified_ticks, r.fallback_ticks, r.max_brake_ticks, r.bound_exceeded_ticks,
             r.control_ticks, r.chatter_mps3, r.latency_us.p50, r.latency_us.p99, r.latency_us.max
         ));

@@ -33,7 +33,20 @@ pub struct PlantParams {
     pub tether_weight: bool,
     /// Maximum collective thrust over weight (the rotors saturate there).
     pub thrust_to_weight: f64,
+    /// The drum motor's torque limit, N·m (none: unlimited). A tension above this over the
+    /// drum radius back-drives the drum.
+    pub drum_torque_limit_nm: Option<f64>,
+    /// The drum's speed limit, both ways, m/s of tether (none: unlimited). Above it the
+    /// drum's governor brakes, with no more than the torque limit.
+    pub drum_speed_limit_mps: Option<f64>,
+    /// The tether's working load T_max, N (none: not judged). The summary counts the ticks
+    /// whose true tension exceeds it.
+    pub tether_working_load_n: Option<f64>,
 }
+
+/// The drum governor's gain on the overspeed, per second of the drum's own inertia: it brings
+/// the drum back to its speed limit within a few milliseconds when its torque suffices.
+const DRUM_GOVERNOR_PER_S: f64 = 500.0;
 
 impl Default for PlantParams {
     fn default() -> Self {
@@ -50,6 +63,9 @@ impl Default for PlantParams {
             tether_density_kgpm: 0.034,
             tether_weight: true,
             thrust_to_weight: 2.0,
+            drum_torque_limit_nm: None,
+            drum_speed_limit_mps: None,
+            tether_working_load_n: None,
         }
     }
 }
@@ -86,6 +102,19 @@ impl PlantParams {
     /// Tension of a taut tether, N: `K_t·max(0, ‖p‖ − ℓ)`.
     pub fn tension_n(&self, s: &PlantState) -> f64 {
         self.tether_stiffness_npm * (s.p.norm() - s.tether_length_m).max(0.0)
+    }
+
+    /// The force the drum's motor puts on the tether for a commanded `commanded_n` at the
+    /// payout speed `rate_mps`, N: the command less the governor's brake above the speed
+    /// limit, within the torque limit (both over the drum radius).
+    pub fn drum_force_n(&self, commanded_n: f64, rate_mps: f64) -> f64 {
+        let rw = self.winch_radius_m;
+        let f_max = self.drum_torque_limit_nm.map_or(f64::INFINITY, |t| t / rw);
+        let over = self
+            .drum_speed_limit_mps
+            .map_or(0.0, |v| rate_mps - rate_mps.clamp(-v, v));
+        let k_gov = DRUM_GOVERNOR_PER_S * self.winch_inertia_kgm2 / (rw * rw);
+        (commanded_n - k_gov * over).clamp(-f_max, f_max)
     }
 
     /// Rotation body → inertial, ZYX.
@@ -126,11 +155,12 @@ impl PlantParams {
             (input.torque_nm.y + pr * rr * (izz - ixx)) / iyy,
             (input.torque_nm.z + pr * qr * (ixx - iyy)) / izz,
         );
-        // Winch: I_w·ϑ̈ = −β_w·ϑ̇ + r_w·(U_win + T); the tension pays the tether out.
+        // Winch: I_w·ϑ̈ = −β_w·ϑ̇ + r_w·(U_win + T); the tension pays the tether out. U_win is
+        // what the drum's motor delivers: within its torque limit, braking above its speed.
         let rw = self.winch_radius_m;
         let theta_dot = s.tether_rate_mps / rw;
-        let theta_ddot = (-self.winch_friction_nmspr * theta_dot
-            + rw * (input.winch_force_n + tension))
+        let drum = self.drum_force_n(input.winch_force_n, s.tether_rate_mps);
+        let theta_ddot = (-self.winch_friction_nmspr * theta_dot + rw * (drum + tension))
             / self.winch_inertia_kgm2;
         PlantState {
             p: s.v,
@@ -214,6 +244,65 @@ mod tests {
             d.tether_rate_mps > 0.0,
             "tension torque pays the tether out"
         );
+    }
+
+    /// A drum with limits pulled by a fixed tension (the vehicle held 0.05 m past the
+    /// paid-out length, the length reset each step), its motor commanded to cancel the
+    /// tension and pay out at `push_n` more: the payout speed after 2 s.
+    fn drum_speed_after_pull(params: &PlantParams, push_n: f64) -> f64 {
+        let mut s = PlantState {
+            p: Vector3::new(10.05, 0.0, 0.0),
+            tether_length_m: 10.0,
+            ..PlantState::default()
+        };
+        let input = PlantInput {
+            winch_force_n: push_n - params.tension_n(&s),
+            ..hover_input(params)
+        };
+        for _ in 0..2000 {
+            s = params.step(&s, &input, &Vector3::zeros(), 0.001);
+            s.p = Vector3::new(10.05, 0.0, 0.0);
+            s.v = Vector3::zeros();
+            s.tether_length_m = 10.0;
+        }
+        s.tether_rate_mps
+    }
+
+    #[test]
+    fn the_drum_governor_holds_its_speed_limit_while_its_torque_suffices() {
+        let params = PlantParams {
+            drum_speed_limit_mps: Some(1.5),
+            drum_torque_limit_nm: Some(5.0),
+            ..PlantParams::default()
+        };
+        // Tension 50 N against a 100 N drum: the motor cancels it, pushes 20 N more, and the
+        // governor stops the drum at its limit.
+        let v = drum_speed_after_pull(&params, 20.0);
+        assert!(
+            (v - 1.5).abs() < 0.05,
+            "payout {v} m/s against the 1.5 m/s limit"
+        );
+        // Unlimited, the same push runs the drum far past it.
+        let free = drum_speed_after_pull(&PlantParams::default(), 20.0);
+        assert!(free > 3.0, "an unlimited drum paid out at {free} m/s");
+    }
+
+    #[test]
+    fn a_tension_above_the_drum_torque_back_drives_it() {
+        let params = PlantParams {
+            drum_speed_limit_mps: Some(1.5),
+            // 1 N·m over 0.05 m: 20 N, against the 50 N tension.
+            drum_torque_limit_nm: Some(1.0),
+            ..PlantParams::default()
+        };
+        assert_eq!(params.drum_force_n(-1000.0, 0.0), -20.0);
+        assert_eq!(
+            params.drum_force_n(0.0, 10.0),
+            -20.0,
+            "the governor brakes at most 20 N"
+        );
+        let v = drum_speed_after_pull(&params, 0.0);
+        assert!(v > 3.0, "the tension back-drove the drum to only {v} m/s");
     }
 
     #[test]

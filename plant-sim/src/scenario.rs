@@ -1,6 +1,7 @@
 //! Scenario files (TOML, documented in SCENARIOS.md): initial state, duration, an L_max
 //! override, vehicle parameters, a reference, and disturbances.
 
+use crate::controller::WinchLaw;
 use crate::plant::PlantParams;
 use leash_filter::FilterConfig;
 use leash_filter::envelope::Rng;
@@ -135,6 +136,26 @@ pub struct FilterKeys {
     pub observer_bandwidth_per_s: Option<f64>,
 }
 
+/// What the winch's own controller does; Leash passes its torque through. The drum's limits
+/// are the vehicle's `drum-torque-limit-nm` and `drum-speed-limit-mps`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct WinchSpec {
+    /// From this time on the winch holds its drum still (a braked drum), s; before it, and
+    /// without it, the winch follows the vehicle with 0.3 m of slack.
+    pub hold_from_s: Option<f64>,
+}
+
+impl WinchSpec {
+    /// The winch's law at time `t_s`.
+    pub fn law(&self, t_s: f64) -> WinchLaw {
+        match self.hold_from_s {
+            Some(from) if t_s >= from => WinchLaw::Hold,
+            _ => WinchLaw::Follow,
+        }
+    }
+}
+
 /// Initial state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
@@ -191,6 +212,9 @@ pub struct Scenario {
     /// Plant parameters.
     #[serde(default)]
     pub vehicle: PlantParams,
+    /// The winch's own controller.
+    #[serde(default)]
+    pub winch: WinchSpec,
     /// Reference.
     pub reference: Reference,
     /// Disturbances.
@@ -250,6 +274,17 @@ impl Scenario {
         ] {
             if !(v.is_finite() && (0.0..=hi).contains(&v)) {
                 return Err(format!("{key} = {v} must be in [0, {hi}]"));
+            }
+        }
+        let v = &self.vehicle;
+        for (key, value) in [
+            ("vehicle.drum-torque-limit-nm", v.drum_torque_limit_nm),
+            ("vehicle.drum-speed-limit-mps", v.drum_speed_limit_mps),
+            ("vehicle.tether-working-load-n", v.tether_working_load_n),
+            ("winch.hold-from-s", self.winch.hold_from_s),
+        ] {
+            if let Some(x) = value.filter(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(format!("{key} = {x} must be finite and ≥ 0"));
             }
         }
         if let Some(l) = self.l_max_m.filter(|l| !(l.is_finite() && *l > 1.0)) {

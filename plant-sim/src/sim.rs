@@ -61,6 +61,8 @@ pub struct Sample {
     pub tether_length_m: f64,
     /// True tension, N.
     pub tension_n: f64,
+    /// The drum's payout speed, m/s (negative: reeling in).
+    pub payout_mps: f64,
     /// Nominal u, m/s².
     pub u_nom: [f64; 3],
     /// Filtered u, m/s².
@@ -146,7 +148,24 @@ pub struct RunSummary {
     pub nonfinite_commands: u64,
     /// Ticks whose filter round trip took longer than the physics step (late in real time).
     pub late_ticks: u64,
+    /// The tether's working load the plant declares, N.
+    pub working_load_n: Option<f64>,
+    /// The drum's speed limit the plant declares, m/s.
+    pub drum_speed_limit_mps: Option<f64>,
+    /// Largest true tether tension, N.
+    pub max_tension_n: f64,
+    /// Ticks whose true tension exceeded the tether's working load (0 when none is declared).
+    pub tension_over_ticks: u64,
+    /// Largest payout speed of the drum, either way, m/s.
+    pub max_payout_speed_mps: f64,
+    /// Ticks whose payout speed exceeded the drum's speed limit by more than its governor's
+    /// droop ([`PAYOUT_TOLERANCE`]; 0 when no limit is declared).
+    pub payout_over_ticks: u64,
 }
+
+/// A payout speed counts as over the drum's limit above this fraction of it: the governor
+/// holds the drum within 3 % of its limit while its torque suffices.
+pub const PAYOUT_TOLERANCE: f64 = 1.05;
 
 /// What the autopilot's estimator reports: the true state `delay` ago, with bounded noise.
 #[derive(Debug)]
@@ -313,7 +332,7 @@ pub fn run_recorded(
             cmd.winch_torque_nm / model.winch_radius_m,
         );
         s = plant.step(&s, &input, &gusts.at(t), dt);
-        let h = tally.state(&s, &refs.0, l_max, k, steps);
+        let h = tally.state(&s, plant.tension_n(&s), &refs.0, l_max, k, steps);
         if decimate > 0 && k % decimate as u64 == 0 {
             samples.push(Sample {
                 t_s: t + dt,
@@ -323,6 +342,7 @@ pub fn run_recorded(
                 euler: s.euler.into(),
                 tether_length_m: s.tether_length_m,
                 tension_n: plant.tension_n(&s),
+                payout_mps: s.tether_rate_mps,
                 u_nom: u_nom.into(),
                 u_safe: u_safe.into(),
                 tether_barrier_m2: h,
@@ -370,7 +390,10 @@ fn autopilot_tick(
     let (meas, tension) = sensors.measure();
     let measured_tension = (tension + scenario.disturbance.tension_bias_n).max(0.0);
     let u_nom = nominal_accel(gains, model, &meas, measured_tension, refs);
-    let w_nom = winch_force(gains, model, &meas, measured_tension);
+    let law = scenario
+        .winch
+        .law(control_k as f64 * scenario.dt_s * scenario.control_steps() as f64);
+    let w_nom = winch_force(gains, model, &meas, measured_tension, law);
     let state = VehicleState {
         seq: control_k + 1,
         stamp_ns,
@@ -434,6 +457,9 @@ fn ask(
 /// What a run measures as it flies, folded into its summary at the end.
 struct Tally {
     summary: RunSummary,
+    /// The tether's working load and the drum's speed limit, as the plant has them.
+    working_load_n: f64,
+    drum_speed_limit_mps: f64,
     hist: Histogram<u64>,
     chatter: (f64, u64),
     last_u: Option<Vector3<f64>>,
@@ -474,9 +500,18 @@ impl Tally {
             latency_us: LatencyUs::default(),
             nonfinite_commands: 0,
             late_ticks: 0,
+            working_load_n: scenario.true_plant().tether_working_load_n,
+            drum_speed_limit_mps: scenario.true_plant().drum_speed_limit_mps,
+            max_tension_n: 0.0,
+            tension_over_ticks: 0,
+            max_payout_speed_mps: 0.0,
+            payout_over_ticks: 0,
         };
+        let plant = scenario.true_plant();
         Ok(Self {
             summary,
+            working_load_n: plant.tether_working_load_n.unwrap_or(f64::INFINITY),
+            drum_speed_limit_mps: plant.drum_speed_limit_mps.unwrap_or(f64::INFINITY),
             hist: Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?,
             chatter: (0.0, 0),
             last_u: None,
@@ -526,10 +561,24 @@ impl Tally {
         self.last_u = Some(u_safe);
     }
 
-    /// The plant's state after step `k` of `steps`, against the reference position `r`:
-    /// returns the tether barrier `L_max² − ‖p‖²`.
-    fn state(&mut self, s: &PlantState, r: &Vector3<f64>, l_max: f64, k: u64, steps: u64) -> f64 {
+    /// The plant's state after step `k` of `steps`, its true tension `tension_n`, against
+    /// the reference position `r`: returns the tether barrier `L_max² − ‖p‖²`.
+    fn state(
+        &mut self,
+        s: &PlantState,
+        tension_n: f64,
+        r: &Vector3<f64>,
+        l_max: f64,
+        k: u64,
+        steps: u64,
+    ) -> f64 {
         let summary = &mut self.summary;
+        summary.max_tension_n = summary.max_tension_n.max(tension_n);
+        summary.tension_over_ticks += u64::from(tension_n > self.working_load_n);
+        let payout = s.tether_rate_mps.abs();
+        summary.max_payout_speed_mps = summary.max_payout_speed_mps.max(payout);
+        summary.payout_over_ticks +=
+            u64::from(payout > self.drum_speed_limit_mps * PAYOUT_TOLERANCE);
         let radius = s.p.norm();
         let h = l_max * l_max - radius * radius;
         summary.max_radius_m = summary.max_radius_m.max(radius);

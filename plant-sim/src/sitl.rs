@@ -331,7 +331,7 @@ pub fn run(
                 &s,
                 &u,
                 yaw_sp,
-                winch_force(&gains, &model, &s, measured),
+                winch_force(&gains, &model, &s, measured, scenario.winch.law(t)),
             );
             s = plant.step(&s, &input, &gusts.at(t), dt);
             if !s.p.iter().all(|x| x.is_finite()) {

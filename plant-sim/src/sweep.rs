@@ -214,6 +214,7 @@ impl Grid {
                 ..Initial::default()
             },
             vehicle,
+            winch: Default::default(),
             reference: Reference::Setpoint { target_m: target },
             disturbance: Disturbances {
                 wind_mps: [

@@ -18,7 +18,13 @@ fn in_process(sc: &Scenario) -> RunSummary {
 }
 
 fn scenarios() -> Vec<Scenario> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let list = scenarios_in("scenarios");
+    assert!(list.len() >= 5, "the shipped scenarios");
+    list
+}
+
+fn scenarios_in(sub: &str) -> Vec<Scenario> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(sub);
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -29,8 +35,39 @@ fn scenarios() -> Vec<Scenario> {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .map(|p| Scenario::from_file(p).unwrap())
         .collect();
-    assert!(list.len() >= 5, "the shipped scenarios");
     list
+}
+
+/// The tether's own limits are real in this world: without a filter each tether scenario
+/// carries the tether past its working load, and the dash runs the drum past its speed limit.
+/// The filter (which passes the winch torque through and has no tension or payout rows yet)
+/// still keeps the sphere and the ground in them.
+#[test]
+fn without_a_filter_the_tether_scenarios_break_the_tethers_limits() {
+    let list = scenarios_in("scenarios/tether");
+    assert!(list.len() >= 2, "the tether scenarios");
+    for sc in list {
+        let (off, _) = run(&sc, &mut FilterLink::Off, 0).unwrap();
+        let on = in_process(&sc);
+        println!("{}: off {off:?}\non {on:?}", sc.name);
+        let load = sc.vehicle.tether_working_load_n.unwrap();
+        assert!(
+            off.tension_over_ticks > 0 && off.max_tension_n > load,
+            "{}: filter off, the tension stayed within {load} N: {off:?}",
+            sc.name
+        );
+        assert!(
+            off.payout_over_ticks > 0 || sc.winch.hold_from_s.is_some(),
+            "{}: filter off, the drum stayed within its speed limit: {off:?}",
+            sc.name
+        );
+        assert_eq!(
+            on.violation_ticks + on.ground_violation_ticks,
+            0,
+            "{}: {on:?}",
+            sc.name
+        );
+    }
 }
 
 #[test]
