@@ -186,7 +186,7 @@ impl Daemon {
             Duration::from_secs_f64(self.config.daemon.housekeeping_period_ms * 1e-3);
         let mut workers = std::mem::take(&mut self.workers);
         let listeners = workers
-            .iter()
+            .iter_mut()
             .map(|w| w.listeners())
             .collect::<Result<Vec<_>, _>>()?;
         let result = {
@@ -382,6 +382,9 @@ impl Daemon {
         let mut workers = std::mem::take(&mut self.workers);
         for w in workers.iter_mut() {
             w.spin_loop = true;
+            // Polling needs no listener; one left unread would fill with the clients'
+            // notifications.
+            drop(w.listeners());
         }
         let housekeeping_ns = (self.config.daemon.housekeeping_period_ms * 1e6) as u64;
         let mut last_signal_check = monotonic_ns();

@@ -81,6 +81,9 @@ pub struct VehicleWorker {
     nominal_sub: Subscriber<ipc::Service, NominalCommand, ()>,
     filtered_pub: Publisher<ipc::Service, FilteredCommand, ()>,
     filtered_notifier: Notifier<ipc::Service>,
+    /// The event loop's listeners, made before the filtered publisher (which clients read as
+    /// "daemon ready") so that no notification sent after it is lost; the loop takes them.
+    listeners: Option<VehicleListeners>,
     diagnostics_pub: Publisher<ipc::Service, Diagnostics, ()>,
     services: VehicleServices,
     supervisor: Supervisor,
@@ -147,7 +150,10 @@ impl VehicleWorker {
             .create()
             .map_err(|e| transport(&n.nominal, e))?;
         // The filtered publisher comes last: clients take its existence as "daemon ready", so
-        // the input subscribers must already be there.
+        // the input subscribers and the listeners must already be there. (A command notified
+        // before its listener existed woke nobody: under load, a client's first command was
+        // answered at the watchdog tick, its state by then stale.)
+        let listeners = Self::make_listeners(&services)?;
         let filtered_pub = services
             .filtered
             .publisher_builder()
@@ -171,6 +177,7 @@ impl VehicleWorker {
             nominal_sub,
             filtered_pub,
             filtered_notifier,
+            listeners: Some(listeners),
             diagnostics_pub,
             services,
             supervisor,
@@ -190,18 +197,25 @@ impl VehicleWorker {
     }
 
     /// Listener ports that wake the event loop on new state and nominal samples. They live
-    /// apart from the worker so that a WaitSet can borrow them while the worker is mutated.
-    pub fn listeners(&self) -> Result<VehicleListeners, TransportError> {
-        let n = &self.services.names;
+    /// apart from the worker so that a WaitSet can borrow them while the worker is mutated:
+    /// the first call takes the ones made before the daemon announced itself, later calls
+    /// make new ones.
+    pub fn listeners(&mut self) -> Result<VehicleListeners, TransportError> {
+        match self.listeners.take() {
+            Some(l) => Ok(l),
+            None => Self::make_listeners(&self.services),
+        }
+    }
+
+    fn make_listeners(services: &VehicleServices) -> Result<VehicleListeners, TransportError> {
+        let n = &services.names;
         Ok(VehicleListeners {
-            state: self
-                .services
+            state: services
                 .state_event
                 .listener_builder()
                 .create()
                 .map_err(|e| transport(&n.state, e))?,
-            nominal: self
-                .services
+            nominal: services
                 .nominal_event
                 .listener_builder()
                 .create()
