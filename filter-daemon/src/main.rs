@@ -360,6 +360,21 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
         "  rest offset            {:.3} m inside L_eff when pushed outward at the steady error bound",
         g.rest_offset_m
     );
+    match f.tether.tension_limit_n() {
+        Some(limit) => println!(
+            "  tether tension         ≤ {limit:.1} N (working load {:.1} N, drum {}), K {:.0} N/m, rate {:.1} 1/s",
+            f.tether.working_load_n.unwrap_or(limit),
+            f.tether
+                .drum_torque_limit_nm
+                .map_or("holds any tension".to_owned(), |t| format!(
+                    "holds {:.1} N",
+                    t / f.tether.drum_radius_m
+                )),
+            f.tether.stiffness_npm,
+            f.tether.rate_per_s
+        ),
+        None => println!("  tether tension         not guarded (no tether.working-load-n)"),
+    }
     println!(
         "  solver                 ≤ {} iterations, ≤ {} µs, fast path {}",
         f.solver.max_iter, f.solver.time_limit_us, f.solver.fast_path

@@ -251,6 +251,8 @@ pub mod constraint_bit {
     pub const TILT_CONE: u64 = 1 << 4;
     /// Speed row (the envelope speed) is active.
     pub const SPEED: u64 = 1 << 5;
+    /// The tether's tension row (`tether.working-load-n`).
+    pub const TENSION: u64 = 1 << 6;
     /// First keep-out sphere; keep-out `i` is `KEEP_OUT_0 << i`, for i < 32.
     pub const KEEP_OUT_0: u64 = 1 << 8;
 }

@@ -287,6 +287,94 @@ impl SpeedBarrier {
     }
 }
 
+/// Radial speeds below this give no tension row: at rest the barrier does not change, m/s.
+pub const TENSION_ROW_FLOOR_MPS: f64 = 1e-3;
+
+/// The tether's tension `T ≤ T_max` for a drum Leash does not command (BARRIER.md, "The
+/// tether's tension"). What the drum does is not known; it is assumed to pay out at some
+/// speed `ℓ̇ ≥ 0` and never to reel in, and the worst case is that it holds from now on.
+/// Held, with the vehicle braking inward at `a` against a tether of stiffness `K`, the tension
+/// of a vehicle of mass `m` moving outward at `ṙ` peaks at
+/// `T_peak = −m·a + sqrt((T + m·a)² + m·K·ṙ²)`, and a slack tether (stretch `e < 0`) is met
+/// at the speed `sqrt(ṙ² + 2·a·e)`. So the barrier is the braking curve of the tension,
+/// `h = (T_max + m·a)² − Φ(e) − m·K·ṙ₊² ≥ 0` with `Φ(e) = (m·a + K·e)²` taut and
+/// `(m·a)² + 2·m·K·a·e` slack (C¹ at `e = 0`): the peak stays within `T_max`. It has relative
+/// degree one where `ṙ > 0`: `ḣ = −Φ'(e)·ė − 2·m·K·ṙ·r̈` with `ė = ṙ − ℓ̇ ≤ ṙ` and
+/// `r̈ = t̂ᵀ(u + f) + ‖v⊥‖²/r`, which gives the row `ḣ ≥ −α·h`, affine in `u`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TensionBarrier {
+    /// T_max, N.
+    pub limit_n: f64,
+    /// K, N/m.
+    pub stiffness_npm: f64,
+    /// The largest mass the vehicle may have, kg (the peak grows with it).
+    pub mass_kg: f64,
+    /// The inward braking deceleration the curve assumes, m/s².
+    pub braking_mps2: f64,
+    /// α, 1/s.
+    pub rate_per_s: f64,
+}
+
+impl TensionBarrier {
+    /// Φ(e) and Φ'(e), N² and N²/m.
+    fn phi(&self, stretch_m: f64) -> (f64, f64) {
+        let (m, k, a) = (self.mass_kg, self.stiffness_npm, self.braking_mps2);
+        if stretch_m >= 0.0 {
+            let x = m * a + k * stretch_m;
+            (x * x, 2.0 * k * x)
+        } else {
+            (
+                (m * a).powi(2) + 2.0 * m * k * a * stretch_m,
+                2.0 * m * k * a,
+            )
+        }
+    }
+
+    /// h at the stretch `e` (‖p‖ − ℓ, m) and the radial speed `ṙ`, N².
+    pub fn value(&self, stretch_m: f64, radial_speed_mps: f64) -> f64 {
+        let top = self.limit_n + self.mass_kg * self.braking_mps2;
+        top * top
+            - self.phi(stretch_m).0
+            - self.mass_kg * self.stiffness_npm * radial_speed_mps.max(0.0).powi(2)
+    }
+
+    /// The tension the vehicle would reach on a held drum if it braked at `a` now, N (0: a
+    /// slack tether it never reaches).
+    pub fn peak_n(&self, stretch_m: f64, radial_speed_mps: f64) -> f64 {
+        let top = self.limit_n + self.mass_kg * self.braking_mps2;
+        let h = self.value(stretch_m, radial_speed_mps);
+        ((top * top - h).max(0.0).sqrt() - self.mass_kg * self.braking_mps2).max(0.0)
+    }
+
+    /// `t̂ᵀu ≤ (α·h − Φ'(e)·ṙ)/(2·m·K·ṙ) − t̂ᵀf − ‖v⊥‖²/r` at position `p`, velocity `v` and
+    /// stretch `e` (an upper bound of it); slack while the vehicle does not move outward.
+    pub fn row(
+        &self,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+        stretch_m: f64,
+        drift: &Vector3<f64>,
+    ) -> LinearRow {
+        let r = p.norm();
+        if r < ROW_SCALE_FLOOR_M {
+            return LinearRow::SLACK;
+        }
+        let t = p / r;
+        let rdot = t.dot(v);
+        if rdot < TENSION_ROW_FLOOR_MPS {
+            return LinearRow::SLACK;
+        }
+        let v_perp2 = (v.norm_squared() - rdot * rdot).max(0.0);
+        let h = self.value(stretch_m, rdot);
+        let dphi = self.phi(stretch_m).1;
+        let c = 2.0 * self.mass_kg * self.stiffness_npm * rdot;
+        LinearRow {
+            normal: t,
+            bound: (self.rate_per_s * h - dphi * rdot) / c - t.dot(drift) - v_perp2 / r,
+        }
+    }
+}
+
 /// Keep-out sphere, in distance coordinates `h = ‖p − c‖ − R` (the vehicle stays outside), with
 /// the braking-curve barrier `h_b = s(h) + ḣ ≥ 0`: the approach speed may not exceed what the
 /// braking deceleration stops before the surface, at any distance. (In `‖p − c‖² − R²`
@@ -604,5 +692,100 @@ mod tests {
             &heavy,
         );
         assert!((f.z + 0.25 * heavy.gravity_mps2).abs() < 1e-12);
+    }
+
+    fn tension_barrier() -> TensionBarrier {
+        TensionBarrier {
+            limit_n: 40.0,
+            stiffness_npm: 1000.0,
+            mass_kg: 2.84,
+            braking_mps2: 3.0,
+            rate_per_s: 5.0,
+        }
+    }
+
+    /// The held drum simulated: a vehicle of mass m braking at `a` from stretch `e` and radial
+    /// speed `ṙ`, the tether a spring of stiffness K while taut. Returns the largest tension.
+    fn simulated_peak(b: &TensionBarrier, mut e: f64, mut rdot: f64) -> f64 {
+        let dt = 1e-6;
+        let mut peak = b.stiffness_npm * e.max(0.0);
+        while rdot > 0.0 || e > 0.0 {
+            let tension = b.stiffness_npm * e.max(0.0);
+            peak = peak.max(tension);
+            let acc = -b.braking_mps2 - tension / b.mass_kg;
+            rdot += acc * dt;
+            e += rdot * dt;
+            if rdot < 0.0 && e <= 0.0 {
+                break;
+            }
+        }
+        peak
+    }
+
+    #[test]
+    fn the_tension_curve_is_the_peak_a_held_drum_sees() {
+        let b = tension_barrier();
+        for (e, rdot) in [
+            (0.01, 0.5),
+            (0.0, 1.0),
+            (-0.2, 1.5),
+            (0.03, 0.0),
+            (-0.05, 0.3),
+        ] {
+            let sim = simulated_peak(&b, e, rdot);
+            let formula = b.peak_n(e, rdot);
+            assert!(
+                (sim - formula).abs() < 0.05,
+                "e {e} m, ṙ {rdot} m/s: simulated {sim} N, curve {formula} N"
+            );
+            // h ≥ 0 exactly where the peak stays within T_max.
+            assert_eq!(
+                b.value(e, rdot) >= 0.0,
+                formula <= b.limit_n,
+                "e {e}, ṙ {rdot}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_tension_curve_is_c1_where_the_tether_goes_taut() {
+        let b = tension_barrier();
+        let d = 1e-7;
+        let (lo, hi) = (b.value(-d, 1.0), b.value(d, 1.0));
+        // The slope (2·K·m·a ≈ 1.7e4 N²/m) over 2e-7 m is 3.4e-3 N²; a jump would be O(K·e).
+        assert!((hi - lo).abs() < 1e-2, "continuous: {lo} against {hi}");
+        let slope = |e: f64| (b.value(e + d, 1.0) - b.value(e - d, 1.0)) / (2.0 * d);
+        let (sl, sh) = (slope(-10.0 * d), slope(10.0 * d));
+        assert!((sl - sh).abs() < 1e-3 * sl.abs(), "slopes {sl} and {sh}");
+    }
+
+    #[test]
+    fn the_tension_row_brakes_at_the_curve_and_is_slack_inward() {
+        let b = tension_barrier();
+        let p = Vector3::new(10.0, 0.0, 0.0);
+        // On the curve (h = 0), moving out: the row asks for the braking deceleration net of
+        // the drift the tension itself gives (which the filter's drift holds).
+        let rdot = 0.8;
+        let (k, m) = (b.stiffness_npm, b.mass_kg);
+        // Solve h(e, ṙ) = 0 for e ≥ 0: (T + m·a)² = (T_max + m·a)² − m·K·ṙ².
+        let top = b.limit_n + m * b.braking_mps2;
+        let t = (top * top - m * k * rdot * rdot).sqrt() - m * b.braking_mps2;
+        let e = t / k;
+        assert!(b.value(e, rdot).abs() < 1e-6);
+        let drift = -Vector3::x() * t / m;
+        let row = b.row(&p, &Vector3::new(rdot, 0.0, 0.0), e, &drift);
+        assert_eq!(row.normal, Vector3::x());
+        assert!(
+            (row.bound + b.braking_mps2).abs() < 1e-9,
+            "net radial acceleration −a: u_r ≤ {} with drift {}",
+            row.bound,
+            drift.x
+        );
+        // Moving inward or at rest: nothing to brake.
+        assert_eq!(
+            b.row(&p, &Vector3::new(-0.5, 0.0, 0.0), e, &drift),
+            LinearRow::SLACK
+        );
+        assert_eq!(b.row(&p, &Vector3::zeros(), e, &drift), LinearRow::SLACK);
     }
 }

@@ -315,6 +315,49 @@ impl Default for SolverParams {
     }
 }
 
+/// The tether's own limits (BARRIER.md, "The tether's tension"), for a winch Leash does not
+/// command: its torque passes through, and the row acts on the vehicle alone. Without
+/// `working-load-n` (the default) the filter has no tension row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct TetherParams {
+    /// The tether's working load T_max, N: the tension it may carry.
+    pub working_load_n: Option<f64>,
+    /// The tether's stiffness K_t, N/m: tension per metre of stretch.
+    pub stiffness_npm: f64,
+    /// The drum's torque limit, N·m. A tension above it over `drum-radius-m` back-drives the
+    /// drum past its speed limit, so the row holds the tension under that too. Absent: the
+    /// drum holds any tension.
+    pub drum_torque_limit_nm: Option<f64>,
+    /// The drum's radius, m.
+    pub drum_radius_m: f64,
+    /// Rate α of the tension barrier `ḣ ≥ −α·h`, 1/s.
+    pub rate_per_s: f64,
+}
+
+impl Default for TetherParams {
+    fn default() -> Self {
+        Self {
+            working_load_n: None,
+            stiffness_npm: 1000.0,
+            drum_torque_limit_nm: None,
+            drum_radius_m: 0.05,
+            rate_per_s: 5.0,
+        }
+    }
+}
+
+impl TetherParams {
+    /// The tension the row keeps the tether under, N: the working load, or the drum's holding
+    /// tension if that is lower; `None` without a working load.
+    pub fn tension_limit_n(&self) -> Option<f64> {
+        let hold = self
+            .drum_torque_limit_nm
+            .map_or(f64::INFINITY, |t| t / self.drum_radius_m);
+        self.working_load_n.map(|w| w.min(hold))
+    }
+}
+
 /// A sphere the vehicle must stay out of (an obstacle, a person, a mast).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
@@ -343,6 +386,8 @@ pub struct FilterConfig {
     pub solver: SolverParams,
     /// Optional keep-out spheres, at most 32.
     pub keep_out: Vec<KeepOutZone>,
+    /// The tether's own limits.
+    pub tether: TetherParams,
 }
 
 fn check(key: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result<(), ConfigError> {
@@ -670,6 +715,38 @@ impl FilterConfig {
         }
         for (i, w) in s.weights.iter().enumerate() {
             check(&format!("solver.weights[{i}]"), *w, 1.0e-3, 1.0e3, "")?;
+        }
+        let t = &self.tether;
+        if let Some(w) = t.working_load_n {
+            check_open("tether.working-load-n", w, 0.0, 1.0e6, "N")?;
+        }
+        check_open("tether.stiffness-npm", t.stiffness_npm, 0.0, 1.0e8, "N/m")?;
+        if let Some(tq) = t.drum_torque_limit_nm {
+            check_open("tether.drum-torque-limit-nm", tq, 0.0, 1.0e5, "N·m")?;
+        }
+        check_open("tether.drum-radius-m", t.drum_radius_m, 0.0, 10.0, "m")?;
+        check_open("tether.rate-per-s", t.rate_per_s, 0.0, 1.0e3, "1/s")?;
+        if let Some(limit) = t.tension_limit_n() {
+            if !self.barrier.predict_delay {
+                return Err(ConfigError::range(
+                    "tether.working-load-n",
+                    limit,
+                    "only with barrier.predict-delay = true: a stiff tether turns the worst \
+                     motion over the inner loop's lag into more tension than a working load \
+                     allows, so the tension row sees the state predicted over the delay",
+                ));
+            }
+            if limit <= self.robust.tension_error_n {
+                return Err(ConfigError::range(
+                    "tether.working-load-n",
+                    limit,
+                    format!(
+                        "more than robust.tension-error-n ({} N), with the drum's holding \
+                         tension (drum-torque-limit-nm / drum-radius-m)",
+                        self.robust.tension_error_n
+                    ),
+                ));
+            }
         }
         if self.keep_out.len() > MAX_KEEP_OUT_ZONES {
             return Err(ConfigError::range(

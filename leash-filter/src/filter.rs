@@ -2,7 +2,8 @@
 //! allocation after construction.
 
 use crate::barrier::{
-    GroundBarrier, KeepOutBarrier, LinearRow, SpeedBarrier, TetherBarrier, drift_accel,
+    GroundBarrier, KeepOutBarrier, LinearRow, SpeedBarrier, TensionBarrier, TetherBarrier,
+    drift_accel,
 };
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
@@ -11,7 +12,7 @@ use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::predictor::{CommandHistory, Prediction, PredictionCheck, PredictionStats};
 use crate::qp::{
     ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
-    ROW_MIN_THRUST, ROW_SPEED, ROW_TETHER,
+    ROW_MIN_THRUST, ROW_SPEED, ROW_TENSION, ROW_TETHER,
 };
 use crate::validate::{check_nominal, check_state};
 use crate::validated::Validated;
@@ -61,6 +62,8 @@ pub struct SafetyFilter {
     tether: TetherBarrier,
     ground: GroundBarrier,
     speed: SpeedBarrier,
+    /// The tether's tension, with `tether.working-load-n`.
+    tension: Option<TensionBarrier>,
     keep_out: [Option<KeepOutBarrier>; MAX_KEEP_OUT_ZONES],
     n_linear: usize,
     cones: InputCones,
@@ -206,6 +209,16 @@ impl SafetyFilter {
                 v_max_mps: gains.envelope_speed_mps,
                 rate_per_s: gains.speed_rate_per_s,
             },
+            tension: config
+                .tether
+                .tension_limit_n()
+                .map(|limit_n| TensionBarrier {
+                    limit_n,
+                    stiffness_npm: config.tether.stiffness_npm,
+                    mass_kg: config.vehicle.mass_kg * (1.0 + config.robust.mass_error),
+                    braking_mps2: gains.braking_accel_mps2,
+                    rate_per_s: config.tether.rate_per_s,
+                }),
             input_set: InputSet::of(&config),
             thrust_factor: thrust_factor_range(config.robust.mass_error),
             additive_bound_mps2: config.robust.max_disturbance_mps2
@@ -406,6 +419,12 @@ impl SafetyFilter {
                 .row_of_tube(&pt, &vt, &views.motion, views.push_m, drift);
         rows[ROW_GROUND] = self.ground.row_of_tube(&pg, &vg, &views.motion, drift);
         rows[ROW_SPEED] = self.speed.row(&views.motion, drift);
+        if let Some(tension) = &self.tension {
+            // The stretch at the tether's view (the prediction, pushed outward), the drum held
+            // over the delay: what the state says now plus the view's way out.
+            let stretch = self.stretch_upper_m(state) + (pt.norm() - p.norm());
+            rows[ROW_TENSION] = tension.row(&pt, &vt, stretch, drift);
+        }
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
         }
@@ -435,6 +454,24 @@ impl SafetyFilter {
             },
             info,
         )
+    }
+
+    /// An upper bound of the tether's stretch `‖p‖ − ℓ` at `state`, m: from the tension
+    /// reading (within `robust.tension-error-n`, it bounds the stretch of a taut tether, and a
+    /// slack one's is negative) and from the position and the paid-out length (within
+    /// `robust.estimate-position-error-m`), whichever is lower.
+    pub fn stretch_upper_m(&self, state: &VehicleState) -> f64 {
+        let r = &self.config.robust;
+        let from_tension = (state.tether_tension_n.max(0.0) + r.tension_error_n)
+            / self.config.tether.stiffness_npm;
+        let from_length = Vector3::from(state.position_m).norm() - state.tether_length_m
+            + r.estimate_position_error_m;
+        from_tension.min(from_length)
+    }
+
+    /// The tension barrier, with `tether.working-load-n`.
+    pub fn tension_barrier(&self) -> Option<&TensionBarrier> {
+        self.tension.as_ref()
     }
 
     /// Tightens one barrier row `nᵀ(u + f) ≤ b` for what the model leaves out (BARRIER.md,

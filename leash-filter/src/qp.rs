@@ -23,8 +23,10 @@ pub const ROW_GROUND: usize = 1;
 pub const ROW_MIN_THRUST: usize = 2;
 /// Index of the speed row.
 pub const ROW_SPEED: usize = 3;
+/// Index of the tether's tension row (slack without `tether.working-load-n`).
+pub const ROW_TENSION: usize = 4;
 /// Index of the first keep-out row.
-pub const ROW_KEEP_OUT_0: usize = 4;
+pub const ROW_KEEP_OUT_0: usize = 5;
 /// Most linear rows.
 pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES;
 
@@ -118,6 +120,7 @@ impl QpProblem {
                     ROW_GROUND => constraint_bit::GROUND,
                     ROW_MIN_THRUST => constraint_bit::MIN_THRUST,
                     ROW_SPEED => constraint_bit::SPEED,
+                    ROW_TENSION => constraint_bit::TENSION,
                     k => constraint_bit::KEEP_OUT_0 << (k - ROW_KEEP_OUT_0),
                 };
             }

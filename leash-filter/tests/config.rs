@@ -93,6 +93,14 @@ fn every_key_out_of_range_is_named() {
         ("solver", "max-iter", "1"),
         ("solver", "time-limit-us", "0"),
         ("solver", "weights", "[1.0, 0.0, 1.0]"),
+        ("tether", "working-load-n", "-1.0"),
+        // Without barrier.predict-delay, a working load is refused (BARRIER.md, "The
+        // tether's tension").
+        ("tether", "working-load-n", "100.0"),
+        ("tether", "stiffness-npm", "0.0"),
+        ("tether", "drum-torque-limit-nm", "nan"),
+        ("tether", "drum-radius-m", "0.0"),
+        ("tether", "rate-per-s", "0.0"),
     ];
     for (section, key, value) in cases {
         let text = format!("[{section}]\n{key} = {value}\n");
@@ -234,4 +242,23 @@ fn a_state_older_than_its_command_widens_the_margin_by_its_measured_age() {
     fly(&mut f, -5_000_000, 200);
     let kept = f.measured_state_delay_s();
     assert!((kept - 0.03).abs() < 1e-9, "{kept}");
+}
+
+#[test]
+fn a_working_load_needs_the_prediction_and_more_than_the_tension_error() {
+    let ok = "[barrier]\npredict-delay = true\n[tether]\nworking-load-n = 100.0\n";
+    let cfg = FilterConfig::from_toml_str(ok).unwrap();
+    assert_eq!(cfg.tether.tension_limit_n(), Some(100.0));
+    assert!(SafetyFilter::new(cfg).unwrap().tension_barrier().is_some());
+    // The drum's holding tension caps the limit: 2 N·m over 0.05 m is 40 N.
+    let drum = format!("{ok}drum-torque-limit-nm = 2.0\n");
+    let cfg = FilterConfig::from_toml_str(&drum).unwrap();
+    assert_eq!(cfg.tether.tension_limit_n(), Some(40.0));
+    // A limit within the tension reading's error can never be judged.
+    let tiny = "[barrier]\npredict-delay = true\n[tether]\nworking-load-n = 1.5\n";
+    let err = FilterConfig::from_toml_str(tiny).unwrap_err();
+    assert_eq!(err.key(), Some("tether.working-load-n"), "{err}");
+    // Without a working load there is no tension row.
+    let none = SafetyFilter::new(FilterConfig::default()).unwrap();
+    assert!(none.tension_barrier().is_none());
 }

@@ -194,6 +194,20 @@ fn steady_state_filter_does_not_allocate() {
         "{:?}",
         filter.prediction_stats()
     );
-    let (allocs, _) = count_steady_state_allocations(predicted);
+    let (allocs, _) = count_steady_state_allocations(predicted.clone());
     assert_eq!(allocs, 0, "{allocs} allocations with the prediction on");
+    // With the tether's tension row, binding on some of the envelope's states.
+    let mut tension = predicted;
+    tension.tether.working_load_n = Some(30.0);
+    let mut filter = SafetyFilter::new(tension.clone()).unwrap();
+    let tension_inputs = inputs(&filter);
+    let binding = tension_inputs
+        .iter()
+        .filter(|(s, n)| {
+            filter.filter(s, n).active_constraints & leash_contract::constraint_bit::TENSION != 0
+        })
+        .count();
+    assert!(binding > 10, "the tension row bound on {binding} ticks");
+    let (allocs, _) = count_steady_state_allocations(tension);
+    assert_eq!(allocs, 0, "{allocs} allocations with the tension row");
 }

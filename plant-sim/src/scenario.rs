@@ -122,6 +122,8 @@ pub struct FilterKeys {
     pub extra_margin_m: Option<f64>,
     /// `barrier.ground-z-min-m`.
     pub ground_z_min_m: Option<f64>,
+    /// `barrier.predict-delay`.
+    pub predict_delay: Option<bool>,
     /// `robust.max-disturbance-mps2`.
     pub max_disturbance_mps2: Option<f64>,
     /// `robust.max-disturbance-rate-mps3`.
@@ -485,6 +487,13 @@ impl Scenario {
         b.inner_loop_lag_s = k.inner_loop_lag_s.unwrap_or(b.inner_loop_lag_s);
         b.extra_margin_m = k.extra_margin_m.unwrap_or(b.extra_margin_m);
         b.ground_z_min_m = k.ground_z_min_m.unwrap_or(b.ground_z_min_m);
+        b.predict_delay = k.predict_delay.unwrap_or(b.predict_delay);
+        // The tether's limits the plant declares are the filter's, as its vehicle is.
+        let t = &mut cfg.tether;
+        t.working_load_n = v.tether_working_load_n;
+        t.stiffness_npm = v.tether_stiffness_npm;
+        t.drum_torque_limit_nm = v.drum_torque_limit_nm;
+        t.drum_radius_m = v.winch_radius_m;
         let r = &mut cfg.robust;
         r.max_disturbance_mps2 = k.max_disturbance_mps2.unwrap_or(r.max_disturbance_mps2);
         r.max_disturbance_rate_mps3 = k

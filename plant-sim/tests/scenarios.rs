@@ -38,12 +38,13 @@ fn scenarios_in(sub: &str) -> Vec<Scenario> {
     list
 }
 
-/// The tether's own limits are real in this world: without a filter each tether scenario
-/// carries the tether past its working load, and the dash runs the drum past its speed limit.
-/// The filter (which passes the winch torque through and has no tension or payout rows yet)
-/// still keeps the sphere and the ground in them.
+/// The tether's own limits (issue #21, a winch Leash does not command): without a filter each
+/// tether scenario carries the tether past its working load, and the dash runs the drum past
+/// its speed limit. With the filter's tension row (the scenarios declare the working load, the
+/// drum's torque and `predict-delay`), the tension stays within the working load and the
+/// payout within the drum's limit on every tick, and the sphere and the ground hold.
 #[test]
-fn without_a_filter_the_tether_scenarios_break_the_tethers_limits() {
+fn the_tension_row_holds_the_tethers_limits_that_the_scenarios_break_without_it() {
     let list = scenarios_in("scenarios/tether");
     assert!(list.len() >= 2, "the tether scenarios");
     for sc in list {
@@ -61,12 +62,16 @@ fn without_a_filter_the_tether_scenarios_break_the_tethers_limits() {
             "{}: filter off, the drum stayed within its speed limit: {off:?}",
             sc.name
         );
+        assert_eq!(on.tension_over_ticks, 0, "{}: {on:?}", sc.name);
+        assert!(on.max_tension_n <= load, "{}: {on:?}", sc.name);
+        assert_eq!(on.payout_over_ticks, 0, "{}: {on:?}", sc.name);
         assert_eq!(
             on.violation_ticks + on.ground_violation_ticks,
             0,
             "{}: {on:?}",
             sc.name
         );
+        assert_eq!(on.fallback_ticks, 0, "{}: {on:?}", sc.name);
     }
 }
 

@@ -1,0 +1,142 @@
+//! The tether's tension row on a point mass tied to a held drum: the tether a spring (1000 N/m)
+//! while taut, the inner loop a first-order lag inside the declared one. The autopilot knows
+//! nothing of the tether's working load: it pulls toward a target past the tether's length and
+//! cancels the tension it measures, as an autopilot that feeds the measured tension forward
+//! does. Without the row the tension runs far past the working load; with it the tension stays
+//! within it, whether the vehicle leans on the tether or runs into it.
+
+use leash_contract::prelude::*;
+use leash_filter::{FilterConfig, SafetyFilter};
+use nalgebra::Vector3;
+
+const DT_S: f64 = 0.001;
+/// Time constant of the simulated inner loop, s (inside the configured 50 ms lag).
+const LAG_S: f64 = 0.03;
+const STIFFNESS_NPM: f64 = 1000.0;
+const WORKING_LOAD_N: f64 = 40.0;
+
+struct Run {
+    max_tension_n: f64,
+    fallbacks: usize,
+}
+
+/// Flies from `start` at `v0` toward `target`, the drum held at length `length_m` from the
+/// start; with the filter or without it.
+fn fly(
+    start: Vector3<f64>,
+    v0: Vector3<f64>,
+    target: Vector3<f64>,
+    length_m: f64,
+    filter_on: bool,
+) -> Run {
+    let mut cfg = FilterConfig::default();
+    cfg.solver.time_limit_us = 1_000_000; // wall time is for the benchmarks
+    cfg.barrier.predict_delay = true;
+    cfg.tether.working_load_n = Some(WORKING_LOAD_N);
+    cfg.tether.stiffness_npm = STIFFNESS_NPM;
+    let mut filter = SafetyFilter::new(cfg).unwrap();
+    let m = filter.config().vehicle.mass_kg;
+    let (mut p, mut v) = (start, v0);
+    let mut a_real = Vector3::zeros();
+    let mut run = Run {
+        max_tension_n: 0.0,
+        fallbacks: 0,
+    };
+    for k in 0..8000usize {
+        let t_s = k as f64 * DT_S;
+        let r = p.norm();
+        let dir = p / r;
+        let tension = STIFFNESS_NPM * (r - length_m).max(0.0);
+        run.max_tension_n = run.max_tension_n.max(tension);
+        // The autopilot: a speed-limited position loop, plus the tension it measures.
+        let mut v_des = (target - p) * 1.2;
+        if v_des.norm() > 3.0 {
+            v_des *= 3.0 / v_des.norm();
+        }
+        let u_nom = (v_des - v) * 2.5 + dir * tension / m;
+        let u = if filter_on {
+            let stamp_ns = 1_000_000 + (t_s * 1e9) as u64;
+            let state = VehicleState {
+                seq: k as u64 + 1,
+                stamp_ns,
+                position_m: p.into(),
+                velocity_mps: v.into(),
+                tether_length_m: length_m,
+                tether_tension_n: tension,
+                ..Default::default()
+            };
+            let nominal = NominalCommand {
+                seq: k as u64 + 1,
+                stamp_ns,
+                accel_mps2: u_nom.into(),
+                ..Default::default()
+            };
+            let out = filter.filter(&state, &nominal);
+            if out.is_fallback() {
+                run.fallbacks += 1;
+                eprintln!("t = {t_s:.3} s: fallback {:?}", out.reason());
+            }
+            Vector3::from(out.accel_mps2)
+        } else {
+            u_nom
+        };
+        a_real += (u - a_real) * (DT_S / LAG_S);
+        let acc = a_real - dir * tension / m;
+        p += v * DT_S + acc * (0.5 * DT_S * DT_S);
+        v += acc * DT_S;
+    }
+    run
+}
+
+/// Flies the case with and without the filter: without it the tension passes twice the
+/// working load, with it the tension stays within it and no answer is a fallback. Returns the
+/// largest tension with the filter.
+fn held_drum_case(
+    label: &str,
+    start: Vector3<f64>,
+    v0: Vector3<f64>,
+    target: Vector3<f64>,
+    length_m: f64,
+) -> f64 {
+    let off = fly(start, v0, target, length_m, false);
+    let on = fly(start, v0, target, length_m, true);
+    println!(
+        "{label}: {} N without the filter, {} N with it",
+        off.max_tension_n, on.max_tension_n
+    );
+    assert!(
+        off.max_tension_n > 2.0 * WORKING_LOAD_N,
+        "{label} without the filter: {} N",
+        off.max_tension_n
+    );
+    assert_eq!(on.fallbacks, 0, "{label}");
+    assert!(
+        on.max_tension_n <= WORKING_LOAD_N,
+        "{label} with the row: {} N",
+        on.max_tension_n
+    );
+    on.max_tension_n
+}
+
+#[test]
+fn leaning_on_a_held_drum_stays_within_the_working_load() {
+    // At rest 8 m out with 0.1 m of slack, the target 3 m further.
+    let start = Vector3::new(8.0, 0.0, 3.0);
+    let length = start.norm() + 0.1;
+    let target = start * (1.0 + 3.0 / start.norm());
+    let max = held_drum_case("leaning", start, Vector3::zeros(), target, length);
+    assert!(
+        max > 0.5 * WORKING_LOAD_N,
+        "the row lets the vehicle lean on the tether: {max} N"
+    );
+}
+
+#[test]
+fn running_into_a_held_drum_stays_within_the_working_load() {
+    // Flying out at 2.5 m/s, 1.5 m of slack left: inside the curve (braking at the filter's
+    // deceleration, the vehicle could stop before the tether goes taut).
+    let start = Vector3::new(6.0, 0.0, 3.0);
+    let dir = start.normalize();
+    let length = start.norm() + 1.5;
+    held_drum_case("running", start, dir * 2.5, start + dir * 6.0, length);
+}
