@@ -457,9 +457,6 @@ fn ask(
 /// What a run measures as it flies, folded into its summary at the end.
 struct Tally {
     summary: RunSummary,
-    /// The tether's working load and the drum's speed limit, as the plant has them.
-    working_load_n: f64,
-    drum_speed_limit_mps: f64,
     hist: Histogram<u64>,
     chatter: (f64, u64),
     last_u: Option<Vector3<f64>>,
@@ -500,18 +497,15 @@ impl Tally {
             latency_us: LatencyUs::default(),
             nonfinite_commands: 0,
             late_ticks: 0,
-            working_load_n: scenario.true_plant().tether_working_load_n,
-            drum_speed_limit_mps: scenario.true_plant().drum_speed_limit_mps,
+            working_load_n: scenario.vehicle.tether_working_load_n,
+            drum_speed_limit_mps: scenario.vehicle.drum_speed_limit_mps,
             max_tension_n: 0.0,
             tension_over_ticks: 0,
             max_payout_speed_mps: 0.0,
             payout_over_ticks: 0,
         };
-        let plant = scenario.true_plant();
         Ok(Self {
             summary,
-            working_load_n: plant.tether_working_load_n.unwrap_or(f64::INFINITY),
-            drum_speed_limit_mps: plant.drum_speed_limit_mps.unwrap_or(f64::INFINITY),
             hist: Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?,
             chatter: (0.0, 0),
             last_u: None,
@@ -574,11 +568,15 @@ impl Tally {
     ) -> f64 {
         let summary = &mut self.summary;
         summary.max_tension_n = summary.max_tension_n.max(tension_n);
-        summary.tension_over_ticks += u64::from(tension_n > self.working_load_n);
+        summary.tension_over_ticks +=
+            u64::from(summary.working_load_n.is_some_and(|w| tension_n > w));
         let payout = s.tether_rate_mps.abs();
         summary.max_payout_speed_mps = summary.max_payout_speed_mps.max(payout);
-        summary.payout_over_ticks +=
-            u64::from(payout > self.drum_speed_limit_mps * PAYOUT_TOLERANCE);
+        summary.payout_over_ticks += u64::from(
+            summary
+                .drum_speed_limit_mps
+                .is_some_and(|v| payout > v * PAYOUT_TOLERANCE),
+        );
         let radius = s.p.norm();
         let h = l_max * l_max - radius * radius;
         summary.max_radius_m = summary.max_radius_m.max(radius);
