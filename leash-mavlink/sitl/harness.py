@@ -151,9 +151,10 @@ ESTIMATE_ERROR = {"ardupilot": (0.25, 0.15), "px4": (1.6, 1.1)}
 # robust.inner-loop-steady-error-mps2, robust.inner-loop-error-per-step), or None to fly the
 # worst-motion margin. ArduCopter: `identify` measures 0.64 m/s² on its committed samples
 # (steps up to 2 m/s²), 1.0 leaves room for somewhat larger steps; 0.32 m/s² where the
-# commands held still over the last second, and 0.16 more per m/s² they spread. PX4's is not
-# measured: its flights keep the worst-motion margin.
-PREDICTION_ERROR = {"ardupilot": (1.0, 0.4, 0.2), "px4": None}
+# commands held still over the last second, and 0.16 more per m/s² they spread. PX4 on SIH
+# (identified-px4.toml): 0.54 m/s², 0.38 m/s² held still and 0.075 more per m/s² of spread; the
+# same declared bounds cover it with the same room.
+PREDICTION_ERROR = {"ardupilot": (1.0, 0.4, 0.2), "px4": (1.0, 0.4, 0.2)}
 
 
 def sitl_params(f):
