@@ -114,12 +114,17 @@ pub fn inner_loop(
 }
 
 /// What the winch's own controller does (Leash does not command the winch).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum WinchLaw {
     /// Hold the paid-out length at distance plus slack.
     Follow,
-    /// Hold the drum still (a braked drum).
-    Hold,
+    /// Hold the drum at the paid-out length it was braked at (a braked drum: it gives way only
+    /// when the tension back-drives it, and never winds in; `WinchController` keeps the
+    /// length the longest paid out since the brake came on).
+    Hold {
+        /// The paid-out length when the brake came on, m.
+        length_m: f64,
+    },
 }
 
 /// Winch law: follow (hold the paid-out length at distance plus slack) or hold the drum, at
@@ -140,7 +145,10 @@ pub fn winch_force(
     let length_error = s.tether_length_m - (dist + gains.winch_slack_m);
     let rate_ref = match law {
         WinchLaw::Follow => radial_speed - gains.winch_gain_per_s * length_error,
-        WinchLaw::Hold => 0.0,
+        // Back to the braked length: the tension feedforward's error (a biased reading) leaves
+        // an offset of the length, not a creep of the drum (0.125 m/s per 2 N on the default drum
+        // with a rate reference of zero).
+        WinchLaw::Hold { length_m } => -gains.winch_gain_per_s * (s.tether_length_m - length_m),
     };
     let limit = params.drum_speed_limit_mps.unwrap_or(f64::INFINITY);
     let rate_ref = rate_ref.clamp(-limit, limit);
@@ -219,6 +227,37 @@ mod tests {
         assert!(thrust > params.mass_kg * params.gravity_mps2);
         assert!(torque.y > 0.0, "pitch up toward +x");
         assert!(torque.x.abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_braked_drum_holds_its_length_with_a_biased_tension_reading() {
+        // The vehicle held 2 cm past a 10 m paid-out length (20 N), the winch's reading 2 N
+        // high: its feedforward over-cancels, and a rate reference of zero crept the drum
+        // inward at 0.125 m/s, against a tension it was meant to hold.
+        let (gains, params) = (ControllerGains::default(), PlantParams::default());
+        let mut s = PlantState {
+            p: Vector3::new(10.02, 0.0, 0.0),
+            tether_length_m: 10.0,
+            ..PlantState::default()
+        };
+        let law = WinchLaw::Hold { length_m: 10.0 };
+        for _ in 0..5000 {
+            let reading = params.tension_n(&s) + 2.0;
+            let input = PlantInput {
+                winch_force_n: winch_force(&gains, &params, &s, reading, law),
+                thrust_n: params.mass_kg * params.gravity_mps2,
+                torque_nm: Vector3::zeros(),
+            };
+            s = params.step(&s, &input, &Vector3::zeros(), 0.001);
+            s.p = Vector3::new(10.02, 0.0, 0.0);
+            s.v = Vector3::zeros();
+        }
+        assert!(
+            (s.tether_length_m - 10.0).abs() < 0.05,
+            "the braked drum moved to {} m in 5 s",
+            s.tether_length_m
+        );
+        assert!(s.tether_rate_mps.abs() < 0.01, "{} m/s", s.tether_rate_mps);
     }
 
     #[test]

@@ -148,11 +148,33 @@ pub struct WinchSpec {
     pub hold_from_s: Option<f64>,
 }
 
-impl WinchSpec {
-    /// The winch's law at time `t_s`.
-    pub fn law(&self, t_s: f64) -> WinchLaw {
+/// The winch's own controller over a run: its law at each tick, and the length it brakes at.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WinchController {
+    hold_from_s: Option<f64>,
+    braked_at_m: Option<f64>,
+}
+
+impl WinchController {
+    /// The controller of `spec`, before its first tick.
+    pub fn new(spec: &WinchSpec) -> Self {
+        Self {
+            hold_from_s: spec.hold_from_s,
+            braked_at_m: None,
+        }
+    }
+
+    /// The law at time `t_s` with the paid-out length the winch measures, `length_m`: the
+    /// brake comes on at the first tick from `hold-from-s` and holds the longest length paid
+    /// out since (a drum that was still turning, or that the tension back-drove, is held where
+    /// it got to: a brake never winds in).
+    pub fn law(&mut self, t_s: f64, length_m: f64) -> WinchLaw {
         match self.hold_from_s {
-            Some(from) if t_s >= from => WinchLaw::Hold,
+            Some(from) if t_s >= from => {
+                let held = self.braked_at_m.get_or_insert(length_m);
+                *held = held.max(length_m);
+                WinchLaw::Hold { length_m: *held }
+            }
             _ => WinchLaw::Follow,
         }
     }

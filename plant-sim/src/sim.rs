@@ -2,7 +2,7 @@
 
 use crate::controller::{ControllerGains, actuate, nominal_accel, winch_force};
 use crate::plant::PlantState;
-use crate::scenario::{Gusts, ReferenceGen, Scenario};
+use crate::scenario::{Gusts, ReferenceGen, Scenario, WinchController};
 use client_sdk::prelude::*;
 use hdrhistogram::Histogram;
 use leash_filter::SafetyFilter;
@@ -285,6 +285,7 @@ pub fn run_recorded(
     let mut ticks = Vec::new();
     let wall_start = Instant::now();
     let mut held: Option<(FilteredCommand, Vector3<f64>, u64)> = None;
+    let mut winch = WinchController::new(&scenario.winch);
     let realtime = matches!(link, FilterLink::Daemon { realtime: true, .. });
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -302,8 +303,15 @@ pub fn run_recorded(
             } else {
                 SIM_EPOCH_NS + (t * 1e9).round() as u64
             };
-            let (state, nominal, u_nom) =
-                autopilot_tick(scenario, &gains, &mut sensors, &refs, control_k, stamp_ns);
+            let (state, nominal, u_nom) = autopilot_tick(
+                scenario,
+                &gains,
+                &mut sensors,
+                &mut winch,
+                &refs,
+                control_k,
+                stamp_ns,
+            );
             let (cmd, latency_ns) = ask(link, &limit_check, &state, &nominal)?;
             tally.command(&cmd, latency_ns, period_s, cones.as_ref(), k >= steps / 2);
             if tick_every > 0 && control_k.is_multiple_of(tick_every as u64) {
@@ -382,6 +390,7 @@ fn autopilot_tick(
     scenario: &Scenario,
     gains: &ControllerGains,
     sensors: &mut SensorModel,
+    winch: &mut WinchController,
     refs: &(Vector3<f64>, Vector3<f64>, Vector3<f64>),
     control_k: u64,
     stamp_ns: u64,
@@ -390,9 +399,10 @@ fn autopilot_tick(
     let (meas, tension) = sensors.measure();
     let measured_tension = (tension + scenario.disturbance.tension_bias_n).max(0.0);
     let u_nom = nominal_accel(gains, model, &meas, measured_tension, refs);
-    let law = scenario
-        .winch
-        .law(control_k as f64 * scenario.dt_s * scenario.control_steps() as f64);
+    let law = winch.law(
+        control_k as f64 * scenario.dt_s * scenario.control_steps() as f64,
+        meas.tether_length_m,
+    );
     let w_nom = winch_force(gains, model, &meas, measured_tension, law);
     let state = VehicleState {
         seq: control_k + 1,

@@ -26,7 +26,7 @@
 
 use crate::controller::{ControllerGains, actuate, winch_force};
 use crate::plant::{PlantParams, PlantState};
-use crate::scenario::{Gusts, Scenario};
+use crate::scenario::{Gusts, Scenario, WinchController};
 use leash_mavlink::convert::{
     Frames, euler_to_leash, euler_to_quaternion, rotate, vector_to_leash, vector_to_ned,
 };
@@ -231,6 +231,7 @@ pub fn run(
     let l_max = scenario.l_max();
     let mut params = Params::new();
     let mut mode = Mode::Hold(p0);
+    let mut winch = WinchController::new(&scenario.winch);
     let mut sp = Setpoint::default();
     let mut yaw_sp = scenario.initial.yaw_rad;
     let mut outer = PositionLoop::default();
@@ -331,7 +332,13 @@ pub fn run(
                 &s,
                 &u,
                 yaw_sp,
-                winch_force(&gains, &model, &s, measured, scenario.winch.law(t)),
+                winch_force(
+                    &gains,
+                    &model,
+                    &s,
+                    measured,
+                    winch.law(t, s.tether_length_m),
+                ),
             );
             s = plant.step(&s, &input, &gusts.at(t), dt);
             if !s.p.iter().all(|x| x.is_finite()) {
