@@ -74,9 +74,11 @@ enum Cmd {
         #[arg(long)]
         telemetry_every: Option<usize>,
     },
-    /// Fly a grid of disturbances, errors, periods and targets in process, in parallel; write
-    /// sweep.json, sweep.md and heat maps. Exits non-zero if a cell inside the declared bounds
-    /// left the sphere or hit the ground, or a cell beyond them did so without a flag.
+    /// Fly a grid of disturbances, errors, periods and targets (and, with its `[tether]` axes,
+    /// the drum's and the tether's limits) in process, in parallel; write sweep.json, sweep.md
+    /// and heat maps. Exits non-zero if a cell inside the declared bounds left the sphere, hit
+    /// the ground, or had the tension above the working load or the payout above the drum's
+    /// limit, or if a cell did not run.
     Sweep {
         /// Grid file (TOML, see plant-sim/SCENARIOS.md); default: the shipped
         /// `sweeps/default.toml` (found as described in plant-sim/SCENARIOS.md).
@@ -359,7 +361,11 @@ fn main() -> anyhow::Result<()> {
             println!("{md}");
             println!("sweep.json, sweep.md and heat maps in {}", out.display());
             let bad = cells.iter().filter(|c| {
-                (c.inside_bounds && (c.violation_ticks > 0 || c.ground_violation_ticks > 0))
+                (c.inside_bounds
+                    && (c.violation_ticks > 0
+                        || c.ground_violation_ticks > 0
+                        || c.tension_over_ticks > 0
+                        || c.payout_over_ticks > 0))
                     || c.error.is_some()
             });
             let n = bad.count();

@@ -80,6 +80,49 @@ pub struct Grid {
     pub quadratic_drag_nspm2: f64,
     /// The axes.
     pub axes: Axes,
+    /// The tether's own limits as further axes (absent: no drum or tether limits, the winch
+    /// follows the vehicle).
+    #[serde(default)]
+    pub tether: Option<TetherAxes>,
+}
+
+/// What the winch's own controller does in a cell (Leash does not command it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WinchCase {
+    /// It follows the vehicle with 0.3 m of slack, within the drum's limits.
+    Follows,
+    /// It brakes its drum at `hold-from-s` and holds it, unless the tension back-drives it.
+    Holds,
+}
+
+/// The tether's axes: every combination multiplies the grid. A cell with them flies the
+/// filter with `barrier.predict-delay`, which a working load requires.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TetherAxes {
+    /// The drum's torque limit, N·m (one value: with the drum's radius it bounds the tension
+    /// the drum holds).
+    pub drum_torque_limit_nm: f64,
+    /// When a holding winch brakes its drum, s.
+    pub hold_from_s: f64,
+    /// The drum's payout speed limit, m/s.
+    pub drum_speed_limit_mps: Vec<f64>,
+    /// The tether's working load, N.
+    pub working_load_n: Vec<f64>,
+    /// What the winch does.
+    pub winch: Vec<WinchCase>,
+}
+
+/// The tether's limits in one cell.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TetherCell {
+    /// Drum payout speed limit, m/s.
+    pub drum_speed_limit_mps: f64,
+    /// Working load, N.
+    pub working_load_n: f64,
+    /// What the winch does.
+    pub winch: WinchCase,
 }
 
 fn default_l_max() -> f64 {
@@ -110,6 +153,8 @@ pub struct CellParams {
     pub start_altitude_m: f64,
     /// Target.
     pub target: Target,
+    /// The tether's limits, when the grid has them.
+    pub tether: Option<TetherCell>,
 }
 
 /// The outcome of one cell.
@@ -133,6 +178,14 @@ pub struct Cell {
     pub fallback_ticks: u64,
     /// Control ticks flagged beyond the declared bounds.
     pub bound_exceeded_ticks: u64,
+    /// Largest tether tension, N.
+    pub max_tension_n: f64,
+    /// Ticks with the tension above the working load.
+    pub tension_over_ticks: u64,
+    /// Largest payout speed, m/s.
+    pub max_payout_speed_mps: f64,
+    /// Ticks with the payout faster than the drum's limit (with the summary's tolerance).
+    pub payout_over_ticks: u64,
     /// Error, if the run failed.
     pub error: Option<String>,
 }
@@ -144,7 +197,14 @@ impl Grid {
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let g: Self =
             toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        if g.axes.lengths().contains(&0) {
+        let tether_lengths = g.tether.as_ref().map_or([1; 3], |t| {
+            [
+                t.drum_speed_limit_mps.len(),
+                t.working_load_n.len(),
+                t.winch.len(),
+            ]
+        });
+        if g.axes.lengths().contains(&0) || tether_lengths.contains(&0) {
             anyhow::bail!("{}: every axis needs at least one value", path.display());
         }
         Ok(g)
@@ -153,6 +213,32 @@ impl Grid {
     /// Every cell, in the order of the axes (the last varies fastest); with no wind, the
     /// directions collapse to one.
     pub fn cells(&self) -> Vec<CellParams> {
+        let tether: Vec<Option<TetherCell>> = match &self.tether {
+            None => vec![None],
+            Some(t) => {
+                let mut v = Vec::new();
+                for &drum_speed_limit_mps in &t.drum_speed_limit_mps {
+                    for &working_load_n in &t.working_load_n {
+                        for &winch in &t.winch {
+                            v.push(Some(TetherCell {
+                                drum_speed_limit_mps,
+                                working_load_n,
+                                winch,
+                            }));
+                        }
+                    }
+                }
+                v
+            }
+        };
+        tether
+            .into_iter()
+            .flat_map(|t| self.disturbance_cells(t))
+            .collect()
+    }
+
+    /// The cells of the disturbance axes, each with the tether's limits `tether`.
+    fn disturbance_cells(&self, tether: Option<TetherCell>) -> Vec<CellParams> {
         let a = &self.axes;
         let lens = a.lengths();
         let total: usize = lens.iter().product();
@@ -183,6 +269,7 @@ impl Grid {
                 noise: a.noise[digit[6]],
                 start_altitude_m: a.start_altitude_m[digit[7]],
                 target: a.target[digit[8]],
+                tether,
             });
         }
         out
@@ -196,10 +283,19 @@ impl Grid {
             Target::Outside => [1.3 * l, 0.0, c.start_altitude_m],
             Target::Inside => [0.5 * l, 0.0, c.start_altitude_m],
         };
-        let vehicle = crate::plant::PlantParams {
+        let mut vehicle = crate::plant::PlantParams {
             quadratic_drag_nspm2: [self.quadratic_drag_nspm2; 3],
             ..Default::default()
         };
+        let mut winch = crate::scenario::WinchSpec::default();
+        let mut filter = crate::scenario::FilterKeys::default();
+        if let (Some(t), Some(axes)) = (c.tether, &self.tether) {
+            vehicle.drum_torque_limit_nm = Some(axes.drum_torque_limit_nm);
+            vehicle.drum_speed_limit_mps = Some(t.drum_speed_limit_mps);
+            vehicle.tether_working_load_n = Some(t.working_load_n);
+            winch.hold_from_s = (t.winch == WinchCase::Holds).then_some(axes.hold_from_s);
+            filter.predict_delay = Some(true);
+        }
         Scenario {
             name: "cell".into(),
             description: String::new(),
@@ -214,7 +310,7 @@ impl Grid {
                 ..Initial::default()
             },
             vehicle,
-            winch: Default::default(),
+            winch,
             reference: Reference::Setpoint { target_m: target },
             disturbance: Disturbances {
                 wind_mps: [
@@ -235,7 +331,7 @@ impl Grid {
                 delay_s: 0.0,
                 seed: 23,
             },
-            filter: Default::default(),
+            filter,
         }
     }
 }
@@ -320,6 +416,10 @@ fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
             unused_tether_m: (c.target == Target::Outside).then_some(s.unused_tether_m),
             fallback_ticks: s.fallback_ticks,
             bound_exceeded_ticks: s.bound_exceeded_ticks,
+            max_tension_n: s.max_tension_n,
+            tension_over_ticks: s.tension_over_ticks,
+            max_payout_speed_mps: s.max_payout_speed_mps,
+            payout_over_ticks: s.payout_over_ticks,
             error: None,
         },
         Err(e) => Cell {
@@ -332,6 +432,10 @@ fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
             unused_tether_m: None,
             fallback_ticks: 0,
             bound_exceeded_ticks: 0,
+            max_tension_n: f64::NAN,
+            tension_over_ticks: 0,
+            max_payout_speed_mps: f64::NAN,
+            payout_over_ticks: 0,
             error: Some(e.to_string()),
         },
     }
@@ -356,6 +460,14 @@ pub struct Totals {
     pub cells_with_fallback: usize,
     /// Cells with bound-exceeded ticks.
     pub cells_flagged: usize,
+    /// Cells with the tension above the working load on some tick.
+    pub cells_over_tension: usize,
+    /// Cells with the payout faster than the drum's limit on some tick.
+    pub cells_over_payout: usize,
+    /// Largest tension over the working load, over cells with one.
+    pub worst_tension_fraction: f64,
+    /// Largest payout speed over the drum's limit, over cells with one.
+    pub worst_payout_fraction: f64,
     /// Cells whose run failed.
     pub failed: usize,
 }
@@ -382,6 +494,16 @@ pub fn totals<'a>(cells: impl Iterator<Item = &'a Cell>) -> Totals {
         }
         t.cells_with_fallback += usize::from(c.fallback_ticks > 0);
         t.cells_flagged += usize::from(c.bound_exceeded_ticks > 0);
+        t.cells_over_tension += usize::from(c.tension_over_ticks > 0);
+        t.cells_over_payout += usize::from(c.payout_over_ticks > 0);
+        if let Some(tc) = c.params.tether {
+            t.worst_tension_fraction = t
+                .worst_tension_fraction
+                .max(c.max_tension_n / tc.working_load_n);
+            t.worst_payout_fraction = t
+                .worst_payout_fraction
+                .max(c.max_payout_speed_mps / tc.drum_speed_limit_mps);
+        }
     }
     t
 }
@@ -414,5 +536,39 @@ mod tests {
                 .iter()
                 .all(|c| c.wind_speed_mps > 0.0 || c.wind_direction_deg == 0.0)
         );
+        assert!(cells.iter().all(|c| c.tether.is_none()));
+    }
+
+    #[test]
+    fn the_tether_grid_multiplies_the_disturbance_cells_by_every_tether_combination() {
+        let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("sweeps/tether.toml");
+        let g = Grid::from_file(&path).unwrap();
+        let cells = g.cells();
+        // (1 calm + 3 winds × 4 directions) × 2 gusts × 3 masses × 3 biases × 3 periods × 2 × 2,
+        // times 2 drum speeds × 2 working loads × 2 winch laws.
+        assert_eq!(cells.len(), 13 * 2 * 3 * 3 * 3 * 2 * 2 * 8);
+        let mut seen = std::collections::HashSet::new();
+        for c in &cells {
+            assert!(seen.insert(format!("{c:?}")), "duplicate cell {c:?}");
+        }
+        // A cell's scenario carries its limits into the plant, the winch and the filter.
+        let held = cells
+            .iter()
+            .find(|c| {
+                c.tether
+                    .is_some_and(|t| t.winch == WinchCase::Holds && t.working_load_n == 30.0)
+            })
+            .unwrap();
+        let sc = g.scenario(held);
+        assert_eq!(sc.vehicle.tether_working_load_n, Some(30.0));
+        assert_eq!(sc.vehicle.drum_torque_limit_nm, Some(5.0));
+        assert_eq!(sc.winch.hold_from_s, Some(2.0));
+        assert_eq!(sc.filter.predict_delay, Some(true));
+        assert_eq!(sc.filter_config().tether.tension_limit_n(), Some(30.0));
+        let follows = cells
+            .iter()
+            .find(|c| c.tether.is_some_and(|t| t.winch == WinchCase::Follows))
+            .unwrap();
+        assert_eq!(g.scenario(follows).winch.hold_from_s, None);
     }
 }

@@ -1,7 +1,7 @@
 //! The sweep's report: `sweep.json`, `sweep.md` and the heat maps, from the cells that
 //! `sweep::run_grid` returns.
 
-use crate::sweep::{Cell, CellParams, Grid, totals, worst_cell};
+use crate::sweep::{Cell, CellParams, Grid, TetherCell, Totals, WinchCase, totals, worst_cell};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -43,6 +43,9 @@ pub fn write_report(grid: &Grid, cells: &[Cell], dir: &Path) -> anyhow::Result<S
             t.failed
         ));
     }
+    if grid.tether.is_some() {
+        md.push_str(&tether_table(cells, &inside, &beyond));
+    }
     if let Some(w) = worst_cell(cells) {
         md.push_str(&format!(
             "\nWorst cell inside the bounds: max ‖p‖ − L_max = {:.3} m, min z = {:.3} m, with {}\n",
@@ -67,6 +70,65 @@ pub fn write_report(grid: &Grid, cells: &[Cell], dir: &Path) -> anyhow::Result<S
     std::fs::write(dir.join("sweep.md"), &md)?;
     heat_maps(cells, dir)?;
     Ok(md)
+}
+
+/// The tether's limits: the totals, then one row per combination of the tether's axes over
+/// the cells inside the declared bounds.
+fn tether_table(cells: &[Cell], inside: &Totals, beyond: &Totals) -> String {
+    let mut md = String::from(
+        "\nThe tether's limits (the winch is its own controller's; Leash does not command it):\n\n\
+         | cells | tension over the working load | worst tension / working load | payout over the drum's limit | worst payout / limit |\n|---|---|---|---|---|\n",
+    );
+    for (label, t) in [
+        ("inside the declared bounds", inside),
+        ("beyond them", beyond),
+    ] {
+        md.push_str(&format!(
+            "| {label} | {} | {:.3} | {} | {:.3} |\n",
+            t.cells_over_tension,
+            t.worst_tension_fraction,
+            t.cells_over_payout,
+            t.worst_payout_fraction
+        ));
+    }
+    md.push_str(
+        "\nInside the declared bounds, per combination:\n\n\
+         | drum speed limit [m/s] | working load [N] | winch | cells | outside L_max | below ground | tension over | max tension [N] | payout over | max payout [m/s] | lowest z [m] |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut combos: Vec<TetherCell> = Vec::new();
+    for c in cells {
+        if let Some(t) = c.params.tether
+            && !combos.contains(&t)
+        {
+            combos.push(t);
+        }
+    }
+    for combo in combos {
+        let of: Vec<&Cell> = cells
+            .iter()
+            .filter(|c| c.inside_bounds && c.error.is_none() && c.params.tether == Some(combo))
+            .collect();
+        let t = totals(of.iter().copied());
+        let max = |f: fn(&Cell) -> f64| of.iter().map(|c| f(c)).fold(0.0, f64::max);
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {:.2} | {:.2} |\n",
+            combo.drum_speed_limit_mps,
+            combo.working_load_n,
+            match combo.winch {
+                WinchCase::Follows => "follows",
+                WinchCase::Holds => "holds",
+            },
+            t.cells,
+            t.cells_outside_sphere,
+            t.cells_below_ground,
+            t.cells_over_tension,
+            max(|c| c.max_tension_n),
+            t.cells_over_payout,
+            max(|c| c.max_payout_speed_mps),
+            t.lowest_altitude_m,
+        ));
+    }
+    md
 }
 
 type AxisFn = fn(&CellParams) -> f64;

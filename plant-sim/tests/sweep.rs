@@ -122,3 +122,52 @@ target = ["outside", "inside"]
         }
     }
 }
+
+/// The tether's own limits (plant-sim/sweeps/tether.toml, reduced): a drum that pays out at
+/// 1 m/s and a 30 N working load, the winch following the vehicle or braking its drum, the
+/// tension reading biased both ways. No tick over the working load or the drum's speed, none
+/// outside the sphere or below the ground.
+#[test]
+fn the_tethers_limits_hold_through_a_held_and_a_following_drum() {
+    let g = grid(
+        r#"
+name = "reduced-tether"
+duration-s = 12.0
+[axes]
+wind-speed-mps = [0.0, 10.0]
+wind-direction-deg = [0.0]
+gust-mps = [5.0]
+mass-error = [-0.2, 0.2]
+tension-bias-n = [-2.0, 2.0]
+control-period-s = [0.01]
+noise = [0.0]
+start-altitude-m = [1.5, 9.0]
+target = ["outside"]
+[tether]
+drum-torque-limit-nm = 5.0
+hold-from-s = 2.0
+drum-speed-limit-mps = [1.0]
+working-load-n = [30.0]
+winch = ["follows", "holds"]
+"#,
+    );
+    let cells = run_grid(&g, jobs(), false);
+    assert_eq!(cells.len(), 2 * 2 * 2 * 2 * 2);
+    let mut held_peak: f64 = 0.0;
+    for c in &cells {
+        assert!(c.error.is_none(), "{c:?}");
+        assert!(c.inside_bounds, "{c:?}");
+        assert_eq!(c.violation_ticks, 0, "outside L_max: {c:?}");
+        assert_eq!(c.ground_violation_ticks, 0, "below the ground: {c:?}");
+        assert_eq!(c.tension_over_ticks, 0, "over the working load: {c:?}");
+        assert_eq!(c.payout_over_ticks, 0, "past the drum's speed: {c:?}");
+        if c.params.tether.unwrap().winch == plant_sim::sweep::WinchCase::Holds {
+            held_peak = held_peak.max(c.max_tension_n);
+        }
+    }
+    // The vehicle leans on the held drum: the row lets it use the tension budget.
+    assert!(
+        held_peak > 10.0,
+        "the held drum's tension peaked at {held_peak} N"
+    );
+}
