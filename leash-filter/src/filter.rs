@@ -95,6 +95,56 @@ pub struct SafetyFilter {
     check: PredictionCheck,
     /// The velocity carried forward from the last usable state while states are stale.
     carried: Option<Carried>,
+    /// The paid-out length's rate, for the tension row's assumption of a drum that never
+    /// reels in under tension.
+    drum: DrumWatch,
+}
+
+/// The drum's reel-in speed, measured from the paid-out length over windows of at least
+/// [`DrumWatch::WINDOW_NS`] (a single tick's difference is mostly the length sensor's noise).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DrumWatch {
+    /// Where the current window started: (stamp, length).
+    anchor: Option<(u64, f64)>,
+    /// The last window's reel-in speed, m/s (0 while paying out or holding).
+    reel_in_mps: f64,
+}
+
+impl DrumWatch {
+    /// The shortest window the rate is measured over, ns.
+    pub const WINDOW_NS: u64 = 50_000_000;
+    /// Reel-in speeds up to this are read as holding, m/s: a braked drum's give, and the
+    /// length sensor's noise over a window.
+    pub const TOLERANCE_MPS: f64 = 0.05;
+
+    /// Takes the paid-out length of a state stamped `stamp_ns`; a stamp that goes back starts
+    /// over.
+    pub fn observe(&mut self, stamp_ns: u64, length_m: f64) {
+        match self.anchor {
+            Some((t0, l0)) if stamp_ns >= t0 => {
+                let dt_ns = stamp_ns - t0;
+                if dt_ns >= Self::WINDOW_NS {
+                    let rate = (length_m - l0) / (dt_ns as f64 * 1e-9);
+                    self.reel_in_mps = (-rate).max(0.0);
+                    self.anchor = Some((stamp_ns, length_m));
+                }
+            }
+            _ => {
+                self.anchor = Some((stamp_ns, length_m));
+                self.reel_in_mps = 0.0;
+            }
+        }
+    }
+
+    /// The last window's reel-in speed, m/s.
+    pub fn reel_in_mps(&self) -> f64 {
+        self.reel_in_mps
+    }
+
+    /// The drum reeled in faster than [`Self::TOLERANCE_MPS`] over the last window.
+    pub fn reeling_in(&self) -> bool {
+        self.reel_in_mps > Self::TOLERANCE_MPS
+    }
 }
 
 /// Dead reckoning of the velocity through stale ticks: the last usable state's velocity, then
@@ -228,6 +278,7 @@ impl SafetyFilter {
             delay_peak_s: 0.0,
             margin_m: gains.margin_m,
             carried: None,
+            drum: DrumWatch::default(),
             observer,
             config,
             gains,
@@ -440,7 +491,13 @@ impl SafetyFilter {
         {
             self.robustify(row, info.observer_error_mps2);
         }
-        info.bound_exceeded = self.estimate_beyond_bounds(info.observer_error_mps2);
+        // The tension row assumes a drum that never reels in under tension (BARRIER.md, "The
+        // tether's tension"): a taut tether (a reading above its error) reeling in is beyond it.
+        let reeling_in_taut = self.tension.is_some()
+            && self.drum.reeling_in()
+            && state.tether_tension_n > self.config.robust.tension_error_n;
+        info.bound_exceeded =
+            self.estimate_beyond_bounds(info.observer_error_mps2) || reeling_in_taut;
         let g = self.config.vehicle.gravity_mps2;
         rows[ROW_MIN_THRUST] = LinearRow {
             normal: -Vector3::z(),
@@ -467,6 +524,11 @@ impl SafetyFilter {
         let from_length = Vector3::from(state.position_m).norm() - state.tether_length_m
             + r.estimate_position_error_m;
         from_tension.min(from_length)
+    }
+
+    /// The drum's reel-in speed as the paid-out lengths show it.
+    pub fn drum(&self) -> &DrumWatch {
+        &self.drum
     }
 
     /// The tension barrier, with `tether.working-load-n`.
@@ -630,6 +692,7 @@ impl SafetyFilter {
             return out;
         }
         self.track_timing(state.stamp_ns, nominal.stamp_ns);
+        self.drum.observe(state.stamp_ns, state.tether_length_m);
         let drift = self.drift(state);
         let step = self.observer.update(state, &drift);
         if step == ObserverStep::Reset {

@@ -38,7 +38,7 @@ pub mod validate;
 pub mod validated;
 
 pub use config::{ConfigError, FilterConfig};
-pub use filter::{CARRY_LIMIT_S, FilterOutcome, SafetyFilter};
+pub use filter::{CARRY_LIMIT_S, DrumWatch, FilterOutcome, SafetyFilter};
 pub use gains::BarrierGains;
 pub use leash_contract as contract;
 pub use supervisor::{Arrival, StateAge, Supervisor};

@@ -140,3 +140,93 @@ fn running_into_a_held_drum_stays_within_the_working_load() {
     let length = start.norm() + 1.5;
     held_drum_case("running", start, dir * 2.5, start + dir * 6.0, length);
 }
+
+/// The row assumes a drum that never reels in under tension. A taut tether whose paid-out
+/// length shrinks is beyond that, and the filter says so (`BOUND_EXCEEDED`); a drum that holds,
+/// or reels in a slack tether, is not flagged.
+#[test]
+fn a_drum_reeling_in_under_tension_is_flagged_beyond_the_bounds() {
+    let mut cfg = FilterConfig::default();
+    cfg.solver.time_limit_us = 1_000_000;
+    cfg.barrier.predict_delay = true;
+    cfg.tether.working_load_n = Some(WORKING_LOAD_N);
+    // The flag of the last of 50 ticks at 100 Hz, the paid-out length moving at `rate_mps`
+    // with the tension reading `tension_n`.
+    let last_flags = |rate_mps: f64, tension_n: f64| {
+        let mut filter = SafetyFilter::new(cfg.clone()).unwrap();
+        let mut flags = 0;
+        for k in 0..50u64 {
+            let t_s = k as f64 * 0.01;
+            let stamp_ns = 1_000_000_000 + k * 10_000_000;
+            let state = VehicleState {
+                seq: k + 1,
+                stamp_ns,
+                position_m: [8.0, 0.0, 4.0],
+                tether_length_m: 8.9 + rate_mps * t_s,
+                tether_tension_n: tension_n,
+                ..VehicleState::default()
+            };
+            let nominal = NominalCommand {
+                seq: k + 1,
+                stamp_ns,
+                // Hover against the tension the filter models: no disturbance to explain.
+                accel_mps2: (Vector3::new(8.0, 0.0, 4.0).normalize() * tension_n
+                    / filter.config().vehicle.mass_kg)
+                    .into(),
+                ..NominalCommand::default()
+            };
+            flags = filter.filter(&state, &nominal).flags;
+        }
+        (flags, filter.drum().reel_in_mps())
+    };
+    let (flags, reel_in) = last_flags(-0.2, 20.0);
+    assert!((reel_in - 0.2).abs() < 1e-6, "{reel_in}");
+    assert_ne!(
+        flags & command_flags::BOUND_EXCEEDED,
+        0,
+        "taut and reeling in"
+    );
+    let (flags, _) = last_flags(0.0, 20.0);
+    assert_eq!(flags & command_flags::BOUND_EXCEEDED, 0, "taut, held");
+    let (flags, _) = last_flags(0.3, 20.0);
+    assert_eq!(flags & command_flags::BOUND_EXCEEDED, 0, "taut, paying out");
+    let (flags, _) = last_flags(-0.2, 0.0);
+    assert_eq!(
+        flags & command_flags::BOUND_EXCEEDED,
+        0,
+        "slack, reeling in"
+    );
+}
+
+/// The drum's rate is measured over windows of at least 50 ms, so one tick's length noise is
+/// not a reel-in; a stamp that goes back starts the window over and forgets the rate.
+#[test]
+fn the_drum_watch_measures_over_a_window_and_restarts_on_a_stamp_going_back() {
+    let mut drum = leash_filter::DrumWatch::default();
+    let ms = 1_000_000u64;
+    drum.observe(1_000 * ms, 10.0);
+    // 2 cm in 10 ms (2 m/s over one tick) is inside the first window: not yet a rate.
+    drum.observe(1_010 * ms, 9.98);
+    assert_eq!(drum.reel_in_mps(), 0.0);
+    assert!(!drum.reeling_in());
+    // Back to 10 m at the window's end: the drum held.
+    drum.observe(1_050 * ms, 10.0);
+    assert_eq!(drum.reel_in_mps(), 0.0);
+    // 1 cm in the next 50 ms is 0.2 m/s of reel-in.
+    drum.observe(1_100 * ms, 9.99);
+    assert!(
+        (drum.reel_in_mps() - 0.2).abs() < 1e-9,
+        "{}",
+        drum.reel_in_mps()
+    );
+    assert!(drum.reeling_in());
+    // A braked drum's give within the tolerance is holding.
+    drum.observe(1_200 * ms, 9.986);
+    assert!(drum.reel_in_mps() > 0.0 && !drum.reeling_in());
+    drum.observe(1_250 * ms, 9.97);
+    assert!(drum.reeling_in());
+    // A stamp that goes back starts over.
+    drum.observe(1_000 * ms, 9.0);
+    assert_eq!(drum.reel_in_mps(), 0.0);
+    assert!(!drum.reeling_in());
+}
