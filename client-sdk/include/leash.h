@@ -44,6 +44,12 @@
 #define LEASH_COMMAND_FLAG_SPEED_RELAXED 16
 
 /*
+ `FilteredCommand.flags`: the tension row took the estimate as measured (robust, the rows had
+ no solution).
+ */
+#define LEASH_COMMAND_FLAG_TENSION_RELAXED 32
+
+/*
  What a C API call returns.
  */
 enum LeashStatus

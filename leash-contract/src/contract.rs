@@ -337,6 +337,12 @@ pub mod command_flags {
     /// The speed row was dropped: with it, the rows had no common solution. The tether and
     /// ground rows still hold; the speed may pass the envelope's.
     pub const SPEED_RELAXED: u16 = 1 << 4;
+    /// The tension row (`[tether] working-load-n`) took the disturbance estimate as measured,
+    /// not its worst case within the declared bounds: robust, the rows had no common solution
+    /// (its worst case and the ground's or the sphere's pull apart, as after a reset near the
+    /// winch). The tether and ground rows still hold robustly; the tension row only for the
+    /// estimated disturbance.
+    pub const TENSION_RELAXED: u16 = 1 << 5;
 }
 
 impl Default for FilteredCommand {

@@ -470,11 +470,8 @@ impl SafetyFilter {
                 .row_of_tube(&pt, &vt, &views.motion, views.push_m, drift);
         rows[ROW_GROUND] = self.ground.row_of_tube(&pg, &vg, &views.motion, drift);
         rows[ROW_SPEED] = self.speed.row(&views.motion, drift);
-        if let Some(tension) = &self.tension {
-            // The stretch at the tether's view (the prediction, pushed outward), the drum held
-            // over the delay: what the state says now plus the view's way out.
-            let stretch = self.stretch_upper_m(state) + (pt.norm() - p.norm());
-            rows[ROW_TENSION] = tension.row(&pt, &vt, stretch, drift);
+        if let Some(row) = self.tension_row(state, views, drift) {
+            rows[ROW_TENSION] = row;
         }
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
@@ -524,6 +521,22 @@ impl SafetyFilter {
         let from_length = Vector3::from(state.position_m).norm() - state.tether_length_m
             + r.estimate_position_error_m;
         from_tension.min(from_length)
+    }
+
+    /// The tension row before the robust layer, with `tether.working-load-n`.
+    fn tension_row(
+        &self,
+        state: &VehicleState,
+        views: &Views,
+        drift: &Vector3<f64>,
+    ) -> Option<LinearRow> {
+        let tension = self.tension.as_ref()?;
+        let p = Vector3::from(state.position_m);
+        let (pt, vt) = views.tether;
+        // The stretch at the tether's view (the prediction, pushed outward), the drum held
+        // over the delay: what the state says now plus the view's way out.
+        let stretch = self.stretch_upper_m(state) + (pt.norm() - p.norm());
+        Some(tension.row(&pt, &vt, stretch, drift))
     }
 
     /// The drum's reel-in speed as the paid-out lengths show it.
@@ -747,6 +760,22 @@ impl SafetyFilter {
         {
             problem.rows[ROW_SPEED] = LinearRow::SLACK;
             flags |= command_flags::SPEED_RELAXED;
+            solved = self.solve(&problem);
+        }
+        // The tension row next: the sphere and the ground are the guarantee every
+        // configuration has, and where the tension row's worst case and theirs pull apart (the
+        // rows are robust each to its own worst disturbance and mass) the tension row takes
+        // the estimate as measured instead. Without this, such a tick was the maximum brake,
+        // whose weights swing between the rows from one tick to the next (−8.8 then +9.8 m/s²
+        // vertically at a take-off beside the winch); dropping the row instead let a tether
+        // on a 1 m/s drum reach 68 N of a 30 N working load (BARRIER.md, "The tether's
+        // tension").
+        if matches!(solved, Err((FallbackReason::Infeasible, _)))
+            && let Some(mut row) = self.tension_row(state, &views, &drift)
+        {
+            row.bound -= row.normal.dot(&self.observer.estimate());
+            problem.rows[ROW_TENSION] = row;
+            flags |= command_flags::TENSION_RELAXED;
             solved = self.solve(&problem);
         }
         let (status, u, iterations) = match solved {

@@ -7,7 +7,7 @@
 
 use leash_contract::prelude::*;
 use leash_filter::barrier::LinearRow;
-use leash_filter::qp::ROW_SPEED;
+use leash_filter::qp::{ROW_SPEED, ROW_TENSION};
 use leash_filter::{FilterConfig, SafetyFilter};
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -94,8 +94,9 @@ fn arbitrary_bit_patterns_never_break_the_filter() {
 }
 
 /// The largest violation of `out` over the rows the filter kept: all of them, but the speed
-/// row where the answer says it was dropped (flagged `SPEED_RELAXED`: with it the rows had
-/// no solution, and it never outranks the tether and the ground).
+/// row where the answer says it was dropped (flagged `SPEED_RELAXED`) and the tension row where
+/// it says that row took the estimate as measured (`TENSION_RELAXED`, not checked here): robust,
+/// the rows had no solution, and neither outranks the tether and the ground.
 fn violation_of_kept_rows(
     filter: &SafetyFilter,
     state: &VehicleState,
@@ -105,6 +106,9 @@ fn violation_of_kept_rows(
     let mut problem = filter.problem(state, nominal);
     if out.flags & command_flags::SPEED_RELAXED != 0 {
         problem.rows[ROW_SPEED] = LinearRow::SLACK;
+    }
+    if out.flags & command_flags::TENSION_RELAXED != 0 {
+        problem.rows[ROW_TENSION] = LinearRow::SLACK;
     }
     problem.max_violation(&Vector3::from(out.accel_mps2), filter.cones())
 }

@@ -230,3 +230,81 @@ fn the_drum_watch_measures_over_a_window_and_restarts_on_a_stamp_going_back() {
     assert_eq!(drum.reel_in_mps(), 0.0);
     assert!(!drum.reeling_in());
 }
+
+/// A take-off beside the winch: 1.5 m above it, the drum following with 0.3 m of slack, the
+/// autopilot flying out along the ground. Right after the start the observer knows nothing,
+/// so each row is robust to its own worst case: the tension row to a light vehicle pushed up
+/// the steep tether, the ground row to a heavy one pushed down. Together they had no solution,
+/// and the maximum brake answered, swinging from −8.8 to +9.8 m/s² vertically from one tick
+/// to the next. The tension row takes the estimate as measured instead of its worst case
+/// (flagged `TENSION_RELAXED`); the sphere and the ground hold, no answer is a fallback, and
+/// the vertical command does not swing (without the relaxation, 9 fallbacks and a swing of
+/// 18.6 m/s²).
+#[test]
+fn a_take_off_beside_the_winch_keeps_the_ground_and_lets_the_tension_row_yield() {
+    let mut cfg = FilterConfig::default();
+    cfg.solver.time_limit_us = 1_000_000;
+    cfg.barrier.predict_delay = true;
+    cfg.tether.working_load_n = Some(30.0);
+    let mut filter = SafetyFilter::new(cfg).unwrap();
+    let (mut p, mut v) = (Vector3::new(0.0, 0.0, 1.5), Vector3::zeros());
+    let target = Vector3::new(16.9, 0.0, 1.5);
+    let mut a_real = Vector3::zeros();
+    let (mut relaxed, mut fallbacks, mut lowest, mut swing) = (0, 0, f64::INFINITY, 0.0f64);
+    let mut last_uz: Option<f64> = None;
+    let period = 10; // 100 Hz
+    let mut u = Vector3::zeros();
+    for k in 0..5000usize {
+        let t_s = k as f64 * DT_S;
+        if k % period == 0 {
+            let mut v_des = (target - p) * 1.2;
+            if v_des.norm() > 3.0 {
+                v_des *= 3.0 / v_des.norm();
+            }
+            let stamp_ns = 1_000_000 + (t_s * 1e9) as u64;
+            let n = (k / period) as u64 + 1;
+            let state = VehicleState {
+                seq: n,
+                stamp_ns,
+                position_m: p.into(),
+                velocity_mps: v.into(),
+                tether_length_m: p.norm() + 0.3,
+                ..Default::default()
+            };
+            let nominal = NominalCommand {
+                seq: n,
+                stamp_ns,
+                accel_mps2: ((v_des - v) * 2.5).into(),
+                ..Default::default()
+            };
+            let out = filter.filter(&state, &nominal);
+            relaxed += usize::from(out.flags & command_flags::TENSION_RELAXED != 0);
+            fallbacks += usize::from(out.is_fallback());
+            u = Vector3::from(out.accel_mps2);
+            if let Some(prev) = last_uz {
+                swing = swing.max((u.z - prev).abs());
+            }
+            last_uz = Some(u.z);
+        }
+        a_real += (u - a_real) * (DT_S / LAG_S);
+        p += v * DT_S + a_real * (0.5 * DT_S * DT_S);
+        v += a_real * DT_S;
+        lowest = lowest.min(p.z);
+    }
+    println!(
+        "{relaxed} ticks relaxed, {fallbacks} fallbacks, largest vertical swing {swing:.2} m/s², lowest {lowest:.3} m"
+    );
+    assert_eq!(fallbacks, 0);
+    assert!(relaxed > 0, "the case has the rows pull apart");
+    // The tension row still has the vehicle trade height for radius near the winch (a held
+    // drum is its worst case): the ground row keeps it above z_min.
+    let z_min = filter.config().barrier.ground_z_min_m;
+    assert!(lowest >= z_min, "{lowest} m against z_min {z_min} m");
+    assert!(
+        swing < 5.0,
+        "the vertical command swung by {swing} m/s² between ticks"
+    );
+    // A drum that may brake at any moment bounds the outward speed to what the slack can
+    // absorb: about 1 m/s here.
+    assert!(p.x > 3.0, "the vehicle flew out: {p:?}");
+}

@@ -38,6 +38,9 @@ pub const LEASH_COMMAND_FLAG_PERIOD_WIDENED: u16 = 4;
 pub const LEASH_COMMAND_FLAG_MAX_BRAKE: u16 = 8;
 /// `FilteredCommand.flags`: the speed row was dropped (with it the rows had no solution).
 pub const LEASH_COMMAND_FLAG_SPEED_RELAXED: u16 = 16;
+/// `FilteredCommand.flags`: the tension row took the estimate as measured (robust, the rows had
+/// no solution).
+pub const LEASH_COMMAND_FLAG_TENSION_RELAXED: u16 = 32;
 
 /// What a C API call returns.
 #[repr(i32)]
@@ -292,6 +295,10 @@ mod tests {
         assert_eq!(
             LEASH_COMMAND_FLAG_SPEED_RELAXED,
             command_flags::SPEED_RELAXED
+        );
+        assert_eq!(
+            LEASH_COMMAND_FLAG_TENSION_RELAXED,
+            command_flags::TENSION_RELAXED
         );
     }
 

@@ -23,6 +23,7 @@ class command_flags:  # noqa: N801
     PERIOD_WIDENED = 1 << 2
     MAX_BRAKE = 1 << 3
     SPEED_RELAXED = 1 << 4
+    TENSION_RELAXED = 1 << 5
 
 
 class CommandStatus(enum.IntEnum):
