@@ -125,6 +125,9 @@ pub struct RunSummary {
     pub bound_exceeded_ticks: u64,
     /// Control ticks answered with the maximum-authority brake.
     pub max_brake_ticks: u64,
+    /// Control ticks whose tension row took the disturbance estimate as measured
+    /// (`TENSION_RELAXED`: robust, the rows had no common solution).
+    pub tension_relaxed_ticks: u64,
     /// ‖p − r‖ at the end, m.
     pub final_tracking_error_m: f64,
     /// Largest ‖p − r‖ over the last 20 % of the run, m (settled error).
@@ -496,6 +499,7 @@ impl Tally {
             unused_tether_m: 0.0,
             bound_exceeded_ticks: 0,
             max_brake_ticks: 0,
+            tension_relaxed_ticks: 0,
             control_ticks: 0,
             final_tracking_error_m: 0.0,
             settled_tracking_error_m: 0.0,
@@ -551,6 +555,8 @@ impl Tally {
         }
         summary.bound_exceeded_ticks += u64::from(cmd.bound_exceeded());
         summary.max_brake_ticks += u64::from(cmd.flags & client_sdk::command_flags::MAX_BRAKE != 0);
+        summary.tension_relaxed_ticks +=
+            u64::from(cmd.flags & client_sdk::command_flags::TENSION_RELAXED != 0);
         let u_safe = Vector3::from(cmd.accel_mps2);
         if let Some(cones) = cones {
             let excess = cones

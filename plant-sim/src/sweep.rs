@@ -178,6 +178,8 @@ pub struct Cell {
     pub fallback_ticks: u64,
     /// Control ticks flagged beyond the declared bounds.
     pub bound_exceeded_ticks: u64,
+    /// Control ticks whose tension row took the estimate as measured (`TENSION_RELAXED`).
+    pub tension_relaxed_ticks: u64,
     /// Largest tether tension, N.
     pub max_tension_n: f64,
     /// Ticks with the tension above the working load.
@@ -416,6 +418,7 @@ fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
             unused_tether_m: (c.target == Target::Outside).then_some(s.unused_tether_m),
             fallback_ticks: s.fallback_ticks,
             bound_exceeded_ticks: s.bound_exceeded_ticks,
+            tension_relaxed_ticks: s.tension_relaxed_ticks,
             max_tension_n: s.max_tension_n,
             tension_over_ticks: s.tension_over_ticks,
             max_payout_speed_mps: s.max_payout_speed_mps,
@@ -432,6 +435,7 @@ fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
             unused_tether_m: None,
             fallback_ticks: 0,
             bound_exceeded_ticks: 0,
+            tension_relaxed_ticks: 0,
             max_tension_n: f64::NAN,
             tension_over_ticks: 0,
             max_payout_speed_mps: f64::NAN,
@@ -460,6 +464,8 @@ pub struct Totals {
     pub cells_with_fallback: usize,
     /// Cells with bound-exceeded ticks.
     pub cells_flagged: usize,
+    /// Cells with ticks whose tension row was relaxed (`TENSION_RELAXED`).
+    pub cells_tension_relaxed: usize,
     /// Cells with the tension above the working load on some tick.
     pub cells_over_tension: usize,
     /// Cells with the payout faster than the drum's limit on some tick.
@@ -494,6 +500,7 @@ pub fn totals<'a>(cells: impl Iterator<Item = &'a Cell>) -> Totals {
         }
         t.cells_with_fallback += usize::from(c.fallback_ticks > 0);
         t.cells_flagged += usize::from(c.bound_exceeded_ticks > 0);
+        t.cells_tension_relaxed += usize::from(c.tension_relaxed_ticks > 0);
         t.cells_over_tension += usize::from(c.tension_over_ticks > 0);
         t.cells_over_payout += usize::from(c.payout_over_ticks > 0);
         if let Some(tc) = c.params.tether {

@@ -77,23 +77,25 @@ pub fn write_report(grid: &Grid, cells: &[Cell], dir: &Path) -> anyhow::Result<S
 fn tether_table(cells: &[Cell], inside: &Totals, beyond: &Totals) -> String {
     let mut md = String::from(
         "\nThe tether's limits (the winch is its own controller's; Leash does not command it):\n\n\
-         | cells | tension over the working load | worst tension / working load | payout over the drum's limit | worst payout / limit |\n|---|---|---|---|---|\n",
+         | cells | tension over the working load | worst tension / working load | payout over the drum's limit | worst payout / limit | with the tension row relaxed | with fallback |\n|---|---|---|---|---|---|---|\n",
     );
     for (label, t) in [
         ("inside the declared bounds", inside),
         ("beyond them", beyond),
     ] {
         md.push_str(&format!(
-            "| {label} | {} | {:.3} | {} | {:.3} |\n",
+            "| {label} | {} | {:.3} | {} | {:.3} | {} | {} |\n",
             t.cells_over_tension,
             t.worst_tension_fraction,
             t.cells_over_payout,
-            t.worst_payout_fraction
+            t.worst_payout_fraction,
+            t.cells_tension_relaxed,
+            t.cells_with_fallback,
         ));
     }
     md.push_str(
         "\nInside the declared bounds, per combination:\n\n\
-         | drum speed limit [m/s] | working load [N] | winch | cells | outside L_max | below ground | tension over | max tension [N] | payout over | max payout [m/s] | lowest z [m] |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | drum speed limit [m/s] | working load [N] | winch | cells | outside L_max | below ground | tension over | max tension [N] | payout over | max payout [m/s] | lowest z [m] | tension row relaxed | with fallback |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut combos: Vec<TetherCell> = Vec::new();
     for c in cells {
@@ -111,7 +113,7 @@ fn tether_table(cells: &[Cell], inside: &Totals, beyond: &Totals) -> String {
         let t = totals(of.iter().copied());
         let max = |f: fn(&Cell) -> f64| of.iter().map(|c| f(c)).fold(0.0, f64::max);
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {:.2} | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {:.2} | {:.2} | {} | {} |\n",
             combo.drum_speed_limit_mps,
             combo.working_load_n,
             match combo.winch {
@@ -126,6 +128,8 @@ fn tether_table(cells: &[Cell], inside: &Totals, beyond: &Totals) -> String {
             t.cells_over_payout,
             max(|c| c.max_payout_speed_mps),
             t.lowest_altitude_m,
+            t.cells_tension_relaxed,
+            t.cells_with_fallback,
         ));
     }
     md
