@@ -1,0 +1,116 @@
+//! How often the QP has no solution with the tether's tension row (`[tether] working-load-n`),
+//! over envelope states of ticks without a prediction, half of them on a taut tether, all
+//! inside the row's safe set (`h ≥ 0` as the filter sees it). Where it has none, the tension
+//! row takes the disturbance estimate as measured (`TENSION_RELAXED`) and the rest stay robust;
+//! this counts those ticks, and those without a solution even then. A measurement, not a proof: the row's feasibility is not
+//! proven (BARRIER.md, "The tether's tension", where it ends), and this prints where it fails.
+//!
+//! `cargo run --release -p leash-filter --example tension_feasibility -- [states]`
+
+use leash_filter::barrier::TetherBarrier;
+use leash_filter::envelope::{Rng, envelope_state, nominal_command};
+use leash_filter::prelude::*;
+use nalgebra::Vector3;
+
+/// Where a state lies, for the tally.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Part {
+    /// The centripetal demand `‖v⊥‖²/r` within what the authority leaves after the row's
+    /// braking and the reading's error, `A − a − ε/m`.
+    Turnable,
+    /// Past it: a held, taut tether cannot turn the vehicle's tangential speed within the cones.
+    TooFastAround,
+}
+
+fn sample(
+    filter: &SafetyFilter,
+    lag: &TetherBarrier,
+    rng: &mut Rng,
+    taut_to_n: f64,
+) -> (VehicleState, Part) {
+    let g = *filter.gains();
+    let cfg = filter.config();
+    let tension = *filter.tension_barrier().expect("a working load");
+    let budget =
+        g.authority_mps2 - tension.braking_mps2 - cfg.robust.tension_error_n / cfg.vehicle.mass_kg;
+    loop {
+        let mut s = envelope_state(filter, rng);
+        let p = Vector3::from(s.position_m);
+        let v = Vector3::from(s.velocity_mps);
+        let r = p.norm();
+        if r < 1.0 || v.norm() > g.unpredicted_speed_mps || lag.curve_margin(&p, &v) < 0.0 {
+            continue;
+        }
+        if rng.one_in(2) {
+            let t = rng.range(0.0, taut_to_n);
+            s.tether_tension_n = t;
+            s.tether_length_m = r - t / tension.stiffness_npm;
+        }
+        let rdot = p.dot(&v) / r;
+        if tension.value(filter.stretch_upper_m(&s), rdot) < 0.0 {
+            continue;
+        }
+        let centripetal = (v.norm_squared() - rdot * rdot).max(0.0) / r;
+        let part = if centripetal <= budget {
+            Part::Turnable
+        } else {
+            Part::TooFastAround
+        };
+        return (s, part);
+    }
+}
+
+fn main() {
+    let states: usize = std::env::args()
+        .nth(1)
+        .map_or(100_000, |a| a.parse().expect("a number of states"));
+    let mut cfg = FilterConfig::default();
+    cfg.solver.time_limit_us = 1_000_000;
+    cfg.barrier.predict_delay = true;
+    cfg.tether.working_load_n = Some(30.0);
+    let mut filter = SafetyFilter::new(cfg).unwrap();
+    let g = *filter.gains();
+    let lag = TetherBarrier::new(
+        filter.config().barrier.l_max_m - g.unpredicted_margin_m,
+        g.braking_accel_mps2,
+        g.curve_smoothing_mps,
+        g.recovery_rate_per_s,
+    );
+    println!(
+        "{states} states per row, working load 30 N; A = {:.2} m/s², row braking {:.2} m/s², envelope tension {:.2} N",
+        g.authority_mps2,
+        filter.tension_barrier().unwrap().braking_mps2,
+        g.envelope_tension_n
+    );
+    println!(
+        "| taut up to [N] | part | states | tension row relaxed | no solution even then | tension row bound | lowest altitude of those relaxed [m] |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for taut_to in [g.envelope_tension_n, 30.0] {
+        let mut rng = Rng::new(0x7e45);
+        // (states, the tension row relaxed, without a solution, binding, lowest z of those
+        // relaxed) per part.
+        let mut tally = [(0usize, 0usize, 0usize, 0usize, f64::INFINITY); 2];
+        for _ in 0..states {
+            let (state, part) = sample(&filter, &lag, &mut rng, taut_to);
+            let out = filter.filter(&state, &nominal_command(&mut rng));
+            let t = &mut tally[part as usize];
+            t.0 += 1;
+            t.3 += usize::from(out.active_constraints & constraint_bit::TENSION != 0);
+            if out.flags & command_flags::TENSION_RELAXED != 0 {
+                t.1 += 1;
+                t.4 = t.4.min(state.position_m[2]);
+            }
+            t.2 += usize::from(matches!(
+                FilterOutcome::of(&out),
+                FilterOutcome::Fallback(_)
+            ));
+        }
+        for (part, t) in [Part::Turnable, Part::TooFastAround].iter().zip(tally) {
+            println!(
+                "| {taut_to:.2} | {part:?} | {} | {} | {} | {} | {:.2} |",
+                t.0, t.1, t.2, t.3, t.4
+            );
+        }
+    }
+}
