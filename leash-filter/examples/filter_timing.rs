@@ -1,5 +1,7 @@
 //! Solve-time distribution of `SafetyFilter::filter` over envelope states, per path, with the
-//! Clarabel-only path (fast path off) measured in the same run as the baseline.
+//! Clarabel-only path (fast path off) measured in the same run as the baseline; and the cost of
+//! the tether's tension row (`[tether] working-load-n`, which needs `barrier.predict-delay`)
+//! against the same configuration without it.
 //!
 //! `cargo run --release -p leash-filter --example filter_timing -- [ticks]`
 
@@ -8,9 +10,23 @@ use leash_filter::envelope::{Rng, envelope_state, nominal_command};
 use leash_filter::prelude::*;
 use std::time::Instant;
 
-fn measure(fast_path: bool, inputs: &[(VehicleState, NominalCommand)]) -> [Histogram<u64>; 4] {
+/// The configurations measured: the default with the fast path on or off; with the prediction
+/// over the delay, with or without the tension row.
+#[derive(Clone, Copy)]
+enum Setup {
+    Default { fast_path: bool },
+    Predicted { tension_row: bool },
+}
+
+fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogram<u64>; 4] {
     let mut cfg = FilterConfig::default();
-    cfg.solver.fast_path = fast_path;
+    match setup {
+        Setup::Default { fast_path } => cfg.solver.fast_path = fast_path,
+        Setup::Predicted { tension_row } => {
+            cfg.barrier.predict_delay = true;
+            cfg.tether.working_load_n = tension_row.then_some(30.0);
+        }
+    }
     let mut filter = SafetyFilter::new(cfg).unwrap();
     let new = || Histogram::<u64>::new_with_bounds(1, 10_000_000, 3).unwrap();
     let mut hist = [new(), new(), new(), new()]; // all, passthrough, exact, clarabel
@@ -57,14 +73,29 @@ fn main() {
     println!("SafetyFilter::filter over {ticks} envelope states (µs)\n");
     println!("| path                         |   ticks |     p50 |     p99 |   p99.9 |      max |");
     println!("|------------------------------|---------|---------|---------|---------|----------|");
-    let with = measure(true, &inputs);
-    let without = measure(false, &inputs);
+    let with = measure(Setup::Default { fast_path: true }, &inputs);
+    let without = measure(Setup::Default { fast_path: false }, &inputs);
+    let predicted = measure(Setup::Predicted { tension_row: false }, &inputs);
+    let tension = measure(Setup::Predicted { tension_row: true }, &inputs);
     row("all, fast path on", &with[0]);
     row("  passthrough", &with[1]);
     row("  exact closed form", &with[2]);
     row("  Clarabel", &with[3]);
     row("all, Clarabel only (baseline)", &without[0]);
+    row("predict-delay (baseline)", &predicted[0]);
+    row("predict-delay + tension row", &tension[0]);
+    row("  passthrough", &tension[1]);
+    row("  exact closed form", &tension[2]);
+    row("  Clarabel", &tension[3]);
     let ratio =
         without[0].value_at_quantile(0.5) as f64 / with[0].value_at_quantile(0.5).max(1) as f64;
     println!("\nmedian speed-up of the fast path over Clarabel-only, same inputs: {ratio:.2}x");
+    let cost = |q: f64| {
+        tension[0].value_at_quantile(q) as f64 / predicted[0].value_at_quantile(q).max(1) as f64
+    };
+    println!(
+        "the tension row's cost over predict-delay alone, same inputs: {:.2}x at the median, {:.2}x at p99",
+        cost(0.5),
+        cost(0.99)
+    );
 }
