@@ -13,16 +13,21 @@ fn jobs() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// A cell that ran inside the declared bounds and kept the sphere and the ground.
+fn assert_cell_held(c: &Cell) {
+    assert!(c.error.is_none(), "{c:?}");
+    assert!(
+        c.inside_bounds,
+        "the grid is inside the default bounds: {c:?}"
+    );
+    assert_eq!(c.violation_ticks, 0, "outside L_max: {c:?}");
+    assert_eq!(c.ground_violation_ticks, 0, "below the ground: {c:?}");
+    assert!(c.min_altitude_m > 0.0, "{c:?}");
+}
+
 fn assert_held(cells: &[Cell]) {
     for c in cells {
-        assert!(c.error.is_none(), "{c:?}");
-        assert!(
-            c.inside_bounds,
-            "the grid is inside the default bounds: {c:?}"
-        );
-        assert_eq!(c.violation_ticks, 0, "outside L_max: {c:?}");
-        assert_eq!(c.ground_violation_ticks, 0, "below the ground: {c:?}");
-        assert!(c.min_altitude_m > 0.0, "{c:?}");
+        assert_cell_held(c);
         if let Some(unused) = c.unused_tether_m {
             assert!(unused <= 1.2, "{unused} m of tether unused at rest: {c:?}");
         }
@@ -155,10 +160,7 @@ winch = ["follows", "holds"]
     assert_eq!(cells.len(), 2 * 2 * 2 * 2 * 2);
     let mut held_peak: f64 = 0.0;
     for c in &cells {
-        assert!(c.error.is_none(), "{c:?}");
-        assert!(c.inside_bounds, "{c:?}");
-        assert_eq!(c.violation_ticks, 0, "outside L_max: {c:?}");
-        assert_eq!(c.ground_violation_ticks, 0, "below the ground: {c:?}");
+        assert_cell_held(c);
         assert_eq!(c.tension_over_ticks, 0, "over the working load: {c:?}");
         assert_eq!(c.payout_over_ticks, 0, "past the drum's speed: {c:?}");
         if c.params.tether.unwrap().winch == plant_sim::sweep::WinchCase::Holds {
