@@ -115,6 +115,8 @@ fn main() {
             spin_preempted,
             wait_degradations,
             spin_ns,
+            speed_relaxed,
+            tension_relaxed,
         }),
     ];
     println!("{{{}}}", structs.join(", "));

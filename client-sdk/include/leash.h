@@ -584,6 +584,15 @@ typedef struct {
    Time spent spinning for this vehicle, ns.
    */
   uint64_t spin_ns;
+  /*
+   Answers whose speed row was dropped (`command_flags::SPEED_RELAXED`).
+   */
+  uint64_t speed_relaxed;
+  /*
+   Answers whose tension row took the disturbance estimate as measured
+   (`command_flags::TENSION_RELAXED`).
+   */
+  uint64_t tension_relaxed;
 } LeashDiagnostics;
 
 #ifdef __cplusplus

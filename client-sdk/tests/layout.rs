@@ -57,7 +57,7 @@ fn filtered_command_layout() {
 fn diagnostics_layout() {
     assert_eq!(size_of::<LatencySummary>(), 40);
     // v3: the wait mode in the old padding byte, the hybrid wait's figures appended.
-    assert_eq!(size_of::<Diagnostics>(), 440);
+    assert_eq!(size_of::<Diagnostics>(), 456);
     assert_eq!(offset_of!(Diagnostics, wait_mode), 5);
     assert_eq!(offset_of!(Diagnostics, learned_period_s), 384);
     assert_eq!(offset_of!(Diagnostics, spin_ns), 432);

@@ -68,6 +68,11 @@ pub struct VehicleStats {
     pub bound_exceeded: u64,
     /// Ticks answered with the maximum brake.
     pub max_brake: u64,
+    /// Ticks whose speed row was dropped (the other rows had no common solution with it).
+    pub speed_relaxed: u64,
+    /// Ticks whose tension row took the disturbance estimate as measured (BARRIER.md, "The
+    /// tether's tension").
+    pub tension_relaxed: u64,
     /// The measured command period, ms.
     pub command_period_ms: f64,
     /// The margin the rows were tightened by, m.
@@ -130,6 +135,8 @@ impl VehicleStats {
             rejected_samples: d.rejected_samples,
             bound_exceeded: d.bound_exceeded,
             max_brake: d.max_brake,
+            speed_relaxed: d.speed_relaxed,
+            tension_relaxed: d.tension_relaxed,
             command_period_ms: d.command_period_s * 1e3,
             margin_m: d.margin_m,
             disturbance_mps2: d.disturbance_mps2,
@@ -170,8 +177,13 @@ impl VehicleStats {
         }
         let [dx, dy, dz] = self.disturbance_mps2;
         s += &format!(
-            "  beyond declared bounds {}  maximum brake {}  command period {:.2} ms  margin {:.3} m\n",
-            self.bound_exceeded, self.max_brake, self.command_period_ms, self.margin_m
+            "  beyond declared bounds {}  maximum brake {}  speed row dropped {}  tension row relaxed {}  command period {:.2} ms  margin {:.3} m\n",
+            self.bound_exceeded,
+            self.max_brake,
+            self.speed_relaxed,
+            self.tension_relaxed,
+            self.command_period_ms,
+            self.margin_m
         );
         s += &format!("  disturbance estimate  ({dx:+.3}, {dy:+.3}, {dz:+.3}) m/s²\n");
         s += &format!(

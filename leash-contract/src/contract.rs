@@ -478,7 +478,7 @@ impl WaitInForce {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("leash::Diagnostics::v3")
+    type_name("leash::Diagnostics::v4")
 )]
 pub struct Diagnostics {
     /// Must equal [`CONTRACT_VERSION`].
@@ -539,4 +539,9 @@ pub struct Diagnostics {
     pub wait_degradations: u64,
     /// Time spent spinning for this vehicle, ns.
     pub spin_ns: u64,
+    /// Answers whose speed row was dropped (`command_flags::SPEED_RELAXED`).
+    pub speed_relaxed: u64,
+    /// Answers whose tension row took the disturbance estimate as measured
+    /// (`command_flags::TENSION_RELAXED`).
+    pub tension_relaxed: u64,
 }

@@ -371,6 +371,10 @@ class Truth(threading.Thread):
 
 # --- one flight -------------------------------------------------------------------------------
 
+# PX4 parameters set before takeoff beside the harness's own (`--px4-param`).
+PX4_PARAMS = []
+
+
 def fly(f, filtered, out, instance, lag_s, py):
     name = f["name"] + ("" if filtered else "-bypassed")
     work = out / name
@@ -434,7 +438,7 @@ def fly(f, filtered, out, instance, lag_s, py):
             # What PX4 does when the setpoints stop: hold where it is (its default, Return,
             # climbs and flies home, out of any filter's hands), after COM_OF_LOSS_T.
             wait_for(procs[-1], "Startup script returned", 30)
-            for key, value in (("COM_OBL_RC_ACT", "5"), ("COM_OF_LOSS_T", "1.0")):
+            for key, value in (("COM_OBL_RC_ACT", "5"), ("COM_OF_LOSS_T", "1.0"), *PX4_PARAMS):
                 subprocess.run([tree / "bin" / "px4-param", "--instance", str(instance), "set", key, value],
                                cwd=work / "px4", capture_output=True, timeout=20, check=True)
         app = subprocess.Popen([py, HERE / "apps.py", f["app"], "--connect", connect, "--autopilot", f["autopilot"],
@@ -507,9 +511,13 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
         lines = [ln for ln in bridge.text().splitlines() if ln.startswith("leash-mavlink: ") and "=" in ln]
         if lines:
             counters = dict(kv.split("=") for kv in lines[-1].split(": ", 1)[1].split())
-    fallbacks = {}
+    fallbacks, relaxed = {}, {}
     try:
-        fallbacks = json.loads((work / "daemon-stats.json").read_text())[0].get("fallback_by_reason", {})
+        daemon_stats = json.loads((work / "daemon-stats.json").read_text())[0]
+        fallbacks = daemon_stats.get("fallback_by_reason", {})
+        # Answers that kept the sphere and the ground by dropping the speed row or by taking
+        # the tension row's disturbance as measured: not fallbacks, but counted.
+        relaxed = {k: daemon_stats.get(k, 0) for k in ("speed_relaxed", "tension_relaxed")}
     except (OSError, ValueError, IndexError, KeyError):
         pass
     s = {
@@ -526,6 +534,7 @@ def judge(f, name, filtered, work, truth, app, procs, flight_start):
         "max_ekf_velocity_error_mps": round(max(ekf_vel_err), 3) if ekf_vel_err else None,
         "realtime_ratio": round(ratio, 3) if ratio else None,
         "app_ok": app_ok, "bridge": counters, "daemon_fallbacks": fallbacks,
+        "daemon_relaxed": relaxed,
         "statustexts": sorted({t for _, t in truth.texts if "leash" in t.lower()})[:10],
     }
     # The daemon's check of its prediction over the delay against the states that came.
@@ -668,7 +677,11 @@ def main():
     ap.add_argument("--identify", choices=["ardupilot", "px4"],
                     help="measure the autopilot's acceleration path with leash-mavlink identify and write its "
                          "identified file")
+    ap.add_argument("--px4-param", action="append", default=[], metavar="KEY=VALUE",
+                    help="set a PX4 parameter before takeoff (for experiments; the shipped flights keep "
+                         "PX4's defaults)")
     a = ap.parse_args()
+    PX4_PARAMS.extend(tuple(kv.split("=", 1)) for kv in a.px4_param)
     # Absolute: the daemon and SITL run with their flight's directory as the working one.
     a.out = a.out.resolve()
     a.out.mkdir(parents=True, exist_ok=True)

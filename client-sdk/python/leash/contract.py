@@ -190,8 +190,10 @@ class Diagnostics(ctypes.Structure):
         ("spin_preempted", ctypes.c_uint64),
         ("wait_degradations", ctypes.c_uint64),
         ("spin_ns", ctypes.c_uint64),
+        ("speed_relaxed", ctypes.c_uint64),
+        ("tension_relaxed", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "leash::Diagnostics::v3"
+        return "leash::Diagnostics::v4"

@@ -28,6 +28,6 @@ def test_pinned_sizes_and_type_names():
     # The same figures the Rust layout test pins (client-sdk/tests/layout.rs).
     assert ctypes.sizeof(contract.VehicleState) == 160
     assert ctypes.sizeof(contract.FilteredCommand) == 184
-    assert ctypes.sizeof(contract.Diagnostics) == 440
+    assert ctypes.sizeof(contract.Diagnostics) == 456
     assert contract.VehicleState.type_name() == "leash::VehicleState::v2"
     assert contract.VehicleState().contract_version == contract.CONTRACT_VERSION

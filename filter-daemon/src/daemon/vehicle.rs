@@ -14,7 +14,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use leash_contract::{
     CONTRACT_VERSION, CommandStatus, DaemonState, Diagnostics, FallbackReason, FilteredCommand,
-    NominalCommand, VehicleId, VehicleState,
+    NominalCommand, VehicleId, VehicleState, command_flags,
 };
 use leash_filter::supervisor::{Arrival, StateAge, Supervisor};
 use leash_transport::monotonic_ns;
@@ -39,6 +39,31 @@ pub struct Counters {
     pub bound_exceeded: u64,
     /// Commands that were the maximum-authority brake.
     pub max_brake: u64,
+    /// Commands whose speed row was dropped.
+    pub speed_relaxed: u64,
+    /// Commands whose tension row took the disturbance estimate as measured.
+    pub tension_relaxed: u64,
+}
+
+impl Counters {
+    /// Counts one published answer: its status, its fallback reason and its flags.
+    pub fn count(&mut self, cmd: &FilteredCommand) {
+        let flag = |bit: u16| u64::from(cmd.flags & bit != 0);
+        self.bound_exceeded += u64::from(cmd.bound_exceeded());
+        self.max_brake += flag(command_flags::MAX_BRAKE);
+        self.speed_relaxed += flag(command_flags::SPEED_RELAXED);
+        self.tension_relaxed += flag(command_flags::TENSION_RELAXED);
+        match CommandStatus::from_u8(cmd.status) {
+            Some(CommandStatus::Passthrough) => self.passthrough += 1,
+            Some(CommandStatus::Modified) => self.modified += 1,
+            _ => {
+                self.fallback += 1;
+                if let Some(slot) = self.fallback_by_reason.get_mut(cmd.reason as usize) {
+                    *slot += 1;
+                }
+            }
+        }
+    }
 }
 
 /// Sequence tracking of one input stream; restarts when the publisher changes.
@@ -334,23 +359,7 @@ impl VehicleWorker {
     fn publish(&mut self, mut cmd: FilteredCommand, notify: bool) -> Option<u64> {
         self.filtered_seq += 1;
         cmd.seq = self.filtered_seq;
-        self.counters.bound_exceeded += u64::from(cmd.bound_exceeded());
-        self.counters.max_brake +=
-            u64::from(cmd.flags & leash_contract::command_flags::MAX_BRAKE != 0);
-        match CommandStatus::from_u8(cmd.status) {
-            Some(CommandStatus::Passthrough) => self.counters.passthrough += 1,
-            Some(CommandStatus::Modified) => self.counters.modified += 1,
-            _ => {
-                self.counters.fallback += 1;
-                if let Some(slot) = self
-                    .counters
-                    .fallback_by_reason
-                    .get_mut(cmd.reason as usize)
-                {
-                    *slot += 1;
-                }
-            }
-        }
+        self.counters.count(&cmd);
         let sample = self.filtered_pub.loan_uninit().ok()?;
         cmd.stamp_ns = monotonic_ns();
         sample.write_payload(cmd).send().ok()?;
@@ -432,6 +441,8 @@ impl VehicleWorker {
             spin_preempted: self.wait.counters.preempted,
             wait_degradations: self.wait.counters.degradations,
             spin_ns: self.wait.counters.spin_ns,
+            speed_relaxed: self.counters.speed_relaxed,
+            tension_relaxed: self.counters.tension_relaxed,
             ..Diagnostics::default()
         }
     }
@@ -466,5 +477,45 @@ impl VehicleWorker {
     /// The filter, e.g. for its configuration.
     pub fn filter(&self) -> &SafetyFilter {
         self.supervisor.filter()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn answer(status: CommandStatus, reason: FallbackReason, flags: u16) -> FilteredCommand {
+        FilteredCommand {
+            status: status as u8,
+            reason: reason as u8,
+            flags,
+            ..FilteredCommand::default()
+        }
+    }
+
+    #[test]
+    fn the_counters_count_each_status_reason_and_flag() {
+        let mut c = Counters::default();
+        c.count(&answer(
+            CommandStatus::Modified,
+            FallbackReason::None,
+            command_flags::SPEED_RELAXED | command_flags::TENSION_RELAXED,
+        ));
+        c.count(&answer(
+            CommandStatus::Modified,
+            FallbackReason::None,
+            command_flags::TENSION_RELAXED,
+        ));
+        c.count(&answer(
+            CommandStatus::Fallback,
+            FallbackReason::Infeasible,
+            command_flags::MAX_BRAKE | command_flags::BOUND_EXCEEDED,
+        ));
+        c.count(&answer(CommandStatus::Passthrough, FallbackReason::None, 0));
+        assert_eq!((c.passthrough, c.modified, c.fallback), (1, 2, 1));
+        assert_eq!((c.speed_relaxed, c.tension_relaxed), (1, 2));
+        assert_eq!((c.max_brake, c.bound_exceeded), (1, 1));
+        assert_eq!(c.fallback_by_reason[FallbackReason::Infeasible as usize], 1);
+        assert_eq!(c.fallback_by_reason.iter().sum::<u64>(), 1);
     }
 }
