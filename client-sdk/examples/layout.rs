@@ -43,6 +43,7 @@ fn main() {
             tether_length_m,
             tether_tension_n,
             accel_mps2,
+            tether_rate_mps,
         }),
         layout!(NominalCommand {
             contract_version,

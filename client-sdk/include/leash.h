@@ -18,6 +18,11 @@
 #define LEASH_STATE_FLAG_ACCEL_VALID 1
 
 /*
+ `VehicleState.flags`: `tether_rate_mps` carries the drum's measured payout speed.
+ */
+#define LEASH_STATE_FLAG_TETHER_RATE_VALID 2
+
+/*
  `FilteredCommand.flags`: the disturbance estimate exceeds the declared bounds.
  */
 #define LEASH_COMMAND_FLAG_BOUND_EXCEEDED 1
@@ -300,6 +305,12 @@ typedef struct {
    [`state_flags::ACCEL_VALID`] is set in `flags` (PX4's `vehicle_local_position.a{x,y,z}`).
    */
   double accel_mps2[3];
+  /*
+   The drum's payout speed `ℓ̇` (positive paying out), m/s, as the winch measures it. Used
+   only when [`state_flags::TETHER_RATE_VALID`] is set; a winch Leash commands
+   (`tether.commands-winch`) needs it.
+   */
+  double tether_rate_mps;
 } LeashVehicleState;
 
 /*

@@ -10,9 +10,10 @@ fn contract_version_is_pinned() {
 
 #[test]
 fn vehicle_state_layout() {
-    assert_eq!(size_of::<VehicleState>(), 160);
+    assert_eq!(size_of::<VehicleState>(), 168);
     assert_eq!(offset_of!(VehicleState, flags), 4);
     assert_eq!(offset_of!(VehicleState, accel_mps2), 136);
+    assert_eq!(offset_of!(VehicleState, tether_rate_mps), 160);
     assert_eq!(align_of::<VehicleState>(), 8);
     assert_eq!(offset_of!(VehicleState, seq), 8);
     assert_eq!(offset_of!(VehicleState, stamp_ns), 16);

@@ -36,7 +36,7 @@ pub const INPUT_COLUMNS: [&str; 15] = [
 /// Input columns a recording carries and a hand-written file may leave out, with what their
 /// absence means: the row number for the sequence numbers, `stamp_ns` for the nominal stamp,
 /// `yaw_rad` for the yaw setpoint, zero for the rest.
-pub const OPTIONAL_COLUMNS: [&str; 12] = [
+pub const OPTIONAL_COLUMNS: [&str; 13] = [
     "state_seq",
     "nominal_seq",
     "nominal_stamp_ns",
@@ -49,6 +49,7 @@ pub const OPTIONAL_COLUMNS: [&str; 12] = [
     "az_meas_mps2",
     "yaw_nom_rad",
     "winch_torque_nom_nm",
+    "tether_rate_mps",
 ];
 
 /// The answer's columns. A replay writes them after the input's other columns; a recording
@@ -120,6 +121,7 @@ pub fn tick_fields(
         f(az),
         f(nominal.yaw_rad),
         f(nominal.winch_torque_nm),
+        f(state.tether_rate_mps),
     ];
     row.extend(output_fields(out));
     row
@@ -251,11 +253,13 @@ pub fn replay<R: Read, W: Write>(
             0.0
         };
         let (yaw_nom, winch) = (opt_f64(10, yaw_default), opt_f64(11, 0.0));
+        let tether_rate = opt_f64(12, 0.0);
         let seqs = [opt_u64(0, summary.rows), opt_u64(1, summary.rows)];
         let (nominal_stamp, flags) = (opt_u64(2, stamp_ns), opt_u64(6, 0));
         let optional_ok = rates.iter().chain(&accel).all(Option::is_some)
             && yaw_nom.is_some()
             && winch.is_some()
+            && tether_rate.is_some()
             && seqs.iter().all(Option::is_some)
             && nominal_stamp.is_some()
             && flags.is_some_and(|f| f <= u64::from(u32::MAX));
@@ -280,6 +284,7 @@ pub fn replay<R: Read, W: Write>(
             tether_length_m: values[10],
             tether_tension_n: values[11],
             accel_mps2: accel.map(|a| a.unwrap_or(0.0)),
+            tether_rate_mps: nan_if_bad(tether_rate),
             ..VehicleState::default()
         };
         let nominal = NominalCommand {

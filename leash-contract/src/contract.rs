@@ -22,7 +22,7 @@ pub const MAX_CONSTRAINT_BITS: u32 = 64;
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("leash::VehicleState::v2")
+    type_name("leash::VehicleState::v3")
 )]
 pub struct VehicleState {
     /// Must equal [`CONTRACT_VERSION`].
@@ -48,20 +48,31 @@ pub struct VehicleState {
     /// The estimator's inertial acceleration p̈ (z up), m/s². Used only when
     /// [`state_flags::ACCEL_VALID`] is set in `flags` (PX4's `vehicle_local_position.a{x,y,z}`).
     pub accel_mps2: [f64; 3],
+    /// The drum's payout speed `ℓ̇` (positive paying out), m/s, as the winch measures it. Used
+    /// only when [`state_flags::TETHER_RATE_VALID`] is set; a winch Leash commands
+    /// (`tether.commands-winch`) needs it.
+    pub tether_rate_mps: f64,
 }
 
 /// Bits of [`VehicleState::flags`].
 pub mod state_flags {
     /// `accel_mps2` carries a measured or estimated acceleration.
     pub const ACCEL_VALID: u32 = 1 << 0;
+    /// `tether_rate_mps` carries the drum's measured payout speed.
+    pub const TETHER_RATE_VALID: u32 = 1 << 1;
     /// Every bit this contract version defines; a receiver refuses others.
-    pub const KNOWN: u32 = ACCEL_VALID;
+    pub const KNOWN: u32 = ACCEL_VALID | TETHER_RATE_VALID;
 }
 
 impl VehicleState {
     /// The measured acceleration, if the publisher marked it valid.
     pub fn measured_accel(&self) -> Option<[f64; 3]> {
         (self.flags & state_flags::ACCEL_VALID != 0).then_some(self.accel_mps2)
+    }
+
+    /// The drum's measured payout speed, m/s, if the publisher marked it valid.
+    pub fn measured_tether_rate(&self) -> Option<f64> {
+        (self.flags & state_flags::TETHER_RATE_VALID != 0).then_some(self.tether_rate_mps)
     }
 }
 
@@ -79,6 +90,7 @@ impl Default for VehicleState {
             tether_length_m: 1.0,
             tether_tension_n: 0.0,
             accel_mps2: [0.0; 3],
+            tether_rate_mps: 0.0,
         }
     }
 }

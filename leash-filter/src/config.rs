@@ -268,6 +268,8 @@ pub struct InputEnvelope {
     pub max_tether_length_m: f64,
     /// Largest plausible tether tension, N.
     pub max_tension_n: f64,
+    /// Largest plausible |payout speed| of the drum, m/s (a state that carries it).
+    pub max_tether_rate_mps: f64,
     /// Largest accepted |u_i| of a nominal command, m/s².
     pub max_nominal_accel_mps2: f64,
     /// Largest accepted |winch torque| of a nominal command, N·m.
@@ -284,6 +286,7 @@ impl Default for InputEnvelope {
             max_rate_radps: 35.0,
             max_tether_length_m: 1000.0,
             max_tension_n: 2000.0,
+            max_tether_rate_mps: 20.0,
             max_nominal_accel_mps2: 100.0,
             max_winch_torque_nm: 50.0,
         }
@@ -684,6 +687,13 @@ impl FilterConfig {
             "m",
         )?;
         check_open("envelope.max-tension-n", e.max_tension_n, 0.0, 1.0e7, "N")?;
+        check_open(
+            "envelope.max-tether-rate-mps",
+            e.max_tether_rate_mps,
+            0.0,
+            1.0e3,
+            "m/s",
+        )?;
         check_open(
             "envelope.max-nominal-accel-mps2",
             e.max_nominal_accel_mps2,

@@ -19,8 +19,10 @@ pub fn check_state(s: &VehicleState, env: &InputEnvelope) -> Result<(), Fallback
         return Err(FallbackReason::ContractMismatch);
     }
     let accel = s.measured_accel();
+    let rate = s.measured_tether_rate();
     let finite = all_finite(&s.position_m)
         && accel.is_none_or(|a| all_finite(&a))
+        && rate.is_none_or(f64::is_finite)
         && all_finite(&s.velocity_mps)
         && all_finite(&s.attitude_rad)
         && all_finite(&s.body_rates_radps)
@@ -42,6 +44,7 @@ pub fn check_state(s: &VehicleState, env: &InputEnvelope) -> Result<(), Fallback
             .all(|r| r.abs() <= env.max_rate_radps)
         && s.tether_length_m <= env.max_tether_length_m
         && (0.0..=env.max_tension_n).contains(&s.tether_tension_n)
+        && rate.is_none_or(|r| r.abs() <= env.max_tether_rate_mps)
         && accel.is_none_or(|a| a.iter().all(|x| x.abs() <= env.max_nominal_accel_mps2));
     if !inside {
         return Err(FallbackReason::StateOutOfEnvelope);

@@ -13,8 +13,9 @@ fn good_state() -> VehicleState {
         body_rates_radps: [0.01, 0.02, 0.03],
         tether_length_m: 8.5,
         tether_tension_n: 0.5,
-        flags: state_flags::ACCEL_VALID,
+        flags: state_flags::ACCEL_VALID | state_flags::TETHER_RATE_VALID,
         accel_mps2: [0.1, -0.2, 0.05],
+        tether_rate_mps: 0.2,
         ..VehicleState::default()
     }
 }
@@ -53,6 +54,7 @@ fn state_fields(s: &mut VehicleState) -> Vec<(&'static str, &mut f64)> {
         ("yaw_rate", wy),
         ("tether_length", &mut s.tether_length_m),
         ("tether_tension", &mut s.tether_tension_n),
+        ("tether_rate", &mut s.tether_rate_mps),
     ]
 }
 

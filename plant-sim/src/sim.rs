@@ -416,6 +416,9 @@ fn autopilot_tick(
         body_rates_radps: meas.euler_rate.into(),
         tether_length_m: meas.tether_length_m,
         tether_tension_n: measured_tension,
+        // The drum's encoder: its payout speed, as a winch station reports it.
+        flags: state_flags::TETHER_RATE_VALID,
+        tether_rate_mps: meas.tether_rate_mps,
         ..VehicleState::default()
     };
     let nominal = NominalCommand {

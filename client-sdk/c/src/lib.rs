@@ -27,6 +27,8 @@ use std::time::Duration;
 pub const LEASH_CONTRACT_VERSION: u32 = 2;
 /// `VehicleState.flags`: `accel_mps2` carries a measured acceleration.
 pub const LEASH_STATE_FLAG_ACCEL_VALID: u32 = 1;
+/// `VehicleState.flags`: `tether_rate_mps` carries the drum's measured payout speed.
+pub const LEASH_STATE_FLAG_TETHER_RATE_VALID: u32 = 2;
 /// `FilteredCommand.flags`: the disturbance estimate exceeds the declared bounds.
 pub const LEASH_COMMAND_FLAG_BOUND_EXCEEDED: u16 = 1;
 /// `FilteredCommand.flags`: the observer is still converging.
@@ -279,6 +281,10 @@ mod tests {
     fn the_c_constants_are_the_contract_constants() {
         assert_eq!(LEASH_CONTRACT_VERSION, CONTRACT_VERSION);
         assert_eq!(LEASH_STATE_FLAG_ACCEL_VALID, state_flags::ACCEL_VALID);
+        assert_eq!(
+            LEASH_STATE_FLAG_TETHER_RATE_VALID,
+            state_flags::TETHER_RATE_VALID
+        );
         assert_eq!(
             LEASH_COMMAND_FLAG_BOUND_EXCEEDED,
             command_flags::BOUND_EXCEEDED

@@ -14,7 +14,8 @@ MAX_CONSTRAINT_BITS = 64
 
 class state_flags:  # noqa: N801 - mirrors the Rust module name
     ACCEL_VALID = 1 << 0
-    KNOWN = ACCEL_VALID
+    TETHER_RATE_VALID = 1 << 1
+    KNOWN = ACCEL_VALID | TETHER_RATE_VALID
 
 
 class command_flags:  # noqa: N801
@@ -71,6 +72,7 @@ class VehicleState(ctypes.Structure):
         ("tether_length_m", ctypes.c_double),
         ("tether_tension_n", ctypes.c_double),
         ("accel_mps2", _vec3),
+        ("tether_rate_mps", ctypes.c_double),
     ]
 
     def __init__(self, **fields):
@@ -78,7 +80,7 @@ class VehicleState(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "leash::VehicleState::v2"
+        return "leash::VehicleState::v3"
 
 
 class NominalCommand(ctypes.Structure):

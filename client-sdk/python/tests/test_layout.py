@@ -26,8 +26,8 @@ def test_every_struct_matches_the_rust_layout(rust_layout):
 
 def test_pinned_sizes_and_type_names():
     # The same figures the Rust layout test pins (client-sdk/tests/layout.rs).
-    assert ctypes.sizeof(contract.VehicleState) == 160
+    assert ctypes.sizeof(contract.VehicleState) == 168
     assert ctypes.sizeof(contract.FilteredCommand) == 184
     assert ctypes.sizeof(contract.Diagnostics) == 456
-    assert contract.VehicleState.type_name() == "leash::VehicleState::v2"
+    assert contract.VehicleState.type_name() == "leash::VehicleState::v3"
     assert contract.VehicleState().contract_version == contract.CONTRACT_VERSION
