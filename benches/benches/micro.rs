@@ -63,6 +63,7 @@ fn benches(c: &mut Criterion) {
                 &cones,
                 cfg.solver.max_iter,
                 1.0,
+                None,
             )
             .unwrap();
             black_box(qp.solve(&problems[i], &weights, &cones))

@@ -55,6 +55,11 @@
 #define LEASH_COMMAND_FLAG_TENSION_RELAXED 32
 
 /*
+ `FilteredCommand.flags`: the slack floor was dropped (with it the rows had no solution).
+ */
+#define LEASH_COMMAND_FLAG_SLACK_DROPPED 64
+
+/*
  What a C API call returns.
  */
 enum LeashStatus
@@ -186,6 +191,11 @@ enum LeashFallbackReason
    answer is the maximum-authority brake along that barrier's gradient.
    */
   LEASH_FALLBACK_REASON_OUTSIDE_ENVELOPE = 12,
+  /*
+   Leash commands the winch (`tether.commands-winch`) but the state does not carry the
+   drum's speed (`state_flags::TETHER_RATE_VALID`): the drum's rows cannot be built.
+   */
+  LEASH_FALLBACK_REASON_DRUM_RATE_MISSING = 13,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L

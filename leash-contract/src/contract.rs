@@ -202,13 +202,16 @@ pub enum FallbackReason {
     /// The state is past a barrier's braking curve: no command can be proven safe, and the
     /// answer is the maximum-authority brake along that barrier's gradient.
     OutsideEnvelope = 12,
+    /// Leash commands the winch (`tether.commands-winch`) but the state does not carry the
+    /// drum's speed (`state_flags::TETHER_RATE_VALID`): the drum's rows cannot be built.
+    DrumRateMissing = 13,
 }
 
 impl FallbackReason {
     /// All reasons, in wire order.
     ///
     /// cbindgen:ignore
-    pub const ALL: [FallbackReason; 13] = [
+    pub const ALL: [FallbackReason; 14] = [
         Self::None,
         Self::NonFiniteState,
         Self::StateOutOfEnvelope,
@@ -222,6 +225,7 @@ impl FallbackReason {
         Self::ContractMismatch,
         Self::OutOfOrder,
         Self::OutsideEnvelope,
+        Self::DrumRateMissing,
     ];
 
     /// Decodes a raw wire value.
@@ -245,6 +249,7 @@ impl FallbackReason {
             Self::ContractMismatch => "contract-mismatch",
             Self::OutOfOrder => "out-of-order",
             Self::OutsideEnvelope => "outside-envelope",
+            Self::DrumRateMissing => "drum-rate-missing",
         }
     }
 }
@@ -267,6 +272,12 @@ pub mod constraint_bit {
     pub const TENSION: u64 = 1 << 6;
     /// First keep-out sphere; keep-out `i` is `KEEP_OUT_0 << i`, for i < 32.
     pub const KEEP_OUT_0: u64 = 1 << 8;
+    /// The slack floor `T ≥ T_min` of a drum Leash commands (`tether.slack-floor-n`).
+    pub const SLACK: u64 = 1 << 40;
+    /// The drum's payout speed limit, either way (`tether.commands-winch`).
+    pub const DRUM_SPEED: u64 = 1 << 41;
+    /// The drum's torque limit, either way (`tether.commands-winch`).
+    pub const DRUM_TORQUE: u64 = 1 << 42;
 }
 
 /// The safe command, one per nominal command (or per watchdog period while inputs are missing).
@@ -355,6 +366,9 @@ pub mod command_flags {
     /// winch). The tether and ground rows still hold robustly; the tension row only for the
     /// estimated disturbance.
     pub const TENSION_RELAXED: u16 = 1 << 5;
+    /// The rows had no common solution with the slack floor (`tether.slack-floor-n`), which was
+    /// dropped for this tick: the tether may go slack. The others still hold.
+    pub const SLACK_DROPPED: u16 = 1 << 6;
 }
 
 impl Default for FilteredCommand {

@@ -347,7 +347,8 @@ impl TensionBarrier {
     }
 
     /// `t̂ᵀu ≤ (α·h − Φ'(e)·ṙ)/(2·m·K·ṙ) − t̂ᵀf − ‖v⊥‖²/r` at position `p`, velocity `v` and
-    /// stretch `e` (an upper bound of it); slack while the vehicle does not move outward.
+    /// stretch `e` (an upper bound of it); slack while the vehicle does not move outward. The
+    /// drum is assumed to pay out at some `ℓ̇ ≥ 0`, so `ṙ` bounds the stretch's rate.
     pub fn row(
         &self,
         p: &Vector3<f64>,
@@ -355,23 +356,200 @@ impl TensionBarrier {
         stretch_m: f64,
         drift: &Vector3<f64>,
     ) -> LinearRow {
-        let r = p.norm();
-        if r < ROW_SCALE_FLOOR_M {
+        self.row_on_drum(p, v, stretch_m, 0.0, drift)
+    }
+
+    /// The row against a drum paying out at `drum_rate_mps`: the curve in the stretch's rate
+    /// `ė = ṙ − ℓ̇`, the drum at that speed from now on. For a drum Leash commands this is the
+    /// speed it can sustain (its band's top row pays it out as far as that): the row binds
+    /// only a vehicle that would outrun the drum. With `drum_rate_mps = 0` it is
+    /// [`TensionBarrier::row`].
+    pub fn row_on_drum(
+        &self,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+        stretch_m: f64,
+        drum_rate_mps: f64,
+        drift: &Vector3<f64>,
+    ) -> LinearRow {
+        let Some(Radial {
+            t,
+            r,
+            rdot,
+            v_perp2,
+        }) = Radial::of(p, v)
+        else {
+            return LinearRow::SLACK;
+        };
+        let edot = rdot - drum_rate_mps;
+        if edot < TENSION_ROW_FLOOR_MPS {
             return LinearRow::SLACK;
         }
-        let t = p / r;
-        let rdot = t.dot(v);
-        if rdot < TENSION_ROW_FLOOR_MPS {
-            return LinearRow::SLACK;
-        }
-        let v_perp2 = (v.norm_squared() - rdot * rdot).max(0.0);
-        let h = self.value(stretch_m, rdot);
+        let h = self.value(stretch_m, edot);
         let dphi = self.phi(stretch_m).1;
-        let c = 2.0 * self.mass_kg * self.stiffness_npm * rdot;
+        let c = 2.0 * self.mass_kg * self.stiffness_npm * edot;
         LinearRow {
             normal: t,
-            bound: (self.rate_per_s * h - dphi * rdot) / c - t.dot(drift) - v_perp2 / r,
+            bound: (self.rate_per_s * h - dphi * edot) / c - t.dot(drift) - v_perp2 / r,
         }
+    }
+}
+
+/// The radial frame of a vehicle at `p` moving at `v`: the tether's direction, the distance,
+/// the radial speed and the squared tangential speed; `None` within [`ROW_SCALE_FLOOR_M`] of
+/// the winch.
+struct Radial {
+    t: Vector3<f64>,
+    r: f64,
+    rdot: f64,
+    v_perp2: f64,
+}
+
+impl Radial {
+    fn of(p: &Vector3<f64>, v: &Vector3<f64>) -> Option<Self> {
+        let r = p.norm();
+        (r >= ROW_SCALE_FLOOR_M).then(|| {
+            let t = p / r;
+            let rdot = t.dot(v);
+            Self {
+                t,
+                r,
+                rdot,
+                v_perp2: (v.norm_squared() - rdot * rdot).max(0.0),
+            }
+        })
+    }
+}
+
+/// While a tether is kept taut: the vehicle's inward radial speed within `v_in`, what the drum
+/// reels in at most, as a first-order barrier `h = ṙ + v_in ≥ 0`, `r̈ ≥ −α·h`:
+/// `−t̂ᵀu ≤ t̂ᵀf + ‖v⊥‖²/r + α·(ṙ + v_in)` at `p`, `v`.
+pub fn inward_speed_row(
+    p: &Vector3<f64>,
+    v: &Vector3<f64>,
+    inward_limit_mps: f64,
+    rate_per_s: f64,
+    drift: &Vector3<f64>,
+) -> LinearRow {
+    Radial::of(p, v).map_or(LinearRow::SLACK, |q| LinearRow {
+        normal: -q.t,
+        bound: q.t.dot(drift) + q.v_perp2 / q.r + rate_per_s * (q.rdot + inward_limit_mps),
+    })
+}
+
+/// The gain of a slack tether's recovery toward `tether.slack-recovery-mps`, 1/s.
+pub const SLACK_RECOVERY_GAIN_PER_S: f64 = 5.0;
+
+/// The tension band a drum Leash commands holds (BARRIER.md, "A drum Leash commands"): the
+/// stretch `e = ‖p‖ − ℓ` within `[e_min, e_max]` (`T_min/K`, `T_max/K`), each end a
+/// second-order barrier on the drum's acceleration alone, `ḧ + 2·α·ḣ + α²·h ≥ 0` with
+/// `ë = r̈ − a_w`. The vehicle's radial acceleration `r̈` is not a variable of these rows but a
+/// bounded quantity: what its inner loop realises now, within the observer's and the inner
+/// loop's error. The drum has no lag to speak of, so it holds the band; the vehicle's own rows
+/// keep it from outrunning the drum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrumTension {
+    /// e_max, m: the tension limit over K.
+    pub top_m: f64,
+    /// e_min, m: the slack floor over K (none: no floor).
+    pub floor_m: Option<f64>,
+    /// α, 1/s.
+    pub rate_per_s: f64,
+    /// v_rec, m/s: how fast a slack tether is taken in, at most.
+    pub recovery_mps: f64,
+}
+
+impl DrumTension {
+    /// The least drum acceleration that keeps `e ≤ e_max`, m/s², from upper bounds of the
+    /// stretch, its rate and the vehicle's radial acceleration:
+    /// `a_w ≥ r̈ + 2·α·ė − α²·(e_max − e)`.
+    pub fn min_accel_mps2(&self, stretch_m: f64, stretch_rate_mps: f64, radial_mps2: f64) -> f64 {
+        let a = self.rate_per_s;
+        radial_mps2 + 2.0 * a * stretch_rate_mps - a * a * (self.top_m - stretch_m)
+    }
+
+    /// The most drum acceleration that keeps `e ≥ e_min`, m/s², from lower bounds of the
+    /// stretch, its rate and the vehicle's radial acceleration:
+    /// `a_w ≤ r̈ + 2·α·ė + α²·(e − e_min)`. `None` without a floor, or below it: a slack tether
+    /// is outside the barrier's set, and is recovered by [`DrumTension::recovery_accel_mps2`].
+    pub fn max_accel_mps2(
+        &self,
+        stretch_m: f64,
+        stretch_rate_mps: f64,
+        radial_mps2: f64,
+    ) -> Option<f64> {
+        let floor = self.floor_m?;
+        let a = self.rate_per_s;
+        (stretch_m >= floor)
+            .then_some(radial_mps2 + 2.0 * a * stretch_rate_mps + a * a * (stretch_m - floor))
+    }
+
+    /// Below the floor: the drum's acceleration that closes the stretch at `v_rec` (gain
+    /// [`SLACK_RECOVERY_GAIN_PER_S`]), given the vehicle's radial acceleration and the
+    /// stretch's rate, m/s²: `a_w = r̈ − k·(v_rec − ė)`.
+    pub fn recovery_accel_mps2(&self, radial_mps2: f64, stretch_rate_mps: f64) -> f64 {
+        radial_mps2 - SLACK_RECOVERY_GAIN_PER_S * (self.recovery_mps - stretch_rate_mps)
+    }
+}
+
+/// A drum Leash commands: `I_w·ϑ̈ = −β·ϑ̇ + r_w·(τ/r_w + T)`, so its acceleration of the
+/// paid-out length is `ℓ̈ = (r_w·τ + r_w²·T − β·ℓ̇)/I_w`. The QP's drum variable is `a_w = ℓ̈`;
+/// the torque follows from it and the measured tension.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrumModel {
+    /// r_w, m.
+    pub radius_m: f64,
+    /// I_w, kg·m².
+    pub inertia_kgm2: f64,
+    /// β, N·m·s/rad.
+    pub friction_nmspr: f64,
+    /// τ_max, N·m.
+    pub torque_limit_nm: f64,
+    /// v_max, m/s (both ways).
+    pub speed_limit_mps: f64,
+    /// α of the speed rows, 1/s.
+    pub rate_per_s: f64,
+}
+
+impl DrumModel {
+    /// The drum's acceleration under `torque_nm` at `tension_n` and `rate_mps`, m/s².
+    pub fn accel_mps2(&self, torque_nm: f64, tension_n: f64, rate_mps: f64) -> f64 {
+        let rw = self.radius_m;
+        (rw * torque_nm + rw * rw * tension_n - self.friction_nmspr * rate_mps) / self.inertia_kgm2
+    }
+
+    /// The torque that gives the acceleration `accel_mps2` at `tension_n` and `rate_mps`, N·m.
+    pub fn torque_nm(&self, accel_mps2: f64, tension_n: f64, rate_mps: f64) -> f64 {
+        let rw = self.radius_m;
+        (self.inertia_kgm2 * accel_mps2 - rw * rw * tension_n + self.friction_nmspr * rate_mps) / rw
+    }
+
+    /// How far the drum's true acceleration may be from the one commanded, m/s²: the tension
+    /// reading's error times `r_w²/I_w`.
+    pub fn accel_error_mps2(&self, tension_error_n: f64) -> f64 {
+        self.radius_m * self.radius_m * tension_error_n / self.inertia_kgm2
+    }
+
+    /// The rows on the drum alone, each `c·a_w ≤ b` as `(c, b)`: the payout speed out and in
+    /// (`ℓ̇ ≤ v_max`, `ℓ̇ ≥ −v_max` as first-order barriers, robust to the speed reading's error
+    /// `rate_error_mps` and the acceleration's `accel_error_mps2`), then the torque's upper and
+    /// lower limits (exact: the torque is what Leash sends).
+    pub fn rows(
+        &self,
+        tension_n: f64,
+        rate_mps: f64,
+        rate_error_mps: f64,
+        accel_error_mps2: f64,
+    ) -> [(f64, f64); 4] {
+        let (v, a) = (self.speed_limit_mps, self.rate_per_s);
+        let hi = self.accel_mps2(self.torque_limit_nm, tension_n, rate_mps);
+        let lo = self.accel_mps2(-self.torque_limit_nm, tension_n, rate_mps);
+        [
+            (1.0, a * (v - rate_mps - rate_error_mps) - accel_error_mps2),
+            (-1.0, a * (v + rate_mps - rate_error_mps) - accel_error_mps2),
+            (1.0, hi),
+            (-1.0, -lo),
+        ]
     }
 }
 

@@ -318,9 +318,11 @@ impl Default for SolverParams {
     }
 }
 
-/// The tether's own limits (BARRIER.md, "The tether's tension"), for a winch Leash does not
-/// command: its torque passes through, and the row acts on the vehicle alone. Without
-/// `working-load-n` (the default) the filter has no tension row.
+/// The tether's own limits (BARRIER.md, "The tether's tension"). For a winch Leash does not
+/// command (the default) its torque passes through, and the tension row acts on the vehicle
+/// alone; with `commands-winch` the winch's torque is a variable of the same QP, bounded by the
+/// drum's torque and speed limits, and a slack floor may keep the tether taut (BARRIER.md, "A
+/// drum Leash commands"). Without `working-load-n` the filter has no tension row.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
 pub struct TetherParams {
@@ -336,6 +338,33 @@ pub struct TetherParams {
     pub drum_radius_m: f64,
     /// Rate α of the tension barrier `ḣ ≥ −α·h`, 1/s.
     pub rate_per_s: f64,
+    /// Leash commands the winch: the nominal torque is filtered with the vehicle's command in
+    /// one QP. Needs `working-load-n`, `drum-torque-limit-nm`, `drum-speed-limit-mps`, and
+    /// states that carry the drum's speed (`TETHER_RATE_VALID`).
+    pub commands_winch: bool,
+    /// The drum's payout speed limit, both ways, m/s (with `commands-winch`).
+    pub drum_speed_limit_mps: Option<f64>,
+    /// The drum's inertia I_w, kg·m² (with `commands-winch`).
+    pub drum_inertia_kgm2: f64,
+    /// The drum's viscous friction β, N·m·s/rad (with `commands-winch`).
+    pub drum_friction_nmspr: f64,
+    /// The largest error of the drum's speed reading, m/s (with `commands-winch`).
+    pub drum_rate_error_mps: f64,
+    /// Rate α of the drum's speed rows `ḣ ≥ −α·h`, 1/s (with `commands-winch`).
+    pub drum_rate_per_s: f64,
+    /// The slack floor T_min, N: while set, the tether is kept taut, at least this tension
+    /// (with `commands-winch`: the drum takes the slack in). Absent: no floor.
+    pub slack_floor_n: Option<f64>,
+    /// Rate α of the drum's second-order barriers on the tension band (the working load's and
+    /// the slack floor's), 1/s (with `commands-winch`): the band is a few centimetres of
+    /// stretch, so α²·(its width) must exceed the margins on both sides (BARRIER.md).
+    pub drum_tension_rate_per_s: f64,
+    /// The speed a slack tether is taken in at, at most, m/s: far below the floor the barrier
+    /// asks for this rate of the stretch, not for `α²·h`'s acceleration.
+    pub slack_recovery_mps: f64,
+    /// Weight of the drum's deviation from its nominal acceleration in the QP, against the
+    /// vehicle's (dimensionless): small, so that the drum gives way before the vehicle does.
+    pub drum_weight: f64,
 }
 
 impl Default for TetherParams {
@@ -346,6 +375,16 @@ impl Default for TetherParams {
             drum_torque_limit_nm: None,
             drum_radius_m: 0.05,
             rate_per_s: 5.0,
+            commands_winch: false,
+            drum_speed_limit_mps: None,
+            drum_inertia_kgm2: 0.002,
+            drum_friction_nmspr: 0.01,
+            drum_rate_error_mps: 0.02,
+            drum_rate_per_s: 20.0,
+            slack_floor_n: None,
+            drum_tension_rate_per_s: 40.0,
+            slack_recovery_mps: 0.5,
+            drum_weight: 0.01,
         }
     }
 }
@@ -354,9 +393,15 @@ impl TetherParams {
     /// The tension the row keeps the tether under, N: the working load, or the drum's holding
     /// tension if that is lower; `None` without a working load.
     pub fn tension_limit_n(&self) -> Option<f64> {
+        // A drum Leash commands holds its speed up to its limit against the friction too.
+        let friction_nm = if self.commands_winch {
+            self.drum_friction_nmspr * self.drum_speed_limit_mps.unwrap_or(0.0) / self.drum_radius_m
+        } else {
+            0.0
+        };
         let hold = self
             .drum_torque_limit_nm
-            .map_or(f64::INFINITY, |t| t / self.drum_radius_m);
+            .map_or(f64::INFINITY, |t| (t - friction_nm) / self.drum_radius_m);
         self.working_load_n.map(|w| w.min(hold))
     }
 }
@@ -736,6 +781,108 @@ impl FilterConfig {
         }
         check_open("tether.drum-radius-m", t.drum_radius_m, 0.0, 10.0, "m")?;
         check_open("tether.rate-per-s", t.rate_per_s, 0.0, 1.0e3, "1/s")?;
+        check_open(
+            "tether.drum-inertia-kgm2",
+            t.drum_inertia_kgm2,
+            0.0,
+            1.0e3,
+            "kg·m²",
+        )?;
+        check(
+            "tether.drum-friction-nmspr",
+            t.drum_friction_nmspr,
+            0.0,
+            1.0e3,
+            "N·m·s/rad",
+        )?;
+        check(
+            "tether.drum-rate-error-mps",
+            t.drum_rate_error_mps,
+            0.0,
+            10.0,
+            "m/s",
+        )?;
+        check_open(
+            "tether.drum-rate-per-s",
+            t.drum_rate_per_s,
+            0.0,
+            1.0e3,
+            "1/s",
+        )?;
+        check_open(
+            "tether.drum-tension-rate-per-s",
+            t.drum_tension_rate_per_s,
+            0.0,
+            1.0e3,
+            "1/s",
+        )?;
+        check_open(
+            "tether.slack-recovery-mps",
+            t.slack_recovery_mps,
+            0.0,
+            100.0,
+            "m/s",
+        )?;
+        check("tether.drum-weight", t.drum_weight, 1.0e-4, 1.0e3, "")?;
+        if let Some(v) = t.drum_speed_limit_mps {
+            check_open("tether.drum-speed-limit-mps", v, 0.0, 100.0, "m/s")?;
+            if v <= t.drum_rate_error_mps {
+                return Err(ConfigError::range(
+                    "tether.drum-speed-limit-mps",
+                    v,
+                    format!(
+                        "more than tether.drum-rate-error-mps ({} m/s)",
+                        t.drum_rate_error_mps
+                    ),
+                ));
+            }
+        }
+        if t.commands_winch {
+            let needs = [
+                ("tether.working-load-n", t.working_load_n.is_some()),
+                (
+                    "tether.drum-torque-limit-nm",
+                    t.drum_torque_limit_nm.is_some(),
+                ),
+                (
+                    "tether.drum-speed-limit-mps",
+                    t.drum_speed_limit_mps.is_some(),
+                ),
+            ];
+            if let Some((key, _)) = needs.iter().find(|(_, set)| !set) {
+                return Err(ConfigError::range(
+                    "tether.commands-winch",
+                    true,
+                    format!(
+                        "only with {key} set: the drum's rows need the working load and the \
+                         drum's torque and speed limits"
+                    ),
+                ));
+            }
+        }
+        if let Some(floor) = t.slack_floor_n {
+            if !t.commands_winch {
+                return Err(ConfigError::range(
+                    "tether.slack-floor-n",
+                    floor,
+                    "only with tether.commands-winch = true: a vehicle alone cannot keep a \
+                     tether taut against a drum that may hold or pay out",
+                ));
+            }
+            let top = t.tension_limit_n().unwrap_or(f64::INFINITY);
+            let band = 2.0 * self.robust.tension_error_n;
+            if !(floor > 0.0 && floor + band < top) {
+                return Err(ConfigError::range(
+                    "tether.slack-floor-n",
+                    floor,
+                    format!(
+                        "0 < value < {} N: below the tension limit by twice \
+                         robust.tension-error-n",
+                        top - band
+                    ),
+                ));
+            }
+        }
         if let Some(limit) = t.tension_limit_n() {
             if !self.barrier.predict_delay {
                 return Err(ConfigError::range(

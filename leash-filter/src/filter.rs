@@ -2,8 +2,8 @@
 //! allocation after construction.
 
 use crate::barrier::{
-    GroundBarrier, KeepOutBarrier, LinearRow, SpeedBarrier, TensionBarrier, TetherBarrier,
-    drift_accel,
+    DrumModel, DrumTension, GroundBarrier, KeepOutBarrier, LinearRow, SpeedBarrier, TensionBarrier,
+    TetherBarrier, drift_accel, inward_speed_row,
 };
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
@@ -11,8 +11,8 @@ use crate::gains::{BarrierGains, InputSet, Tube, tether_margin, thrust_factor_ra
 use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::predictor::{CommandHistory, Prediction, PredictionCheck, PredictionStats};
 use crate::qp::{
-    ClarabelQp, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND, ROW_KEEP_OUT_0,
-    ROW_MIN_THRUST, ROW_SPEED, ROW_TENSION, ROW_TETHER,
+    ClarabelQp, DRUM_ROWS, DrumVar, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND,
+    ROW_KEEP_OUT_0, ROW_MIN_THRUST, ROW_SPEED, ROW_TENSION, ROW_TETHER, drum_row,
 };
 use crate::validate::{check_nominal, check_state};
 use crate::validated::Validated;
@@ -98,6 +98,24 @@ pub struct SafetyFilter {
     /// The paid-out length's rate, for the tension row's assumption of a drum that never
     /// reels in under tension.
     drum: DrumWatch,
+    /// The drum's rows, with `tether.commands-winch`.
+    winch: Option<WinchRows>,
+}
+
+/// The rows of a drum Leash commands (BARRIER.md, "A drum Leash commands").
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct WinchRows {
+    model: DrumModel,
+    /// The tension band the drum holds.
+    band: DrumTension,
+    /// Index of the first drum row.
+    row0: usize,
+    /// Weight of the drum's deviation.
+    weight: f64,
+    /// How far the drum's true acceleration may be from the commanded, m/s².
+    accel_error_mps2: f64,
+    /// The speed reading's error, m/s.
+    rate_error_mps: f64,
 }
 
 /// The drum's reel-in speed, measured from the paid-out length over windows of at least
@@ -185,6 +203,8 @@ pub struct RobustInfo {
     pub bound_exceeded: bool,
     /// The observer error bound the rows were tightened by, m/s².
     pub observer_error_mps2: f64,
+    /// Flags of the drum's rows (a row on the drum that gave way to its limits).
+    pub drum_flags: u16,
 }
 
 impl SafetyFilter {
@@ -215,7 +235,32 @@ impl SafetyFilter {
                 gains.recovery_rate_per_s,
             ));
         }
-        let n_linear = ROW_KEEP_OUT_0 + config.keep_out.len();
+        let t = &config.tether;
+        let winch = t.commands_winch.then(|| {
+            let model = DrumModel {
+                radius_m: t.drum_radius_m,
+                inertia_kgm2: t.drum_inertia_kgm2,
+                friction_nmspr: t.drum_friction_nmspr,
+                torque_limit_nm: t.drum_torque_limit_nm.unwrap_or(0.0),
+                speed_limit_mps: t.drum_speed_limit_mps.unwrap_or(0.0),
+                rate_per_s: t.drum_rate_per_s,
+            };
+            WinchRows {
+                model,
+                band: DrumTension {
+                    top_m: t.tension_limit_n().unwrap_or(f64::INFINITY) / t.stiffness_npm,
+                    floor_m: t.slack_floor_n.map(|floor| floor / t.stiffness_npm),
+                    rate_per_s: t.drum_tension_rate_per_s,
+                    recovery_mps: t.slack_recovery_mps,
+                },
+                row0: ROW_KEEP_OUT_0 + config.keep_out.len(),
+                weight: t.drum_weight,
+                accel_error_mps2: model.accel_error_mps2(config.robust.tension_error_n),
+                rate_error_mps: t.drum_rate_error_mps,
+            }
+        });
+        let n_linear =
+            ROW_KEEP_OUT_0 + config.keep_out.len() + if winch.is_some() { DRUM_ROWS } else { 0 };
         let weights = Vector3::from(config.solver.weights);
         let observer = DisturbanceObserver::new(
             &config.robust,
@@ -228,6 +273,7 @@ impl SafetyFilter {
             &cones,
             config.solver.max_iter,
             config.solver.time_limit_us as f64 * 1e-6,
+            winch.map(|w| (w.row0, w.weight)),
         )
         .map_err(|e| ConfigError::Parse(format!("solver setup failed: {e}")))?;
         let b = &config.barrier;
@@ -279,6 +325,7 @@ impl SafetyFilter {
             margin_m: gains.margin_m,
             carried: None,
             drum: DrumWatch::default(),
+            winch,
             observer,
             config,
             gains,
@@ -470,12 +517,24 @@ impl SafetyFilter {
                 .row_of_tube(&pt, &vt, &views.motion, views.push_m, drift);
         rows[ROW_GROUND] = self.ground.row_of_tube(&pg, &vg, &views.motion, drift);
         rows[ROW_SPEED] = self.speed.row(&views.motion, drift);
+        let mut winch = [0.0; MAX_LINEAR_ROWS];
         if let Some(row) = self.tension_row(state, views, drift) {
             rows[ROW_TENSION] = row;
         }
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
         }
+        let mut drum_flags = 0;
+        let drum = self.winch.as_ref().map(|w| {
+            let (nominal_mps2, flags) =
+                self.drum_rows(w, state, views, drift, nominal, &mut rows, &mut winch);
+            drum_flags = flags;
+            DrumVar {
+                row0: w.row0,
+                nominal_mps2,
+                weight: w.weight,
+            }
+        });
         let mut info = RobustInfo {
             observer_error_mps2: self.observer.error_bound(),
             ..RobustInfo::default()
@@ -490,11 +549,14 @@ impl SafetyFilter {
         }
         // The tension row assumes a drum that never reels in under tension (BARRIER.md, "The
         // tether's tension"): a taut tether (a reading above its error) reeling in is beyond it.
+        // A drum Leash commands reels in only as its own rows allow.
         let reeling_in_taut = self.tension.is_some()
+            && self.winch.is_none()
             && self.drum.reeling_in()
             && state.tether_tension_n > self.config.robust.tension_error_n;
         info.bound_exceeded =
             self.estimate_beyond_bounds(info.observer_error_mps2) || reeling_in_taut;
+        info.drum_flags = drum_flags;
         let g = self.config.vehicle.gravity_mps2;
         rows[ROW_MIN_THRUST] = LinearRow {
             normal: -Vector3::z(),
@@ -505,6 +567,8 @@ impl SafetyFilter {
                 nominal: Vector3::from(nominal.accel_mps2),
                 rows,
                 n_linear: self.n_linear,
+                winch,
+                drum,
             },
             info,
         )
@@ -523,7 +587,24 @@ impl SafetyFilter {
         from_tension.min(from_length)
     }
 
-    /// The tension row before the robust layer, with `tether.working-load-n`.
+    /// A lower bound of the tether's stretch `‖p‖ − ℓ` at `state`, m: from the position and
+    /// the paid-out length (within `robust.estimate-position-error-m`), and, where the reading
+    /// shows a taut tether (above `robust.tension-error-n`), from the tension too.
+    pub fn stretch_lower_m(&self, state: &VehicleState) -> f64 {
+        let r = &self.config.robust;
+        let from_length = Vector3::from(state.position_m).norm()
+            - state.tether_length_m
+            - r.estimate_position_error_m;
+        let reading = state.tether_tension_n;
+        if reading > r.tension_error_n {
+            from_length.max((reading - r.tension_error_n) / self.config.tether.stiffness_npm)
+        } else {
+            from_length
+        }
+    }
+
+    /// The tension row before the robust layer, with `tether.working-load-n`: on the vehicle,
+    /// the drum held, or for a drum Leash commands, paying out at the speed it can sustain.
     fn tension_row(
         &self,
         state: &VehicleState,
@@ -533,10 +614,142 @@ impl SafetyFilter {
         let tension = self.tension.as_ref()?;
         let p = Vector3::from(state.position_m);
         let (pt, vt) = views.tether;
-        // The stretch at the tether's view (the prediction, pushed outward), the drum held
-        // over the delay: what the state says now plus the view's way out.
-        let stretch = self.stretch_upper_m(state) + (pt.norm() - p.norm());
-        Some(tension.row(&pt, &vt, stretch, drift))
+        let Some(w) = &self.winch else {
+            // The stretch at the tether's view (the prediction, pushed outward): what the
+            // state says now plus the view's way out, the drum held over the delay.
+            let stretch = self.stretch_upper_m(state) + (pt.norm() - p.norm());
+            return Some(tension.row(&pt, &vt, stretch, drift));
+        };
+        // A drum Leash commands holds the stretch under the band's top itself (its own rows)
+        // while the vehicle does not outrun the speed it sustains: the row keeps the predicted
+        // radial speed within that, braking on the stretch as it is now.
+        let (_, rate) = drum_reading(state);
+        let rate_lo = rate - self.config.tether.drum_rate_error_mps;
+        let sustained = rate_lo.max(self.drum_sustained_mps(w));
+        Some(tension.row_on_drum(&pt, &vt, self.stretch_upper_m(state), sustained, drift))
+    }
+
+    /// The rows of a drum Leash commands, written into `rows` and `winch` (BARRIER.md, "A drum
+    /// Leash commands"), and the drum's target acceleration (the nominal torque's, or a slack
+    /// tether's recovery), with the flags of the rows on the drum that gave way. The rows on
+    /// the drum alone are resolved here, in priority: the torque (what the motor can do), the
+    /// speed limits, the band's top, the slack floor; a row that leaves no acceleration with
+    /// those before it gives way (speed: `SPEED_RELAXED`, top: `TENSION_RELAXED`, floor:
+    /// `SLACK_DROPPED`; the vehicle's own tension row still holds the working load).
+    #[allow(clippy::too_many_arguments)]
+    fn drum_rows(
+        &self,
+        w: &WinchRows,
+        state: &VehicleState,
+        views: &Views,
+        drift: &Vector3<f64>,
+        nominal: &NominalCommand,
+        rows: &mut [LinearRow; MAX_LINEAR_ROWS],
+        winch: &mut [f64; MAX_LINEAR_ROWS],
+    ) -> (f64, u16) {
+        let (tension, rate) = drum_reading(state);
+        let p = Vector3::from(state.position_m);
+        let v = Vector3::from(state.velocity_mps);
+        let r = p.norm().max(1e-9);
+        let t = p / r;
+        let rdot = t.dot(&v);
+        let v_perp2 = (v.norm_squared() - rdot * rdot).max(0.0);
+        // The vehicle's radial acceleration now, as its inner loop realises the commands sent,
+        // and how far it may be off; the drum's own error beside it.
+        let radial =
+            t.dot(&(self.observer.applied() + drift + self.observer.estimate())) + v_perp2 / r;
+        let off = self.drum_offset_mps2(w);
+        let rb = &self.config.robust;
+        let rate_err = rb.estimate_velocity_error_mps + rb.velocity_noise_mps + w.rate_error_mps;
+        let edot = rdot - rate;
+        let [out, inn, hi, lo] = w
+            .model
+            .rows(tension, rate, w.rate_error_mps, w.accel_error_mps2);
+        let mut flags = 0;
+        // (coefficient, bound) of `c·a_w ≤ b` as an interval.
+        let mut interval = (-lo.1, hi.1);
+        let meet = |c: f64, b: f64, interval: &mut (f64, f64)| -> bool {
+            let (mut a0, mut a1) = *interval;
+            if c > 0.0 {
+                a1 = a1.min(b / c);
+            } else {
+                a0 = a0.max(b / c);
+            }
+            let ok = a0 <= a1;
+            if ok {
+                *interval = (a0, a1);
+            }
+            ok
+        };
+        let mut put = |k: usize, (c, b): (f64, f64), rows: &mut [LinearRow; MAX_LINEAR_ROWS]| {
+            rows[w.row0 + k] = LinearRow {
+                normal: Vector3::zeros(),
+                bound: b,
+            };
+            winch[w.row0 + k] = c;
+        };
+        put(drum_row::TORQUE_HI, hi, rows);
+        put(drum_row::TORQUE_LO, lo, rows);
+        let speed_ok = meet(out.0, out.1, &mut interval) & meet(inn.0, inn.1, &mut interval);
+        if speed_ok {
+            put(drum_row::PAYOUT_OUT, out, rows);
+            put(drum_row::PAYOUT_IN, inn, rows);
+        } else {
+            // Only the torque is left: back to its interval.
+            interval = (-lo.1, hi.1);
+            flags |= command_flags::SPEED_RELAXED;
+        }
+        let top = w
+            .band
+            .min_accel_mps2(self.stretch_upper_m(state), edot + rate_err, radial + off);
+        if meet(-1.0, -top, &mut interval) {
+            put(drum_row::TENSION, (-1.0, -top), rows);
+        } else {
+            flags |= command_flags::TENSION_RELAXED;
+        }
+        let mut target = w.model.accel_mps2(nominal.winch_torque_nm, tension, rate);
+        if let Some(floor) = w.band.floor_m {
+            let stretch = self.stretch_lower_m(state);
+            match w
+                .band
+                .max_accel_mps2(stretch, edot - rate_err, radial - off)
+            {
+                Some(most) if meet(1.0, most, &mut interval) => {
+                    put(drum_row::SLACK, (1.0, most), rows);
+                }
+                Some(_) => flags |= command_flags::SLACK_DROPPED,
+                // Slack: the drum's target is to take it in, as near as the rows allow.
+                None => target = target.min(w.band.recovery_accel_mps2(radial, edot)),
+            }
+            // The vehicle no faster inward than the drum reels in, once the tether is taut.
+            if stretch >= floor {
+                let (pv, vv) = views.ground;
+                rows[w.row0 + drum_row::INWARD] = inward_speed_row(
+                    &pv,
+                    &vv,
+                    self.drum_sustained_mps(w),
+                    self.gains.speed_rate_per_s,
+                    drift,
+                );
+            }
+        }
+        (target, flags)
+    }
+
+    /// How far the stretch's acceleration may be from what the drum's rows see, m/s²: the
+    /// vehicle's radial acceleration (the observer's and the inner loop's error) and the drum's
+    /// own.
+    fn drum_offset_mps2(&self, w: &WinchRows) -> f64 {
+        self.observer.error_bound() + self.config.robust.inner_loop_error_mps2 + w.accel_error_mps2
+    }
+
+    /// The speed a drum Leash commands sustains either way while its band's rows follow the
+    /// vehicle, m/s: its limit less the reading's error and what its speed rows keep back for
+    /// [`SafetyFilter::drum_offset_mps2`] (`ℓ̈ ≤ α·(v_max − ℓ̇ − ε)`, so following an
+    /// acceleration off by that needs that much over α of speed in hand).
+    fn drum_sustained_mps(&self, w: &WinchRows) -> f64 {
+        (w.model.speed_limit_mps - w.rate_error_mps - self.drum_offset_mps2(w) / w.model.rate_per_s)
+            .max(0.0)
     }
 
     /// The drum's reel-in speed as the paid-out lengths show it.
@@ -698,7 +911,13 @@ impl SafetyFilter {
             self.observer.reset();
             return self.fallback(state, nominal, reason);
         }
-        if let Err(reason) = check_nominal(nominal, &self.config.envelope) {
+        let unusable = check_nominal(nominal, &self.config.envelope)
+            .err()
+            .or_else(|| {
+                (self.winch.is_some() && state.measured_tether_rate().is_none())
+                    .then_some(FallbackReason::DrumRateMissing)
+            });
+        if let Some(reason) = unusable {
             // The state is valid (not yet seen by the observer): the fallback applies from it.
             let out = self.fallback(state, nominal, reason);
             self.applied(&Vector3::from(out.accel_mps2), state.stamp_ns);
@@ -751,10 +970,20 @@ impl SafetyFilter {
             );
         }
         let mut solved = self.solve(&problem);
+        let mut problem = problem;
+        // The slack floor is the first to give way: a slack tether is a snag's risk, not a
+        // tether past its reach, its load or its drum.
+        if let Some(w) = self.winch
+            && matches!(solved, Err((FallbackReason::Infeasible, _)))
+            && problem.rows[w.row0 + drum_row::INWARD] != LinearRow::SLACK
+        {
+            problem.rows[w.row0 + drum_row::INWARD] = LinearRow::SLACK;
+            flags |= command_flags::SLACK_DROPPED;
+            solved = self.solve(&problem);
+        }
         // The speed row keeps the vehicle where the other rows are proven feasible; it never
         // makes them infeasible. Where all rows together have no solution, it is dropped, and
         // the answer is flagged.
-        let mut problem = problem;
         if matches!(solved, Err((FallbackReason::Infeasible, _)))
             && problem.rows[ROW_SPEED] != LinearRow::SLACK
         {
@@ -778,20 +1007,36 @@ impl SafetyFilter {
             flags |= command_flags::TENSION_RELAXED;
             solved = self.solve(&problem);
         }
-        let (status, u, iterations) = match solved {
+        let (mut status, u, a_w, iterations) = match solved {
             Ok(answer) => answer,
             Err((reason, iterations)) => {
-                return self.max_brake(state, nominal, &problem, reason, flags, iterations);
+                // The brake releases the drum (torque 0): the rows see it so.
+                let released = self.winch.as_ref().map_or(0.0, |w| {
+                    let (tension, rate) = drum_reading(state);
+                    w.model.accel_mps2(0.0, tension, rate)
+                });
+                let sliced = problem.slice(released);
+                return self.max_brake(state, nominal, &sliced, reason, flags, iterations);
             }
         };
         let mut out = self.annotate(state, nominal);
-        out.status = status as u8;
         out.reason = FallbackReason::None as u8;
         out.flags = flags;
         out.accel_mps2 = [u.x, u.y, u.z];
         out.yaw_rad = nominal.yaw_rad;
         out.winch_torque_nm = nominal.winch_torque_nm;
-        out.active_constraints = problem.active_set(&u, &self.cones);
+        if let Some(w) = &self.winch {
+            // The nominal torque's own acceleration passes as sent; any other (a limit, or the
+            // slack's recovery target) is a modified answer.
+            let (tension, rate) = drum_reading(state);
+            let sent = w.model.accel_mps2(nominal.winch_torque_nm, tension, rate);
+            if (a_w - sent).abs() > 1e-9 * (1.0 + sent.abs()) {
+                out.winch_torque_nm = w.model.torque_nm(a_w, tension, rate);
+                status = CommandStatus::Modified;
+            }
+        }
+        out.status = status as u8;
+        out.active_constraints = problem.active_set(&u, a_w, &self.cones);
         out.iterations = iterations;
         if !is_finite_command(&out) {
             // Inputs are validated and annotations zeroed when not finite; kept as a last guard.
@@ -810,25 +1055,43 @@ impl SafetyFilter {
     }
 
     /// The QP's answer: the nominal if it satisfies every row, else the exact path's, else
-    /// Clarabel's, and never a non-finite one.
+    /// Clarabel's, and never a non-finite one; with a drum, its acceleration too (0 without).
+    ///
+    /// With a drum the exact path solves the problem in `u` with the drum's acceleration fixed
+    /// at its nominal, brought within the rows on the drum alone; where no row on both the
+    /// vehicle and the drum binds at that answer, it is the QP's (its conditions of optimality
+    /// hold with those rows' multipliers zero), else Clarabel solves for both.
+    #[allow(clippy::type_complexity)]
     fn solve(
         &mut self,
         problem: &QpProblem,
-    ) -> Result<(CommandStatus, Vector3<f64>, u32), (FallbackReason, u32)> {
+    ) -> Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)> {
         let u_nom = problem.nominal;
-        let solved = if problem.max_violation(&u_nom, &self.cones) <= 0.0 {
-            Ok((CommandStatus::Passthrough, u_nom, 0))
+        let a_nom = problem.drum.map_or(0.0, |d| d.nominal_mps2);
+        let (lo, hi) = problem.drum_interval();
+        if lo > hi {
+            return Err((FallbackReason::Infeasible, 0));
+        }
+        let a_fixed = a_nom.clamp(lo, hi);
+        let fixed = problem.slice(a_fixed);
+        let solved = if a_fixed == a_nom && fixed.max_violation(&u_nom, &self.cones) <= 0.0 {
+            Ok((CommandStatus::Passthrough, u_nom, a_nom, 0))
         } else if let Some(u) = self
             .config
             .solver
             .fast_path
-            .then(|| solve_exact(problem, &self.weights, &self.cones))
+            .then(|| solve_exact(&fixed, &self.weights, &self.cones))
             .flatten()
+            .filter(|u| !problem.coupled_row_active(u, a_fixed))
         {
-            Ok((CommandStatus::Modified, u, 0))
+            Ok((CommandStatus::Modified, u, a_fixed, 0))
         } else {
             match self.qp.solve(problem, &self.weights, &self.cones) {
-                QpOutcome::Solved { u, iterations } => Ok((CommandStatus::Modified, u, iterations)),
+                QpOutcome::Solved {
+                    u,
+                    drum_mps2,
+                    iterations,
+                } => Ok((CommandStatus::Modified, u, drum_mps2, iterations)),
                 QpOutcome::Infeasible { iterations } => {
                     Err((FallbackReason::Infeasible, iterations))
                 }
@@ -838,9 +1101,9 @@ impl SafetyFilter {
             }
         };
         // A non-finite answer is a solver failure like any other.
-        solved.and_then(|(status, u, iterations)| {
-            if u.iter().all(|x| x.is_finite()) {
-                Ok((status, u, iterations))
+        solved.and_then(|(status, u, a_w, iterations)| {
+            if u.iter().all(|x| x.is_finite()) && a_w.is_finite() {
+                Ok((status, u, a_w, iterations))
             } else {
                 Err((FallbackReason::SolverFailure, iterations))
             }
@@ -848,7 +1111,7 @@ impl SafetyFilter {
     }
 
     fn flags(&self, info: &RobustInfo) -> u16 {
-        let mut flags = 0;
+        let mut flags = info.drum_flags;
         if info.bound_exceeded {
             flags |= command_flags::BOUND_EXCEEDED;
         }
@@ -1097,6 +1360,15 @@ impl SafetyFilter {
             ..FilteredCommand::default()
         }
     }
+}
+
+/// The drum's reading in a state: the tension and the payout speed (0 where the state does not
+/// carry it; a drum Leash commands refuses such a state first).
+fn drum_reading(state: &VehicleState) -> (f64, f64) {
+    (
+        state.tether_tension_n.max(0.0),
+        state.measured_tether_rate().unwrap_or(0.0),
+    )
 }
 
 fn is_finite_command(c: &FilteredCommand) -> bool {

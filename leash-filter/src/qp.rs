@@ -27,8 +27,42 @@ pub const ROW_SPEED: usize = 3;
 pub const ROW_TENSION: usize = 4;
 /// Index of the first keep-out row.
 pub const ROW_KEEP_OUT_0: usize = 5;
+/// Rows of a drum Leash commands (`tether.commands-winch`), after the keep-out rows.
+pub const DRUM_ROWS: usize = 7;
+/// Offsets of the drum rows from [`DrumVar::row0`]. All but [`drum_row::INWARD`] are on the
+/// drum alone.
+pub mod drum_row {
+    /// The slack floor `T ≥ T_min` (slack without `tether.slack-floor-n`, or below the floor).
+    pub const SLACK: usize = 0;
+    /// The tension band's top `T ≤ T_max`.
+    pub const TENSION: usize = 1;
+    /// The payout speed `ℓ̇ ≤ v_max`.
+    pub const PAYOUT_OUT: usize = 2;
+    /// The reel-in speed `ℓ̇ ≥ −v_max`.
+    pub const PAYOUT_IN: usize = 3;
+    /// The torque `τ ≤ τ_max`.
+    pub const TORQUE_HI: usize = 4;
+    /// The torque `τ ≥ −τ_max`.
+    pub const TORQUE_LO: usize = 5;
+    /// On the vehicle: its inward speed within what the drum reels in, while the tether is
+    /// kept taut (slack without `tether.slack-floor-n`).
+    pub const INWARD: usize = 6;
+}
 /// Most linear rows.
-pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES;
+pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES + DRUM_ROWS;
+
+/// The drum's variable of a QP for a drum Leash commands: its acceleration `a_w = ℓ̈`, m/s²
+/// (positive paying out faster). Row `i` reads `nᵢᵀu + cᵢ·a_w ≤ bᵢ` with `cᵢ` =
+/// [`QpProblem::winch`]`[i]`, and the objective adds `½·weight·(a_w − nominal)²`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrumVar {
+    /// Index of the first drum row ([`drum_row`]).
+    pub row0: usize,
+    /// The nominal winch torque as a drum acceleration, m/s².
+    pub nominal_mps2: f64,
+    /// Weight of its deviation against the vehicle's (dimensionless, > 0).
+    pub weight: f64,
+}
 
 /// A constraint counts as active (binding) when its slack is below this, m/s².
 pub const ACTIVE_TOL: f64 = 1e-6;
@@ -95,13 +129,68 @@ pub struct QpProblem {
     pub nominal: Vector3<f64>,
     /// Linear rows; only the first `n_linear` are used.
     pub rows: [LinearRow; MAX_LINEAR_ROWS],
-    /// Rows in use: 3 plus the number of keep-out zones.
+    /// Rows in use: [`ROW_KEEP_OUT_0`] plus the number of keep-out zones, plus [`DRUM_ROWS`]
+    /// with a drum.
     pub n_linear: usize,
+    /// Each row's coefficient of the drum's acceleration (all zero without a drum).
+    pub winch: [f64; MAX_LINEAR_ROWS],
+    /// The drum's variable, for a drum Leash commands.
+    pub drum: Option<DrumVar>,
 }
 
 impl QpProblem {
-    /// Largest violation over all rows and cones of `u` (≤ 0: feasible), m/s².
+    /// The problem in `u` alone with the drum's acceleration fixed at `a_w`: each row's bound
+    /// less `cᵢ·a_w`, no drum variable. Without a drum, the problem itself.
+    pub fn slice(&self, a_w: f64) -> QpProblem {
+        let mut out = *self;
+        if self.drum.is_some() {
+            for (row, c) in out.rows.iter_mut().zip(&self.winch).take(self.n_linear) {
+                row.bound -= c * a_w;
+            }
+            out.winch = [0.0; MAX_LINEAR_ROWS];
+            out.drum = None;
+        }
+        out
+    }
+
+    /// The interval of drum accelerations the rows on the drum alone (zero normal) allow,
+    /// m/s²; `(−∞, ∞)` without a drum. Empty (lo > hi) when they conflict.
+    pub fn drum_interval(&self) -> (f64, f64) {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for (row, &c) in self.rows.iter().zip(&self.winch).take(self.n_linear) {
+            if row.normal == Vector3::zeros() && c != 0.0 {
+                let at = row.bound / c;
+                if c > 0.0 {
+                    hi = hi.min(at);
+                } else {
+                    lo = lo.max(at);
+                }
+            }
+        }
+        (lo, hi)
+    }
+
+    /// True if some row on both the vehicle and the drum is within [`ACTIVE_TOL`] of binding
+    /// at `(u, a_w)`.
+    pub fn coupled_row_active(&self, u: &Vector3<f64>, a_w: f64) -> bool {
+        self.rows
+            .iter()
+            .zip(&self.winch)
+            .take(self.n_linear)
+            .any(|(row, &c)| {
+                c != 0.0
+                    && row.normal != Vector3::zeros()
+                    && row.residual(u) + c * a_w >= -ACTIVE_TOL
+            })
+    }
+
+    /// Largest violation over all rows and cones of `u` (≤ 0: feasible), m/s². With a drum, of
+    /// a [`QpProblem::slice`].
     pub fn max_violation(&self, u: &Vector3<f64>, cones: &InputCones) -> f64 {
+        debug_assert!(
+            self.drum.is_none(),
+            "the violation of a drum's problem is its slice's"
+        );
         let lin = self.rows[..self.n_linear]
             .iter()
             .map(|r| r.residual(u))
@@ -110,17 +199,25 @@ impl QpProblem {
             .max(cones.tilt_residual(u))
     }
 
-    /// Bitmask of constraints within [`ACTIVE_TOL`] of binding at `u`.
-    pub fn active_set(&self, u: &Vector3<f64>, cones: &InputCones) -> u64 {
+    /// Bitmask of constraints within [`ACTIVE_TOL`] of binding at `u` and the drum's
+    /// acceleration `a_w` (0 without a drum).
+    pub fn active_set(&self, u: &Vector3<f64>, a_w: f64, cones: &InputCones) -> u64 {
         let mut mask = 0;
+        let row0 = self.drum.map_or(usize::MAX, |d| d.row0);
         for (i, row) in self.rows[..self.n_linear].iter().enumerate() {
-            if row.residual(u) >= -ACTIVE_TOL {
+            if row.residual(u) + self.winch[i] * a_w >= -ACTIVE_TOL {
                 mask |= match i {
                     ROW_TETHER => constraint_bit::TETHER,
                     ROW_GROUND => constraint_bit::GROUND,
                     ROW_MIN_THRUST => constraint_bit::MIN_THRUST,
                     ROW_SPEED => constraint_bit::SPEED,
                     ROW_TENSION => constraint_bit::TENSION,
+                    k if k >= row0 => match k - row0 {
+                        drum_row::SLACK | drum_row::INWARD => constraint_bit::SLACK,
+                        drum_row::TENSION => constraint_bit::TENSION,
+                        drum_row::PAYOUT_OUT | drum_row::PAYOUT_IN => constraint_bit::DRUM_SPEED,
+                        _ => constraint_bit::DRUM_TORQUE,
+                    },
                     k => constraint_bit::KEEP_OUT_0 << (k - ROW_KEEP_OUT_0),
                 };
             }
@@ -142,6 +239,8 @@ pub enum QpOutcome {
     Solved {
         /// The solution, m/s².
         u: Vector3<f64>,
+        /// The drum's acceleration, m/s² (0 without a drum).
+        drum_mps2: f64,
         /// Interior-point iterations.
         iterations: u32,
     },
@@ -157,8 +256,9 @@ pub enum QpOutcome {
     },
 }
 
-/// One Clarabel workspace with the fixed pattern: 3 variables, `n_linear` nonnegative rows,
-/// a 4-dimensional thrust cone and a 3-dimensional tilt cone.
+/// One Clarabel workspace with the fixed pattern: 3 variables (4 with a drum: its
+/// acceleration), `n_linear` nonnegative rows, a 4-dimensional thrust cone and a 3-dimensional
+/// tilt cone.
 pub struct ClarabelQp {
     solver: DefaultSolver<f64>,
     clock: Instant,
@@ -170,6 +270,8 @@ pub struct ClarabelQp {
     a_values: Vec<f64>,
     /// For each column, the index in `a_values` of each linear row's dense entry.
     a_index: [[usize; MAX_LINEAR_ROWS]; 3],
+    /// With a drum: its row's index in `a_values` for each row that may carry a coefficient.
+    drum_index: Option<[usize; MAX_LINEAR_ROWS]>,
 }
 
 impl std::fmt::Debug for ClarabelQp {
@@ -182,15 +284,17 @@ impl std::fmt::Debug for ClarabelQp {
 
 impl ClarabelQp {
     /// Builds the workspace once. `n_linear` is [`ROW_KEEP_OUT_0`] plus the number of keep-out
-    /// zones.
+    /// zones, plus [`DRUM_ROWS`] with a drum (`drum`: its first row and weight).
     pub fn new(
         n_linear: usize,
         weights: &Vector3<f64>,
         cones: &InputCones,
         max_iter: u32,
         time_limit_s: f64,
+        drum: Option<(usize, f64)>,
     ) -> Result<Self, String> {
         assert!((ROW_KEEP_OUT_0..=MAX_LINEAR_ROWS).contains(&n_linear));
+        assert!(drum.is_none_or(|(row0, _)| row0 + DRUM_ROWS == n_linear));
         let m = n_linear + 7;
         let thrust0 = n_linear;
         let tilt0 = n_linear + 4;
@@ -220,14 +324,22 @@ impl ClarabelQp {
             }
             colptr.push(nzval.len());
         }
-        let a = CscMatrix::new(m, 3, colptr, rowval, nzval.clone());
-        let p = CscMatrix::new(
-            3,
-            3,
-            vec![0, 1, 2, 3],
-            vec![0, 1, 2],
-            weights.iter().copied().collect(),
-        );
+        // The drum's column: the tension row and the drum rows may carry its coefficient.
+        let drum_index = drum.map(|(row0, _)| {
+            let mut index = [usize::MAX; MAX_LINEAR_ROWS];
+            for row in std::iter::once(ROW_TENSION).chain(row0..n_linear) {
+                index[row] = nzval.len();
+                rowval.push(row);
+                nzval.push(0.0);
+            }
+            colptr.push(nzval.len());
+            index
+        });
+        let n = if drum.is_some() { 4 } else { 3 };
+        let a = CscMatrix::new(m, n, colptr, rowval, nzval.clone());
+        let mut diag: Vec<f64> = weights.iter().copied().collect();
+        diag.extend(drum.map(|(_, w)| w));
+        let p = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), diag);
         let g = cones.gravity_mps2;
         let mut b = vec![1.0; m];
         b[ROW_MIN_THRUST] = g;
@@ -245,7 +357,7 @@ impl ClarabelQp {
             .max_iter(max_iter)
             .build()
             .map_err(|e| e.to_string())?;
-        let q = vec![0.0; 3];
+        let q = vec![0.0; n];
         let mut solver =
             DefaultSolver::new(&p, &q, &a, &b, &cone_spec, settings).map_err(|e| e.to_string())?;
         // Clarabel's own `time_limit` sums timers across solves and fires early on a reused
@@ -267,6 +379,7 @@ impl ClarabelQp {
             b,
             a_values: nzval,
             a_index,
+            drum_index,
         })
     }
 
@@ -278,14 +391,25 @@ impl ClarabelQp {
         cones: &InputCones,
     ) -> QpOutcome {
         debug_assert_eq!(problem.n_linear, self.n_linear);
+        debug_assert_eq!(problem.drum.is_some(), self.drum_index.is_some());
         for i in 0..3 {
             self.q[i] = -weights[i] * problem.nominal[i];
+        }
+        if let Some(d) = problem.drum {
+            self.q[3] = -d.weight * d.nominal_mps2;
         }
         for (r, row) in problem.rows[..self.n_linear].iter().enumerate() {
             for col in 0..3 {
                 let idx = self.a_index[col][r];
                 if idx != usize::MAX {
                     self.a_values[idx] = row.normal[col];
+                }
+            }
+            if let Some(index) = &self.drum_index {
+                if index[r] != usize::MAX {
+                    self.a_values[index[r]] = problem.winch[r];
+                } else {
+                    debug_assert_eq!(problem.winch[r], 0.0, "row {r} has no drum entry");
                 }
             }
             self.b[r] = row.bound;
@@ -307,9 +431,16 @@ impl ClarabelQp {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 let x = &self.solver.solution.x;
                 let u = Vector3::new(x[0], x[1], x[2]);
-                if u.iter().all(|c| c.is_finite()) && problem.max_violation(&u, cones) <= VERIFY_TOL
+                let drum_mps2 = if problem.drum.is_some() { x[3] } else { 0.0 };
+                if u.iter().all(|c| c.is_finite())
+                    && drum_mps2.is_finite()
+                    && problem.slice(drum_mps2).max_violation(&u, cones) <= VERIFY_TOL
                 {
-                    QpOutcome::Solved { u, iterations }
+                    QpOutcome::Solved {
+                        u,
+                        drum_mps2,
+                        iterations,
+                    }
                 } else {
                     QpOutcome::Failed { iterations }
                 }

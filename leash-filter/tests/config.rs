@@ -101,6 +101,19 @@ fn every_key_out_of_range_is_named() {
         ("tether", "drum-torque-limit-nm", "nan"),
         ("tether", "drum-radius-m", "0.0"),
         ("tether", "rate-per-s", "0.0"),
+        ("tether", "drum-speed-limit-mps", "0.0"),
+        ("tether", "drum-inertia-kgm2", "0.0"),
+        ("tether", "drum-friction-nmspr", "-0.1"),
+        ("tether", "drum-rate-error-mps", "nan"),
+        ("tether", "drum-rate-per-s", "0.0"),
+        ("tether", "drum-tension-rate-per-s", "inf"),
+        ("tether", "slack-recovery-mps", "0.0"),
+        ("tether", "drum-weight", "0.0"),
+        // Leash commanding the winch needs the drum's rows' data; a slack floor needs Leash
+        // to command the winch.
+        ("tether", "commands-winch", "true"),
+        ("tether", "slack-floor-n", "5.0"),
+        ("envelope", "max-tether-rate-mps", "0.0"),
     ];
     for (section, key, value) in cases {
         let text = format!("[{section}]\n{key} = {value}\n");
@@ -261,4 +274,40 @@ fn a_working_load_needs_the_prediction_and_more_than_the_tension_error() {
     // Without a working load there is no tension row.
     let none = SafetyFilter::new(FilterConfig::default()).unwrap();
     assert!(none.tension_barrier().is_none());
+}
+
+#[test]
+fn a_commanded_winch_needs_its_limits_and_a_floor_below_the_load() {
+    let base = "[barrier]\npredict-delay = true\n[tether]\ncommands-winch = true\n";
+    let full = format!(
+        "{base}working-load-n = 40.0\ndrum-torque-limit-nm = 5.0\ndrum-speed-limit-mps = 1.0\n"
+    );
+    let cfg = FilterConfig::from_toml_str(&full).unwrap();
+    // The holding tension of a commanded drum keeps back the friction at full speed:
+    // (5 − 0.01·1/0.05)/0.05 = 96 N, above the 40 N load.
+    assert_eq!(cfg.tether.tension_limit_n(), Some(40.0));
+    SafetyFilter::new(cfg).unwrap();
+    for (missing, line) in [
+        ("tether.working-load-n", "working-load-n = 40.0\n"),
+        (
+            "tether.drum-torque-limit-nm",
+            "drum-torque-limit-nm = 5.0\n",
+        ),
+        (
+            "tether.drum-speed-limit-mps",
+            "drum-speed-limit-mps = 1.0\n",
+        ),
+    ] {
+        let err = FilterConfig::from_toml_str(&full.replace(line, "")).unwrap_err();
+        assert_eq!(err.key(), Some("tether.commands-winch"), "{err}");
+        assert!(err.to_string().contains(missing), "{err}");
+    }
+    // A floor within twice the reading's error of the load leaves no band.
+    for floor in ["0.0", "36.5", "50.0"] {
+        let text = format!("{full}slack-floor-n = {floor}\n");
+        let err = FilterConfig::from_toml_str(&text).unwrap_err();
+        assert_eq!(err.key(), Some("tether.slack-floor-n"), "{floor}: {err}");
+    }
+    let cfg = FilterConfig::from_toml_str(&format!("{full}slack-floor-n = 8.0\n")).unwrap();
+    SafetyFilter::new(cfg).unwrap();
 }

@@ -97,9 +97,25 @@ fn inputs(filter: &SafetyFilter) -> Vec<(VehicleState, NominalCommand)> {
     v
 }
 
+/// The inputs with the drum's speed in every state, as a winch Leash commands reports it.
+fn with_drum_rate(
+    mut v: Vec<(VehicleState, NominalCommand)>,
+) -> Vec<(VehicleState, NominalCommand)> {
+    for (k, (s, n)) in v.iter_mut().enumerate() {
+        s.flags |= state_flags::TETHER_RATE_VALID;
+        s.tether_rate_mps = ((k % 7) as f64 - 3.0) * 0.3;
+        n.winch_torque_nm = ((k % 5) as f64 - 2.0) * 3.0;
+    }
+    v
+}
+
 fn count_steady_state_allocations(config: FilterConfig) -> (u64, u32) {
     let mut filter = SafetyFilter::new(config).unwrap();
-    let inputs = inputs(&filter);
+    let inputs = if filter.config().tether.commands_winch {
+        with_drum_rate(inputs(&filter))
+    } else {
+        inputs(&filter)
+    };
     let mut checksum = 0.0;
     for (s, n) in &inputs {
         checksum += filter.filter(s, n).accel_mps2[0];
@@ -199,6 +215,7 @@ fn steady_state_filter_does_not_allocate() {
     // With the tether's tension row, binding on some of the envelope's states.
     let mut tension = predicted;
     tension.tether.working_load_n = Some(30.0);
+    let mut commanded = tension.clone();
     let mut filter = SafetyFilter::new(tension.clone()).unwrap();
     let tension_inputs = inputs(&filter);
     let binding = tension_inputs
@@ -210,4 +227,20 @@ fn steady_state_filter_does_not_allocate() {
     assert!(binding > 10, "the tension row bound on {binding} ticks");
     let (allocs, _) = count_steady_state_allocations(tension);
     assert_eq!(allocs, 0, "{allocs} allocations with the tension row");
+    // A drum Leash commands, with a slack floor: the drum's rows, its variable in the QP (the
+    // exact path's slice, and Clarabel's fourth column with the exact path off).
+    let t = &mut commanded.tether;
+    t.commands_winch = true;
+    t.drum_torque_limit_nm = Some(5.0);
+    t.drum_speed_limit_mps = Some(1.0);
+    t.slack_floor_n = Some(8.0);
+    let (allocs, _) = count_steady_state_allocations(commanded.clone());
+    assert_eq!(allocs, 0, "{allocs} allocations with a commanded drum");
+    commanded.solver.fast_path = false;
+    let (allocs, clarabel_ticks) = count_steady_state_allocations(commanded);
+    assert!(clarabel_ticks > 1000, "{clarabel_ticks} Clarabel ticks");
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations in {clarabel_ticks} Clarabel ticks with a commanded drum"
+    );
 }

@@ -43,6 +43,8 @@ pub const LEASH_COMMAND_FLAG_SPEED_RELAXED: u16 = 16;
 /// `FilteredCommand.flags`: the tension row took the estimate as measured (robust, the rows had
 /// no solution).
 pub const LEASH_COMMAND_FLAG_TENSION_RELAXED: u16 = 32;
+/// `FilteredCommand.flags`: the slack floor was dropped (with it the rows had no solution).
+pub const LEASH_COMMAND_FLAG_SLACK_DROPPED: u16 = 64;
 
 /// What a C API call returns.
 #[repr(i32)]
@@ -305,6 +307,10 @@ mod tests {
         assert_eq!(
             LEASH_COMMAND_FLAG_TENSION_RELAXED,
             command_flags::TENSION_RELAXED
+        );
+        assert_eq!(
+            LEASH_COMMAND_FLAG_SLACK_DROPPED,
+            command_flags::SLACK_DROPPED
         );
     }
 

@@ -25,6 +25,7 @@ class command_flags:  # noqa: N801
     MAX_BRAKE = 1 << 3
     SPEED_RELAXED = 1 << 4
     TENSION_RELAXED = 1 << 5
+    SLACK_DROPPED = 1 << 6
 
 
 class CommandStatus(enum.IntEnum):
@@ -47,6 +48,7 @@ class FallbackReason(enum.IntEnum):
     CONTRACT_MISMATCH = 10
     OUT_OF_ORDER = 11
     OUTSIDE_ENVELOPE = 12
+    DRUM_RATE_MISSING = 13
 
 
 class DaemonState(enum.IntEnum):
