@@ -193,6 +193,8 @@ struct Views {
     motion: Vector3<f64>,
     /// How far the tether view is pushed outward from the prediction, m (0 without one).
     push_m: f64,
+    /// The prediction's horizon, s (0 without one).
+    horizon_s: f64,
     predicted: bool,
 }
 
@@ -442,6 +444,7 @@ impl SafetyFilter {
             ground: (p, v),
             motion: v,
             push_m: 0.0,
+            horizon_s: 0.0,
             predicted: false,
         };
         let b = &self.config.barrier;
@@ -486,6 +489,7 @@ impl SafetyFilter {
             ground: at(pr.pushed(&(-Vector3::z() * w))),
             motion: pr.v,
             push_m: Tube::of(w, pr.horizon_s).push_m * out.norm(),
+            horizon_s: pr.horizon_s,
             predicted: true,
         }
     }
@@ -621,21 +625,23 @@ impl SafetyFilter {
             return Some(tension.row(&pt, &vt, stretch, drift));
         };
         // A drum Leash commands holds the stretch under the band's top itself (its own rows)
-        // while the vehicle does not outrun the speed it sustains: the row keeps the predicted
-        // radial speed within that, braking on the stretch as it is now.
-        let (_, rate) = drum_reading(state);
-        let rate_lo = rate - self.config.tether.drum_rate_error_mps;
-        let sustained = rate_lo.max(self.drum_sustained_mps(w));
-        Some(tension.row_on_drum(&pt, &vt, self.stretch_upper_m(state), sustained, drift))
+        // while the vehicle does not outrun the drum: the row keeps the predicted radial speed
+        // within the speed the drum sustains, braking on the stretch as it is now plus what
+        // the view's way out over the delay gains on the drum at that speed.
+        let sustained = self.drum_sustained_mps(w);
+        let gained = (pt.norm() - p.norm() - sustained * views.horizon_s).max(0.0);
+        let stretch = self.stretch_upper_m(state) + gained;
+        Some(tension.row_on_drum(&pt, &vt, stretch, sustained, drift))
     }
 
     /// The rows of a drum Leash commands, written into `rows` and `winch` (BARRIER.md, "A drum
     /// Leash commands"), and the drum's target acceleration (the nominal torque's, or a slack
     /// tether's recovery), with the flags of the rows on the drum that gave way. The rows on
     /// the drum alone are resolved here, in priority: the torque (what the motor can do), the
-    /// speed limits, the band's top, the slack floor; a row that leaves no acceleration with
-    /// those before it gives way (speed: `SPEED_RELAXED`, top: `TENSION_RELAXED`, floor:
-    /// `SLACK_DROPPED`; the vehicle's own tension row still holds the working load).
+    /// speed limits, the band's top, the slack floor. A row that leaves no acceleration with
+    /// those before it gives way to the nearest they allow (speed: `SPEED_RELAXED`, dropped;
+    /// top: `TENSION_RELAXED`, the fastest payout; floor: `SLACK_DROPPED`, the fastest reel-in
+    /// left); the vehicle's own tension row still holds the working load.
     #[allow(clippy::too_many_arguments)]
     fn drum_rows(
         &self,
@@ -705,6 +711,9 @@ impl SafetyFilter {
         if meet(-1.0, -top, &mut interval) {
             put(drum_row::TENSION, (-1.0, -top), rows);
         } else {
+            // Out of the drum's reach: it pays out as fast as its limits allow.
+            put(drum_row::TENSION, (-1.0, -interval.1), rows);
+            interval.0 = interval.1;
             flags |= command_flags::TENSION_RELAXED;
         }
         let mut target = w.model.accel_mps2(nominal.winch_torque_nm, tension, rate);
@@ -717,7 +726,12 @@ impl SafetyFilter {
                 Some(most) if meet(1.0, most, &mut interval) => {
                     put(drum_row::SLACK, (1.0, most), rows);
                 }
-                Some(_) => flags |= command_flags::SLACK_DROPPED,
+                // Out of the drum's reach: it reels in as fast as its limits (and the top
+                // row before it) allow.
+                Some(_) => {
+                    put(drum_row::SLACK, (1.0, interval.0), rows);
+                    flags |= command_flags::SLACK_DROPPED;
+                }
                 // Slack: the drum's target is to take it in, as near as the rows allow.
                 None => target = target.min(w.band.recovery_accel_mps2(radial, edot)),
             }
@@ -1010,13 +1024,25 @@ impl SafetyFilter {
         let (mut status, u, a_w, iterations) = match solved {
             Ok(answer) => answer,
             Err((reason, iterations)) => {
-                // The brake releases the drum (torque 0): the rows see it so.
-                let released = self.winch.as_ref().map_or(0.0, |w| {
-                    let (tension, rate) = drum_reading(state);
-                    w.model.accel_mps2(0.0, tension, rate)
-                });
-                let sliced = problem.slice(released);
-                return self.max_brake(state, nominal, &sliced, reason, flags, iterations);
+                // The rows on the drum alone do not depend on the vehicle's: a drum Leash
+                // commands keeps to them through the vehicle's brake (its target brought
+                // within them), and the brake sees the drum so.
+                let Some(w) = self.winch else {
+                    return self.max_brake(state, nominal, &problem, reason, flags, iterations);
+                };
+                let (lo, hi) = problem.drum_interval();
+                let a_w = problem
+                    .drum
+                    .map_or(0.0, |d| d.nominal_mps2)
+                    .clamp(lo, hi.max(lo));
+                let sliced = problem.slice(a_w);
+                let mut out = self.max_brake(state, nominal, &sliced, reason, flags, iterations);
+                let (tension, rate) = drum_reading(state);
+                out.winch_torque_nm = w.model.torque_nm(a_w, tension, rate);
+                if !out.winch_torque_nm.is_finite() {
+                    out.winch_torque_nm = self.fallback_torque_nm(state);
+                }
+                return out;
             }
         };
         let mut out = self.annotate(state, nominal);
@@ -1206,7 +1232,7 @@ impl SafetyFilter {
         out.flags = flags | command_flags::MAX_BRAKE;
         out.accel_mps2 = [u.x, u.y, u.z];
         out.yaw_rad = nominal.yaw_rad;
-        out.winch_torque_nm = 0.0;
+        out.winch_torque_nm = self.fallback_torque_nm(state);
         out.active_constraints = 0;
         out.iterations = iterations;
         if !is_finite_command(&out) {
@@ -1217,7 +1243,8 @@ impl SafetyFilter {
     }
 
     /// The flagged fallback: the most-braking command inside the guaranteed input ball (so inside
-    /// the thrust and tilt cones), holding the current yaw, with the winch torque released to 0.
+    /// the thrust and tilt cones), holding the current yaw, with the winch torque released to 0
+    /// (a drum Leash commands holds its speed instead: [`SafetyFilter::fallback_torque_nm`]).
     /// Uses the state only where it is finite; without a finite velocity it holds.
     ///
     /// It brakes (or holds) in the world, not in the model: the modelled drift and the
@@ -1272,10 +1299,28 @@ impl SafetyFilter {
         } else {
             0.0
         };
-        out.winch_torque_nm = 0.0;
+        out.winch_torque_nm = self.fallback_torque_nm(state);
         out.active_constraints = 0;
         out.iterations = 0;
         out
+    }
+
+    /// The winch torque of a fallback: 0 for a winch Leash does not command (its torque is its
+    /// own controller's to give; Leash releases it), and for one Leash commands the torque that
+    /// holds the drum's speed (a release would let the tension spin it up to its governor),
+    /// within its limit; 0 where the state does not carry a usable drum reading.
+    pub fn fallback_torque_nm(&self, state: &VehicleState) -> f64 {
+        let Some(w) = &self.winch else {
+            return 0.0;
+        };
+        let (tension, rate) = drum_reading(state);
+        let limit = w.model.torque_limit_nm;
+        let hold = w.model.torque_nm(0.0, tension, rate);
+        if hold.is_finite() && state.measured_tether_rate().is_some() {
+            hold.clamp(-limit, limit)
+        } else {
+            0.0
+        }
     }
 
     /// The fallback for a tick without a usable state (stale, missing, or the watchdog's): a
