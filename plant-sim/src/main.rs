@@ -365,7 +365,9 @@ fn main() -> anyhow::Result<()> {
                     && (c.violation_ticks > 0
                         || c.ground_violation_ticks > 0
                         || c.tension_over_ticks > 0
-                        || c.payout_over_ticks > 0))
+                        || c.payout_over_ticks > 0
+                        || c.slack_floor_n.is_some()
+                            && (c.taut_at_s.is_none() || c.slack_ticks > 0)))
                     || c.error.is_some()
             });
             let n = bad.count();

@@ -466,17 +466,32 @@ pub fn latency_plot(path: &Path, runs: &[(String, Vec<f64>)]) -> anyhow::Result<
     )
 }
 
+/// The slack floor's cell: `–` without one, `8: never` when the tether never got taut,
+/// `8: 3.21 s, 0 (8.3)` otherwise.
+fn slack_cell(r: &RunSummary) -> String {
+    match (r.slack_floor_n, r.taut_at_s) {
+        (None, _) => "–".into(),
+        (Some(f), None) => format!("{f}: never"),
+        (Some(f), Some(t)) => format!(
+            "{f}: {t:.2} s, {} ({:.1})",
+            r.slack_ticks,
+            r.min_taut_tension_n.unwrap_or(f64::NAN)
+        ),
+    }
+}
+
 /// The summary as a Markdown table.
 pub fn markdown_table(runs: &[RunSummary]) -> String {
     let mut out = String::from(
-        "| scenario | mode | wait | L_max [m] | max ‖p‖ [m] | ticks over L_max | min z [m] | ticks below ground | max tension [N] (ticks over T_max) | max payout [m/s] (ticks over the drum's limit) | unused tether [m] | settled error [m] | modified | fallback (max brake) | flagged beyond bounds | control ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | mode | wait | L_max [m] | max ‖p‖ [m] | ticks over L_max | min z [m] | ticks below ground | max tension [N] (ticks over T_max) | max payout [m/s] (ticks over the drum's limit) | slack floor [N]: taut at [s], then ticks under it (lowest [N]) | unused tether [m] | settled error [m] | modified | fallback (max brake) | flagged beyond bounds | control ticks | chatter [m/s³] | latency p50/p99/max [µs] |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         out.push_str(&format!(
-            "| {} | {} | {} | {:.1} | {:.3} | {} | {:.3} | {} | {:.1} ({}) | {:.2} ({}) | {:.3} | {:.3} | {} | {} ({}) | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
+            "| {} | {} | {} | {:.1} | {:.3} | {} | {:.3} | {} | {:.1} ({}) | {:.2} ({}) | {} | {:.3} | {:.3} | {} | {} ({}) | {} | {} | {:.3} | {:.2} / {:.2} / {:.1} |\n",
             r.name, r.mode, r.wait, r.l_max_m, r.max_radius_m, r.violation_ticks, r.min_altitude_m,
             r.ground_violation_ticks, r.max_tension_n, r.tension_over_ticks,
-            r.max_payout_speed_mps, r.payout_over_ticks, r.unused_tether_m, r.settled_tracking_error_m,
+            r.max_payout_speed_mps, r.payout_over_ticks, slack_cell(r), r.unused_tether_m,
+            r.settled_tracking_error_m,
             r.modified_ticks, r.fallback_ticks, r.max_brake_ticks, r.bound_exceeded_ticks,
             r.control_ticks, r.chatter_mps3, r.latency_us.p50, r.latency_us.p99, r.latency_us.max
         ));

@@ -138,14 +138,22 @@ pub struct FilterKeys {
     pub observer_bandwidth_per_s: Option<f64>,
 }
 
-/// What the winch's own controller does; Leash passes its torque through. The drum's limits
-/// are the vehicle's `drum-torque-limit-nm` and `drum-speed-limit-mps`.
+/// What the winch's own controller does: its torque is the nominal one, which Leash passes
+/// through, or with `commanded` filters with the vehicle's command (`tether.commands-winch`).
+/// The drum's limits are the vehicle's `drum-torque-limit-nm` and `drum-speed-limit-mps`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
 pub struct WinchSpec {
     /// From this time on the winch holds its drum still (a braked drum), s; before it, and
     /// without it, the winch follows the vehicle with 0.3 m of slack.
     pub hold_from_s: Option<f64>,
+    /// Leash commands the winch (`tether.commands-winch`).
+    pub commanded: bool,
+    /// The slack floor T_min, N (`tether.slack-floor-n`, with `commanded`): the run counts the
+    /// ticks under it from the first the tension reached it.
+    pub slack_floor_n: Option<f64>,
+    /// The tether's slack at the start, m (default: the winch's 0.3 m).
+    pub initial_slack_m: Option<f64>,
 }
 
 /// The winch's own controller over a run: its law at each tick, and the length it brakes at.
@@ -306,6 +314,8 @@ impl Scenario {
             ("vehicle.drum-speed-limit-mps", v.drum_speed_limit_mps),
             ("vehicle.tether-working-load-n", v.tether_working_load_n),
             ("winch.hold-from-s", self.winch.hold_from_s),
+            ("winch.slack-floor-n", self.winch.slack_floor_n),
+            ("winch.initial-slack-m", self.winch.initial_slack_m),
         ] {
             if let Some(x) = value.filter(|x| !(x.is_finite() && *x >= 0.0)) {
                 return Err(format!("{key} = {x} must be finite and ≥ 0"));
@@ -516,6 +526,11 @@ impl Scenario {
         t.stiffness_npm = v.tether_stiffness_npm;
         t.drum_torque_limit_nm = v.drum_torque_limit_nm;
         t.drum_radius_m = v.winch_radius_m;
+        t.commands_winch = self.winch.commanded;
+        t.drum_speed_limit_mps = v.drum_speed_limit_mps;
+        t.drum_inertia_kgm2 = v.winch_inertia_kgm2;
+        t.drum_friction_nmspr = v.winch_friction_nmspr;
+        t.slack_floor_n = self.winch.slack_floor_n;
         let r = &mut cfg.robust;
         r.max_disturbance_mps2 = k.max_disturbance_mps2.unwrap_or(r.max_disturbance_mps2);
         r.max_disturbance_rate_mps3 = k

@@ -164,6 +164,14 @@ pub struct RunSummary {
     /// Ticks whose payout speed exceeded the drum's speed limit by more than its governor's
     /// droop ([`PAYOUT_TOLERANCE`]; 0 when no limit is declared).
     pub payout_over_ticks: u64,
+    /// The slack floor asked for, N (`winch.slack-floor-n`).
+    pub slack_floor_n: Option<f64>,
+    /// When the true tension first reached the floor, s (none: never).
+    pub taut_at_s: Option<f64>,
+    /// Ticks from then on whose true tension was under the floor.
+    pub slack_ticks: u64,
+    /// The lowest true tension from then on, N.
+    pub min_taut_tension_n: Option<f64>,
 }
 
 /// A payout speed counts as over the drum's limit above this fraction of it: the governor
@@ -373,7 +381,8 @@ pub fn run_recorded(
     Ok((tally.finish(l_max, cones.is_none()), samples, ticks))
 }
 
-/// The plant at the scenario's start, its tether paid out to the winch's slack.
+/// The plant at the scenario's start, its tether paid out to the winch's slack (or the
+/// scenario's).
 fn initial_state(scenario: &Scenario, gains: &ControllerGains) -> PlantState {
     let init = &scenario.initial;
     let p0 = Vector3::from(init.position_m);
@@ -381,7 +390,11 @@ fn initial_state(scenario: &Scenario, gains: &ControllerGains) -> PlantState {
         p: p0,
         v: Vector3::from(init.velocity_mps),
         euler: Vector3::new(0.0, 0.0, init.yaw_rad),
-        tether_length_m: p0.norm() + gains.winch_slack_m,
+        tether_length_m: p0.norm()
+            + scenario
+                .winch
+                .initial_slack_m
+                .unwrap_or(gains.winch_slack_m),
         ..PlantState::default()
     }
 }
@@ -473,6 +486,8 @@ fn ask(
 /// What a run measures as it flies, folded into its summary at the end.
 struct Tally {
     summary: RunSummary,
+    /// The physics step, s.
+    dt_s: f64,
     hist: Histogram<u64>,
     chatter: (f64, u64),
     last_u: Option<Vector3<f64>>,
@@ -520,9 +535,14 @@ impl Tally {
             tension_over_ticks: 0,
             max_payout_speed_mps: 0.0,
             payout_over_ticks: 0,
+            slack_floor_n: scenario.winch.slack_floor_n,
+            taut_at_s: None,
+            slack_ticks: 0,
+            min_taut_tension_n: None,
         };
         Ok(Self {
             summary,
+            dt_s: scenario.dt_s,
             hist: Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?,
             chatter: (0.0, 0),
             last_u: None,
@@ -586,6 +606,16 @@ impl Tally {
         steps: u64,
     ) -> f64 {
         let summary = &mut self.summary;
+        if let Some(floor) = summary.slack_floor_n {
+            if summary.taut_at_s.is_none() && tension_n >= floor {
+                summary.taut_at_s = Some(k as f64 * self.dt_s);
+            }
+            if summary.taut_at_s.is_some() {
+                summary.slack_ticks += u64::from(tension_n < floor);
+                let low = summary.min_taut_tension_n.get_or_insert(tension_n);
+                *low = low.min(tension_n);
+            }
+        }
         summary.max_tension_n = summary.max_tension_n.max(tension_n);
         summary.tension_over_ticks +=
             u64::from(summary.working_load_n.is_some_and(|w| tension_n > w));

@@ -112,6 +112,17 @@ pub struct TetherAxes {
     pub working_load_n: Vec<f64>,
     /// What the winch does.
     pub winch: Vec<WinchCase>,
+    /// Whether Leash commands the winch (`tether.commands-winch`): its own controller's
+    /// torque is then the nominal one (default: `[false]`).
+    #[serde(default = "not_commanded")]
+    pub commanded: Vec<bool>,
+    /// The slack floor of the cells where Leash commands the winch, N (none: no floor).
+    #[serde(default)]
+    pub slack_floor_n: Option<f64>,
+}
+
+fn not_commanded() -> Vec<bool> {
+    vec![false]
 }
 
 /// The tether's limits in one cell.
@@ -123,6 +134,8 @@ pub struct TetherCell {
     pub working_load_n: f64,
     /// What the winch does.
     pub winch: WinchCase,
+    /// Leash commands the winch.
+    pub commanded: bool,
 }
 
 fn default_l_max() -> f64 {
@@ -188,6 +201,14 @@ pub struct Cell {
     pub max_payout_speed_mps: f64,
     /// Ticks with the payout faster than the drum's limit (with the summary's tolerance).
     pub payout_over_ticks: u64,
+    /// The slack floor asked for, N.
+    pub slack_floor_n: Option<f64>,
+    /// With a slack floor: when the tether first got taut, s (none: never).
+    pub taut_at_s: Option<f64>,
+    /// With a slack floor: ticks under it from then on.
+    pub slack_ticks: u64,
+    /// With a slack floor: the lowest tension from then on, N.
+    pub min_taut_tension_n: Option<f64>,
     /// Error, if the run failed.
     pub error: Option<String>,
 }
@@ -203,7 +224,7 @@ impl Grid {
             [
                 t.drum_speed_limit_mps.len(),
                 t.working_load_n.len(),
-                t.winch.len(),
+                t.winch.len().min(t.commanded.len()),
             ]
         });
         if g.axes.lengths().contains(&0) || tether_lengths.contains(&0) {
@@ -221,12 +242,15 @@ impl Grid {
                 let mut v = Vec::new();
                 for &drum_speed_limit_mps in &t.drum_speed_limit_mps {
                     for &working_load_n in &t.working_load_n {
-                        for &winch in &t.winch {
-                            v.push(Some(TetherCell {
-                                drum_speed_limit_mps,
-                                working_load_n,
-                                winch,
-                            }));
+                        for &commanded in &t.commanded {
+                            for &winch in &t.winch {
+                                v.push(Some(TetherCell {
+                                    drum_speed_limit_mps,
+                                    working_load_n,
+                                    winch,
+                                    commanded,
+                                }));
+                            }
                         }
                     }
                 }
@@ -296,6 +320,8 @@ impl Grid {
             vehicle.drum_speed_limit_mps = Some(t.drum_speed_limit_mps);
             vehicle.tether_working_load_n = Some(t.working_load_n);
             winch.hold_from_s = (t.winch == WinchCase::Holds).then_some(axes.hold_from_s);
+            winch.commanded = t.commanded;
+            winch.slack_floor_n = axes.slack_floor_n.filter(|_| t.commanded);
             filter.predict_delay = Some(true);
         }
         Scenario {
@@ -423,6 +449,10 @@ fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
             tension_over_ticks: s.tension_over_ticks,
             max_payout_speed_mps: s.max_payout_speed_mps,
             payout_over_ticks: s.payout_over_ticks,
+            slack_floor_n: s.slack_floor_n,
+            taut_at_s: s.taut_at_s,
+            slack_ticks: s.slack_ticks,
+            min_taut_tension_n: s.min_taut_tension_n,
             error: None,
         },
         Err(e) => Cell {
@@ -440,6 +470,10 @@ fn run_cell(grid: &Grid, c: &CellParams) -> Cell {
             tension_over_ticks: 0,
             max_payout_speed_mps: f64::NAN,
             payout_over_ticks: 0,
+            slack_floor_n: None,
+            taut_at_s: None,
+            slack_ticks: 0,
+            min_taut_tension_n: None,
             error: Some(e.to_string()),
         },
     }
@@ -474,6 +508,16 @@ pub struct Totals {
     pub worst_tension_fraction: f64,
     /// Largest payout speed over the drum's limit, over cells with one.
     pub worst_payout_fraction: f64,
+    /// Cells with a slack floor.
+    pub cells_with_floor: usize,
+    /// Of those, cells whose tether never got taut.
+    pub cells_never_taut: usize,
+    /// Of those, cells with ticks under the floor after it got taut.
+    pub cells_slack: usize,
+    /// The latest a tether got taut, s.
+    pub latest_taut_s: f64,
+    /// The lowest tension after it got taut, over the floor.
+    pub lowest_floor_fraction: f64,
     /// Cells whose run failed.
     pub failed: usize,
 }
@@ -483,6 +527,7 @@ pub fn totals<'a>(cells: impl Iterator<Item = &'a Cell>) -> Totals {
     let mut t = Totals {
         worst_excess_m: f64::NEG_INFINITY,
         lowest_altitude_m: f64::INFINITY,
+        lowest_floor_fraction: f64::INFINITY,
         ..Totals::default()
     };
     for c in cells {
@@ -503,6 +548,18 @@ pub fn totals<'a>(cells: impl Iterator<Item = &'a Cell>) -> Totals {
         t.cells_tension_relaxed += usize::from(c.tension_relaxed_ticks > 0);
         t.cells_over_tension += usize::from(c.tension_over_ticks > 0);
         t.cells_over_payout += usize::from(c.payout_over_ticks > 0);
+        if let Some(floor) = c.slack_floor_n {
+            t.cells_with_floor += 1;
+            match c.taut_at_s {
+                None => t.cells_never_taut += 1,
+                Some(at) => {
+                    t.latest_taut_s = t.latest_taut_s.max(at);
+                    t.cells_slack += usize::from(c.slack_ticks > 0);
+                    let low = c.min_taut_tension_n.unwrap_or(0.0) / floor;
+                    t.lowest_floor_fraction = t.lowest_floor_fraction.min(low);
+                }
+            }
+        }
         if let Some(tc) = c.params.tether {
             t.worst_tension_fraction = t
                 .worst_tension_fraction

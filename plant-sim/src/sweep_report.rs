@@ -44,7 +44,7 @@ pub fn write_report(grid: &Grid, cells: &[Cell], dir: &Path) -> anyhow::Result<S
         ));
     }
     if grid.tether.is_some() {
-        md.push_str(&tether_table(cells, &inside, &beyond));
+        md.push_str(&tether_table(cells));
     }
     if let Some(w) = worst_cell(cells) {
         md.push_str(&format!(
@@ -72,30 +72,66 @@ pub fn write_report(grid: &Grid, cells: &[Cell], dir: &Path) -> anyhow::Result<S
     Ok(md)
 }
 
-/// The tether's limits: the totals, then one row per combination of the tether's axes over
-/// the cells inside the declared bounds.
-fn tether_table(cells: &[Cell], inside: &Totals, beyond: &Totals) -> String {
-    let mut md = String::from(
-        "\nThe tether's limits (the winch is its own controller's; Leash does not command it):\n\n\
-         | cells | tension over the working load | worst tension / working load | payout over the drum's limit | worst payout / limit | with the tension row relaxed | with fallback |\n|---|---|---|---|---|---|---|\n",
+/// The tether's limits, one section per case of the winch (its own controller's, or Leash's):
+/// the totals, then one row per combination of the tether's axes over the cells inside the
+/// declared bounds.
+fn tether_table(cells: &[Cell]) -> String {
+    let mut md = String::new();
+    for commanded in [false, true] {
+        let of: Vec<&Cell> = cells
+            .iter()
+            .filter(|c| c.params.tether.is_some_and(|t| t.commanded == commanded))
+            .collect();
+        if of.is_empty() {
+            continue;
+        }
+        let inside = totals(of.iter().copied().filter(|c| c.inside_bounds));
+        let beyond = totals(of.iter().copied().filter(|c| !c.inside_bounds));
+        md.push_str(&tether_section(&of, commanded, &inside, &beyond));
+    }
+    md
+}
+
+/// `–` without a slack floor, else the cells never taut / slack after, the latest taut and
+/// the lowest tension after over the floor.
+fn floor_cells(t: &Totals) -> String {
+    if t.cells_with_floor == 0 {
+        return "– | – | –".into();
+    }
+    format!(
+        "{} / {} | {:.2} | {:.3}",
+        t.cells_never_taut, t.cells_slack, t.latest_taut_s, t.lowest_floor_fraction
+    )
+}
+
+fn tether_section(cells: &[&Cell], commanded: bool, inside: &Totals, beyond: &Totals) -> String {
+    let mut md = format!(
+        "\nThe tether's limits, {}:\n\n\
+         | cells | tension over the working load | worst tension / working load | payout over the drum's limit | worst payout / limit | floor: never taut / slack after | latest taut [s] | lowest tension / floor | with the tension row relaxed | with fallback |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        if commanded {
+            "Leash commanding the winch (tether.commands-winch)"
+        } else {
+            "the winch its own controller's (Leash does not command it)"
+        }
     );
     for (label, t) in [
         ("inside the declared bounds", inside),
         ("beyond them", beyond),
     ] {
         md.push_str(&format!(
-            "| {label} | {} | {:.3} | {} | {:.3} | {} | {} |\n",
+            "| {label} | {} | {:.3} | {} | {:.3} | {} | {} | {} |\n",
             t.cells_over_tension,
             t.worst_tension_fraction,
             t.cells_over_payout,
             t.worst_payout_fraction,
+            floor_cells(t),
             t.cells_tension_relaxed,
             t.cells_with_fallback,
         ));
     }
     md.push_str(
         "\nInside the declared bounds, per combination:\n\n\
-         | drum speed limit [m/s] | working load [N] | winch | cells | outside L_max | below ground | tension over | max tension [N] | payout over | max payout [m/s] | lowest z [m] | tension row relaxed | with fallback |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | drum speed limit [m/s] | working load [N] | winch | cells | outside L_max | below ground | tension over | max tension [N] | payout over | max payout [m/s] | floor: never taut / slack after | latest taut [s] | lowest tension / floor | lowest z [m] | tension row relaxed | with fallback |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut combos: Vec<TetherCell> = Vec::new();
     for c in cells {
@@ -108,12 +144,13 @@ fn tether_table(cells: &[Cell], inside: &Totals, beyond: &Totals) -> String {
     for combo in combos {
         let of: Vec<&Cell> = cells
             .iter()
+            .copied()
             .filter(|c| c.inside_bounds && c.error.is_none() && c.params.tether == Some(combo))
             .collect();
         let t = totals(of.iter().copied());
         let max = |f: fn(&Cell) -> f64| of.iter().map(|c| f(c)).fold(0.0, f64::max);
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {:.2} | {:.2} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {:.2} | {} | {:.2} | {} | {} |\n",
             combo.drum_speed_limit_mps,
             combo.working_load_n,
             match combo.winch {
@@ -127,6 +164,7 @@ fn tether_table(cells: &[Cell], inside: &Totals, beyond: &Totals) -> String {
             max(|c| c.max_tension_n),
             t.cells_over_payout,
             max(|c| c.max_payout_speed_mps),
+            floor_cells(&t),
             t.lowest_altitude_m,
             t.cells_tension_relaxed,
             t.cells_with_fallback,

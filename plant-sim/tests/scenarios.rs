@@ -38,30 +38,54 @@ fn scenarios_in(sub: &str) -> Vec<Scenario> {
     list
 }
 
-/// The tether's own limits (issue #21, a winch Leash does not command): without a filter each
-/// tether scenario carries the tether past its working load, and the dash runs the drum past
-/// its speed limit. With the filter's tension row (the scenarios declare the working load, the
-/// drum's torque and `predict-delay`), the tension stays within the working load and the
-/// payout within the drum's limit on every tick, and the sphere and the ground hold.
+/// The tether's own limits (issue #21): without a filter each tether scenario breaks one.
+/// - On a winch Leash does not command, each carries the tether past its working load, and the
+///   dash runs the drum past its speed limit.
+/// - On one Leash commands with a slack floor (`commanded-*`, `slack-recovery`), the tether
+///   goes slack or stays slack; the commanded pull and dash also go past the working load.
+///
+/// With the filter (the scenarios declare the working load, the drum's torque and
+/// `predict-delay`), the tension stays within the working load and the payout within the
+/// drum's limit on every tick; where a floor is asked for, the tether gets taut and stays at
+/// least at the floor from then on; and the sphere and the ground hold, without a fallback
+/// (the commanded dash, three times faster than its drum sustains, expects flagged maximum
+/// brakes where the tether goes taut).
 #[test]
-fn the_tension_row_holds_the_tethers_limits_that_the_scenarios_break_without_it() {
+fn the_tethers_limits_hold_that_the_scenarios_break_without_the_filter() {
     let list = scenarios_in("scenarios/tether");
-    assert!(list.len() >= 2, "the tether scenarios");
+    assert!(list.len() >= 5, "the tether scenarios");
     for sc in list {
         let (off, _) = run(&sc, &mut FilterLink::Off, 0).unwrap();
         let on = in_process(&sc);
         println!("{}: off {off:?}\non {on:?}", sc.name);
         let load = sc.vehicle.tether_working_load_n.unwrap();
-        assert!(
-            off.tension_over_ticks > 0 && off.max_tension_n > load,
-            "{}: filter off, the tension stayed within {load} N: {off:?}",
-            sc.name
-        );
-        assert!(
-            off.payout_over_ticks > 0 || sc.winch.hold_from_s.is_some(),
-            "{}: filter off, the drum stayed within its speed limit: {off:?}",
-            sc.name
-        );
+        let slack_off = off.taut_at_s.is_none() || off.slack_ticks > 0;
+        if sc.winch.slack_floor_n.is_some() {
+            assert!(
+                slack_off,
+                "{}: filter off, the tether stayed taut: {off:?}",
+                sc.name
+            );
+            assert!(
+                on.taut_at_s.is_some() && on.slack_ticks == 0,
+                "{}: {on:?}",
+                sc.name
+            );
+        }
+        if sc.name != "slack-recovery" {
+            assert!(
+                off.tension_over_ticks > 0 && off.max_tension_n > load,
+                "{}: filter off, the tension stayed within {load} N: {off:?}",
+                sc.name
+            );
+        }
+        if sc.winch.hold_from_s.is_none() {
+            assert!(
+                off.payout_over_ticks > 0,
+                "{}: filter off, the drum stayed within its speed limit: {off:?}",
+                sc.name
+            );
+        }
         assert_eq!(on.tension_over_ticks, 0, "{}: {on:?}", sc.name);
         assert!(on.max_tension_n <= load, "{}: {on:?}", sc.name);
         assert_eq!(on.payout_over_ticks, 0, "{}: {on:?}", sc.name);
@@ -71,7 +95,12 @@ fn the_tension_row_holds_the_tethers_limits_that_the_scenarios_break_without_it(
             "{}: {on:?}",
             sc.name
         );
-        assert_eq!(on.fallback_ticks, 0, "{}: {on:?}", sc.name);
+        if sc.expect_fallback {
+            // Faster than the drum follows (commanded-dash): the maximum brake, flagged.
+            assert_eq!(on.fallback_ticks, on.max_brake_ticks, "{}: {on:?}", sc.name);
+        } else {
+            assert_eq!(on.fallback_ticks, 0, "{}: {on:?}", sc.name);
+        }
     }
 }
 

@@ -173,3 +173,55 @@ winch = ["follows", "holds"]
         "the held drum's tension peaked at {held_peak} N"
     );
 }
+
+/// The same cells with Leash commanding the winch and a slack floor of 8 N: the tether gets
+/// taut from the start's 0.3 m of slack and stays at the floor or above from then on, within
+/// the drum's speed, and the sphere and the ground hold. From 9 m, within the working load and
+/// without a fallback. A take-off 1.5 m above the winch under a taut tether is where this
+/// ends (BARRIER.md, "A drum Leash commands"): the tether is nearly vertical, so slowing the
+/// vehicle's radial speed to the drum's means descending, against the ground row; each such
+/// cell has maximum-brake fallbacks, and with 10 m/s of outward wind, a heavier vehicle and a
+/// reading 2 N high the tension went to 31.5 N of 30 for 53 ticks. The test holds those cells
+/// to what they did: within 1.1 × the load, every one over it with fallbacks.
+#[test]
+fn a_commanded_drum_keeps_the_tether_taut_within_its_limits() {
+    let g = grid(
+        r#"
+name = "reduced-commanded"
+duration-s = 12.0
+[axes]
+wind-speed-mps = [0.0, 10.0]
+wind-direction-deg = [0.0]
+gust-mps = [5.0]
+mass-error = [-0.2, 0.2]
+tension-bias-n = [-2.0, 2.0]
+control-period-s = [0.01]
+noise = [0.0]
+start-altitude-m = [1.5, 9.0]
+target = ["outside"]
+[tether]
+drum-torque-limit-nm = 5.0
+hold-from-s = 2.0
+drum-speed-limit-mps = [1.0]
+working-load-n = [30.0]
+winch = ["follows", "holds"]
+commanded = [true]
+slack-floor-n = 8.0
+"#,
+    );
+    let cells = run_grid(&g, jobs(), false);
+    assert_eq!(cells.len(), 2 * 2 * 2 * 2 * 2);
+    for c in &cells {
+        assert_cell_held(c);
+        assert_eq!(c.payout_over_ticks, 0, "past the drum's speed: {c:?}");
+        assert!(c.taut_at_s.is_some_and(|t| t < 5.0), "never taut: {c:?}");
+        assert_eq!(c.slack_ticks, 0, "slack after taut: {c:?}");
+        if c.params.start_altitude_m > 5.0 {
+            assert_eq!(c.tension_over_ticks, 0, "over the working load: {c:?}");
+            assert_eq!(c.fallback_ticks, 0, "{c:?}");
+        } else {
+            assert!(c.max_tension_n <= 1.1 * 30.0, "{c:?}");
+            assert!(c.tension_over_ticks == 0 || c.fallback_ticks > 0, "{c:?}");
+        }
+    }
+}
