@@ -128,16 +128,8 @@ target = ["outside", "inside"]
     }
 }
 
-/// The tether's own limits (plant-sim/sweeps/tether.toml, reduced): a drum that pays out at
-/// 1 m/s and a 30 N working load, the winch following the vehicle or braking its drum, the
-/// tension reading biased both ways. No tick over the working load or the drum's speed, none
-/// outside the sphere or below the ground.
-#[test]
-fn the_tethers_limits_hold_through_a_held_and_a_following_drum() {
-    let g = grid(
-        r#"
-name = "reduced-tether"
-duration-s = 12.0
+/// The reduced tether grid both tether tests fly, after its name.
+const REDUCED_TETHER: &str = r#"duration-s = 12.0
 [axes]
 wind-speed-mps = [0.0, 10.0]
 wind-direction-deg = [0.0]
@@ -154,8 +146,15 @@ hold-from-s = 2.0
 drum-speed-limit-mps = [1.0]
 working-load-n = [30.0]
 winch = ["follows", "holds"]
-"#,
-    );
+"#;
+
+/// The tether's own limits (plant-sim/sweeps/tether.toml, reduced): a drum that pays out at
+/// 1 m/s and a 30 N working load, the winch following the vehicle or braking its drum, the
+/// tension reading biased both ways. No tick over the working load or the drum's speed, none
+/// outside the sphere or below the ground.
+#[test]
+fn the_tethers_limits_hold_through_a_held_and_a_following_drum() {
+    let g = grid(&format!("name = \"reduced-tether\"\n{REDUCED_TETHER}"));
     let cells = run_grid(&g, jobs(), false);
     assert_eq!(cells.len(), 2 * 2 * 2 * 2 * 2);
     let mut held_peak: f64 = 0.0;
@@ -185,30 +184,9 @@ winch = ["follows", "holds"]
 /// to what they did: within 1.1 × the load, every one over it with fallbacks.
 #[test]
 fn a_commanded_drum_keeps_the_tether_taut_within_its_limits() {
-    let g = grid(
-        r#"
-name = "reduced-commanded"
-duration-s = 12.0
-[axes]
-wind-speed-mps = [0.0, 10.0]
-wind-direction-deg = [0.0]
-gust-mps = [5.0]
-mass-error = [-0.2, 0.2]
-tension-bias-n = [-2.0, 2.0]
-control-period-s = [0.01]
-noise = [0.0]
-start-altitude-m = [1.5, 9.0]
-target = ["outside"]
-[tether]
-drum-torque-limit-nm = 5.0
-hold-from-s = 2.0
-drum-speed-limit-mps = [1.0]
-working-load-n = [30.0]
-winch = ["follows", "holds"]
-commanded = [true]
-slack-floor-n = 8.0
-"#,
-    );
+    let g = grid(&format!(
+        "name = \"reduced-commanded\"\n{REDUCED_TETHER}commanded = [true]\nslack-floor-n = 8.0\n"
+    ));
     let cells = run_grid(&g, jobs(), false);
     assert_eq!(cells.len(), 2 * 2 * 2 * 2 * 2);
     for c in &cells {
