@@ -1,7 +1,8 @@
 //! Solve-time distribution of `SafetyFilter::filter` over envelope states, per path, with the
-//! Clarabel-only path (fast path off) measured in the same run as the baseline; and the cost of
+//! Clarabel-only path (fast path off) measured in the same run as the baseline; the cost of
 //! the tether's tension row (`[tether] working-load-n`, which needs `barrier.predict-delay`)
-//! against the same configuration without it.
+//! against the same configuration without it; and of a drum Leash commands
+//! (`tether.commands-winch`, a slack floor, the drum's speed in every state).
 //!
 //! `cargo run --release -p leash-filter --example filter_timing -- [ticks]`
 
@@ -16,6 +17,7 @@ use std::time::Instant;
 enum Setup {
     Default { fast_path: bool },
     Predicted { tension_row: bool },
+    Commanded,
 }
 
 fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogram<u64>; 4] {
@@ -25,6 +27,15 @@ fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogra
         Setup::Predicted { tension_row } => {
             cfg.barrier.predict_delay = true;
             cfg.tether.working_load_n = tension_row.then_some(30.0);
+        }
+        Setup::Commanded => {
+            cfg.barrier.predict_delay = true;
+            let t = &mut cfg.tether;
+            t.working_load_n = Some(30.0);
+            t.commands_winch = true;
+            t.drum_torque_limit_nm = Some(5.0);
+            t.drum_speed_limit_mps = Some(1.0);
+            t.slack_floor_n = Some(8.0);
         }
     }
     let mut filter = SafetyFilter::new(cfg).unwrap();
@@ -77,6 +88,20 @@ fn main() {
     let without = measure(Setup::Default { fast_path: false }, &inputs);
     let predicted = measure(Setup::Predicted { tension_row: false }, &inputs);
     let tension = measure(Setup::Predicted { tension_row: true }, &inputs);
+    // The same states with a drum speed and a nominal torque each, for the commanded drum.
+    let drum_inputs: Vec<_> = inputs
+        .iter()
+        .enumerate()
+        .map(|(k, (s, n))| {
+            let mut s = *s;
+            s.flags |= state_flags::TETHER_RATE_VALID;
+            s.tether_rate_mps = ((k % 21) as f64 - 10.0) * 0.09;
+            let mut n = *n;
+            n.winch_torque_nm = ((k % 11) as f64 - 5.0) * 1.2;
+            (s, n)
+        })
+        .collect();
+    let commanded = measure(Setup::Commanded, &drum_inputs);
     row("all, fast path on", &with[0]);
     row("  passthrough", &with[1]);
     row("  exact closed form", &with[2]);
@@ -87,6 +112,10 @@ fn main() {
     row("  passthrough", &tension[1]);
     row("  exact closed form", &tension[2]);
     row("  Clarabel", &tension[3]);
+    row("commanded drum", &commanded[0]);
+    row("  passthrough", &commanded[1]);
+    row("  exact closed form", &commanded[2]);
+    row("  Clarabel", &commanded[3]);
     let ratio =
         without[0].value_at_quantile(0.5) as f64 / with[0].value_at_quantile(0.5).max(1) as f64;
     println!("\nmedian speed-up of the fast path over Clarabel-only, same inputs: {ratio:.2}x");
@@ -97,5 +126,13 @@ fn main() {
         "the tension row's cost over predict-delay alone, same inputs: {:.2}x at the median, {:.2}x at p99",
         cost(0.5),
         cost(0.99)
+    );
+    let drum = |q: f64| {
+        commanded[0].value_at_quantile(q) as f64 / predicted[0].value_at_quantile(q).max(1) as f64
+    };
+    println!(
+        "a commanded drum's cost over predict-delay alone: {:.2}x at the median, {:.2}x at p99",
+        drum(0.5),
+        drum(0.99)
     );
 }
