@@ -119,20 +119,18 @@ fn main() {
     let ratio =
         without[0].value_at_quantile(0.5) as f64 / with[0].value_at_quantile(0.5).max(1) as f64;
     println!("\nmedian speed-up of the fast path over Clarabel-only, same inputs: {ratio:.2}x");
-    let cost = |q: f64| {
-        tension[0].value_at_quantile(q) as f64 / predicted[0].value_at_quantile(q).max(1) as f64
+    // The cost of a configuration over predict-delay alone at a quantile, same inputs.
+    let over = |h: &Histogram<u64>, q: f64| {
+        h.value_at_quantile(q) as f64 / predicted[0].value_at_quantile(q).max(1) as f64
     };
-    println!(
-        "the tension row's cost over predict-delay alone, same inputs: {:.2}x at the median, {:.2}x at p99",
-        cost(0.5),
-        cost(0.99)
-    );
-    let drum = |q: f64| {
-        commanded[0].value_at_quantile(q) as f64 / predicted[0].value_at_quantile(q).max(1) as f64
-    };
-    println!(
-        "a commanded drum's cost over predict-delay alone: {:.2}x at the median, {:.2}x at p99",
-        drum(0.5),
-        drum(0.99)
-    );
+    for (what, h) in [
+        ("the tension row", &tension[0]),
+        ("a commanded drum", &commanded[0]),
+    ] {
+        println!(
+            "{what}'s cost over predict-delay alone, same inputs: {:.2}x at the median, {:.2}x at p99",
+            over(h, 0.5),
+            over(h, 0.99)
+        );
+    }
 }

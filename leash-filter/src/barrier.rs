@@ -398,15 +398,15 @@ impl TensionBarrier {
 /// The radial frame of a vehicle at `p` moving at `v`: the tether's direction, the distance,
 /// the radial speed and the squared tangential speed; `None` within [`ROW_SCALE_FLOOR_M`] of
 /// the winch.
-struct Radial {
-    t: Vector3<f64>,
-    r: f64,
-    rdot: f64,
-    v_perp2: f64,
+pub(crate) struct Radial {
+    pub(crate) t: Vector3<f64>,
+    pub(crate) r: f64,
+    pub(crate) rdot: f64,
+    pub(crate) v_perp2: f64,
 }
 
 impl Radial {
-    fn of(p: &Vector3<f64>, v: &Vector3<f64>) -> Option<Self> {
+    pub(crate) fn of(p: &Vector3<f64>, v: &Vector3<f64>) -> Option<Self> {
         let r = p.norm();
         (r >= ROW_SCALE_FLOOR_M).then(|| {
             let t = p / r;

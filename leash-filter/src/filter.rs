@@ -2,8 +2,8 @@
 //! allocation after construction.
 
 use crate::barrier::{
-    DrumModel, DrumTension, GroundBarrier, KeepOutBarrier, LinearRow, SpeedBarrier, TensionBarrier,
-    TetherBarrier, drift_accel, inward_speed_row,
+    DrumModel, DrumTension, GroundBarrier, KeepOutBarrier, LinearRow, Radial, SpeedBarrier,
+    TensionBarrier, TetherBarrier, drift_accel, inward_speed_row,
 };
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
@@ -530,14 +530,10 @@ impl SafetyFilter {
         }
         let mut drum_flags = 0;
         let drum = self.winch.as_ref().map(|w| {
-            let (nominal_mps2, flags) =
+            let (drum, flags) =
                 self.drum_rows(w, state, views, drift, nominal, &mut rows, &mut winch);
             drum_flags = flags;
-            DrumVar {
-                row0: w.row0,
-                nominal_mps2,
-                weight: w.weight,
-            }
+            drum
         });
         let mut info = RobustInfo {
             observer_error_mps2: self.observer.error_bound(),
@@ -635,8 +631,9 @@ impl SafetyFilter {
     }
 
     /// The rows of a drum Leash commands, written into `rows` and `winch` (BARRIER.md, "A drum
-    /// Leash commands"), and the drum's target acceleration (the nominal torque's, or a slack
-    /// tether's recovery), with the flags of the rows on the drum that gave way. The rows on
+    /// Leash commands"), and the drum's variable: its target acceleration (the nominal
+    /// torque's, or a slack tether's recovery) and the interval its rows allow; with the flags
+    /// of the rows on the drum that gave way. The rows on
     /// the drum alone are resolved here, in priority: the torque (what the motor can do), the
     /// speed limits, the band's top, the slack floor. A row that leaves no acceleration with
     /// those before it gives way to the nearest they allow (speed: `SPEED_RELAXED`, dropped;
@@ -652,18 +649,24 @@ impl SafetyFilter {
         nominal: &NominalCommand,
         rows: &mut [LinearRow; MAX_LINEAR_ROWS],
         winch: &mut [f64; MAX_LINEAR_ROWS],
-    ) -> (f64, u16) {
+    ) -> (DrumVar, u16) {
         let (tension, rate) = drum_reading(state);
         let p = Vector3::from(state.position_m);
         let v = Vector3::from(state.velocity_mps);
-        let r = p.norm().max(1e-9);
-        let t = p / r;
-        let rdot = t.dot(&v);
-        let v_perp2 = (v.norm_squared() - rdot * rdot).max(0.0);
+        // Within ROW_SCALE_FLOOR_M of the winch there is no radial frame: the band's rows see
+        // no radial motion there.
+        let q = Radial::of(&p, &v).unwrap_or(Radial {
+            t: Vector3::zeros(),
+            r: 1.0,
+            rdot: 0.0,
+            v_perp2: 0.0,
+        });
+        let rdot = q.rdot;
         // The vehicle's radial acceleration now, as its inner loop realises the commands sent,
         // and how far it may be off; the drum's own error beside it.
         let radial =
-            t.dot(&(self.observer.applied() + drift + self.observer.estimate())) + v_perp2 / r;
+            q.t.dot(&(self.observer.applied() + drift + self.observer.estimate()))
+                + q.v_perp2 / q.r;
         let off = self.drum_offset_mps2(w);
         let rb = &self.config.robust;
         let rate_err = rb.estimate_velocity_error_mps + rb.velocity_noise_mps + w.rate_error_mps;
@@ -730,6 +733,7 @@ impl SafetyFilter {
                 // row before it) allow.
                 Some(_) => {
                     put(drum_row::SLACK, (1.0, interval.0), rows);
+                    interval.1 = interval.0;
                     flags |= command_flags::SLACK_DROPPED;
                 }
                 // Slack: the drum's target is to take it in, as near as the rows allow.
@@ -747,7 +751,13 @@ impl SafetyFilter {
                 );
             }
         }
-        (target, flags)
+        let drum = DrumVar {
+            row0: w.row0,
+            nominal_mps2: target,
+            weight: w.weight,
+            interval_mps2: interval,
+        };
+        (drum, flags)
     }
 
     /// How far the stretch's acceleration may be from what the drum's rows see, m/s²: the
@@ -1030,11 +1040,10 @@ impl SafetyFilter {
                 let Some(w) = self.winch else {
                     return self.max_brake(state, nominal, &problem, reason, flags, iterations);
                 };
-                let (lo, hi) = problem.drum_interval();
-                let a_w = problem
-                    .drum
-                    .map_or(0.0, |d| d.nominal_mps2)
-                    .clamp(lo, hi.max(lo));
+                let a_w = problem.drum.map_or(0.0, |d| {
+                    let (lo, hi) = d.interval_mps2;
+                    d.nominal_mps2.clamp(lo, hi.max(lo))
+                });
                 let sliced = problem.slice(a_w);
                 let mut out = self.max_brake(state, nominal, &sliced, reason, flags, iterations);
                 let (tension, rate) = drum_reading(state);
@@ -1093,20 +1102,27 @@ impl SafetyFilter {
         problem: &QpProblem,
     ) -> Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)> {
         let u_nom = problem.nominal;
-        let a_nom = problem.drum.map_or(0.0, |d| d.nominal_mps2);
-        let (lo, hi) = problem.drum_interval();
-        if lo > hi {
-            return Err((FallbackReason::Infeasible, 0));
-        }
-        let a_fixed = a_nom.clamp(lo, hi);
-        let fixed = problem.slice(a_fixed);
+        // Without a drum the problem is its own slice: no copy, no scan of the rows.
+        let sliced;
+        let (a_nom, a_fixed, fixed) = match problem.drum {
+            None => (0.0, 0.0, problem),
+            Some(d) => {
+                let (lo, hi) = d.interval_mps2;
+                if lo > hi {
+                    return Err((FallbackReason::Infeasible, 0));
+                }
+                let a_fixed = d.nominal_mps2.clamp(lo, hi);
+                sliced = problem.slice(a_fixed);
+                (d.nominal_mps2, a_fixed, &sliced)
+            }
+        };
         let solved = if a_fixed == a_nom && fixed.max_violation(&u_nom, &self.cones) <= 0.0 {
             Ok((CommandStatus::Passthrough, u_nom, a_nom, 0))
         } else if let Some(u) = self
             .config
             .solver
             .fast_path
-            .then(|| solve_exact(&fixed, &self.weights, &self.cones))
+            .then(|| solve_exact(fixed, &self.weights, &self.cones))
             .flatten()
             .filter(|u| !problem.coupled_row_active(u, a_fixed))
         {

@@ -62,6 +62,9 @@ pub struct DrumVar {
     pub nominal_mps2: f64,
     /// Weight of its deviation against the vehicle's (dimensionless, > 0).
     pub weight: f64,
+    /// The accelerations the rows on the drum alone allow, m/s² (lo ≤ hi: those rows are
+    /// resolved in priority when they are built).
+    pub interval_mps2: (f64, f64),
 }
 
 /// A constraint counts as active (binding) when its slack is below this, m/s².
@@ -151,23 +154,6 @@ impl QpProblem {
             out.drum = None;
         }
         out
-    }
-
-    /// The interval of drum accelerations the rows on the drum alone (zero normal) allow,
-    /// m/s²; `(−∞, ∞)` without a drum. Empty (lo > hi) when they conflict.
-    pub fn drum_interval(&self) -> (f64, f64) {
-        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for (row, &c) in self.rows.iter().zip(&self.winch).take(self.n_linear) {
-            if row.normal == Vector3::zeros() && c != 0.0 {
-                let at = row.bound / c;
-                if c > 0.0 {
-                    hi = hi.min(at);
-                } else {
-                    lo = lo.max(at);
-                }
-            }
-        }
-        (lo, hi)
     }
 
     /// True if some row on both the vehicle and the drum is within [`ACTIVE_TOL`] of binding
@@ -324,11 +310,11 @@ impl ClarabelQp {
             }
             colptr.push(nzval.len());
         }
-        // The drum's column: the tension row and the drum rows may carry its coefficient.
+        // The drum's column: the drum rows carry its coefficient.
         let drum_index = drum.map(|(row0, _)| {
             let mut index = [usize::MAX; MAX_LINEAR_ROWS];
-            for row in std::iter::once(ROW_TENSION).chain(row0..n_linear) {
-                index[row] = nzval.len();
+            for (row, slot) in index.iter_mut().enumerate().take(n_linear).skip(row0) {
+                *slot = nzval.len();
                 rowval.push(row);
                 nzval.push(0.0);
             }
