@@ -28,15 +28,7 @@ fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogra
             cfg.barrier.predict_delay = true;
             cfg.tether.working_load_n = tension_row.then_some(30.0);
         }
-        Setup::Commanded => {
-            cfg.barrier.predict_delay = true;
-            let t = &mut cfg.tether;
-            t.working_load_n = Some(30.0);
-            t.commands_winch = true;
-            t.drum_torque_limit_nm = Some(5.0);
-            t.drum_speed_limit_mps = Some(1.0);
-            t.slack_floor_n = Some(8.0);
-        }
+        Setup::Commanded => cfg = leash_filter::envelope::commanded_drum(cfg),
     }
     let mut filter = SafetyFilter::new(cfg).unwrap();
     let new = || Histogram::<u64>::new_with_bounds(1, 10_000_000, 3).unwrap();

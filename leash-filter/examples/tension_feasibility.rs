@@ -5,10 +5,17 @@
 //! this counts those ticks, and those without a solution even then. A measurement, not a proof: the row's feasibility is not
 //! proven (BARRIER.md, "The tether's tension", where it ends), and this prints where it fails.
 //!
-//! `cargo run --release -p leash-filter --example tension_feasibility -- [states]`
+//! With `commanded`, the same for a drum Leash commands (`tether.commands-winch`, a 1 m/s
+//! drum, 5 N·m, an 8 N floor): states inside every row's set (the tension row's against the
+//! drum's sustained speed, the band's ends, the follow and tangential rows, the inward speed),
+//! the drum at a speed within its limit, taut or slack; it counts the answers without a
+//! solution and the rows that gave way.
+//!
+//! `cargo run --release -p leash-filter --example tension_feasibility -- [states] [commanded]`
 
-use leash_filter::barrier::TetherBarrier;
-use leash_filter::envelope::{Rng, envelope_state, nominal_command};
+use leash_filter::envelope::{
+    Rng, commanded_drum, commanded_envelope_state, nominal_command, unpredicted_envelope_state,
+};
 use leash_filter::prelude::*;
 use nalgebra::Vector3;
 
@@ -22,25 +29,17 @@ enum Part {
     TooFastAround,
 }
 
-fn sample(
-    filter: &SafetyFilter,
-    lag: &TetherBarrier,
-    rng: &mut Rng,
-    taut_to_n: f64,
-) -> (VehicleState, Part) {
+fn sample(filter: &SafetyFilter, rng: &mut Rng, taut_to_n: f64) -> (VehicleState, Part) {
     let g = *filter.gains();
     let cfg = filter.config();
     let tension = *filter.tension_barrier().expect("a working load");
     let budget =
         g.authority_mps2 - tension.braking_mps2 - cfg.robust.tension_error_n / cfg.vehicle.mass_kg;
     loop {
-        let mut s = envelope_state(filter, rng);
+        let mut s = unpredicted_envelope_state(filter, rng);
         let p = Vector3::from(s.position_m);
         let v = Vector3::from(s.velocity_mps);
         let r = p.norm();
-        if r < 1.0 || v.norm() > g.unpredicted_speed_mps || lag.curve_margin(&p, &v) < 0.0 {
-            continue;
-        }
         if rng.one_in(2) {
             let t = rng.range(0.0, taut_to_n);
             s.tether_tension_n = t;
@@ -68,14 +67,11 @@ fn main() {
     cfg.solver.time_limit_us = 1_000_000;
     cfg.barrier.predict_delay = true;
     cfg.tether.working_load_n = Some(30.0);
+    if std::env::args().nth(2).as_deref() == Some("commanded") {
+        return commanded(cfg, states);
+    }
     let mut filter = SafetyFilter::new(cfg).unwrap();
     let g = *filter.gains();
-    let lag = TetherBarrier::new(
-        filter.config().barrier.l_max_m - g.unpredicted_margin_m,
-        g.braking_accel_mps2,
-        g.curve_smoothing_mps,
-        g.recovery_rate_per_s,
-    );
     println!(
         "{states} states per row, working load 30 N; A = {:.2} m/s², row braking {:.2} m/s², envelope tension {:.2} N",
         g.authority_mps2,
@@ -92,7 +88,7 @@ fn main() {
         // relaxed) per part.
         let mut tally = [(0usize, 0usize, 0usize, 0usize, f64::INFINITY); 2];
         for _ in 0..states {
-            let (state, part) = sample(&filter, &lag, &mut rng, taut_to);
+            let (state, part) = sample(&filter, &mut rng, taut_to);
             let out = filter.filter(&state, &nominal_command(&mut rng));
             let t = &mut tally[part as usize];
             t.0 += 1;
@@ -111,6 +107,45 @@ fn main() {
                 "| {taut_to:.2} | {part:?} | {} | {} | {} | {} | {:.2} |",
                 t.0, t.1, t.2, t.3, t.4
             );
+        }
+    }
+}
+
+fn commanded(cfg: FilterConfig, states: usize) {
+    let mut filter = SafetyFilter::new(commanded_drum(cfg)).unwrap();
+    let g = *filter.gains();
+    println!(
+        "{states} states per row, a commanded 1 m/s drum, working load 30 N, floor 8 N; envelope tension {:.2} N",
+        g.envelope_tension_n
+    );
+    println!(
+        "| taut up to [N] | states | no solution | speed rows dropped | tension relaxed | slack dropped | lowest altitude without a solution [m] |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for taut_to in [g.envelope_tension_n.max(8.5), 30.0] {
+        let mut rng = Rng::new(0xd7a3);
+        let (mut none, mut speed, mut relaxed, mut dropped) = (0, 0, 0, 0);
+        let mut lowest = f64::INFINITY;
+        let mut first = None;
+        for _ in 0..states {
+            let state = commanded_envelope_state(&filter, &mut rng, taut_to);
+            let mut nominal = nominal_command(&mut rng);
+            nominal.winch_torque_nm = rng.range(-5.0, 5.0);
+            let out = filter.filter(&state, &nominal);
+            if matches!(FilterOutcome::of(&out), FilterOutcome::Fallback(_)) {
+                none += 1;
+                lowest = lowest.min(state.position_m[2]);
+                first.get_or_insert((state, nominal, out.reason()));
+            }
+            speed += usize::from(out.flags & command_flags::SPEED_RELAXED != 0);
+            relaxed += usize::from(out.flags & command_flags::TENSION_RELAXED != 0);
+            dropped += usize::from(out.flags & command_flags::SLACK_DROPPED != 0);
+        }
+        println!(
+            "| {taut_to:.2} | {states} | {none} | {speed} | {relaxed} | {dropped} | {lowest:.2} |"
+        );
+        if let Some(f) = first {
+            println!("first without a solution: {f:?}");
         }
     }
 }

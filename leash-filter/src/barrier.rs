@@ -437,8 +437,42 @@ pub fn inward_speed_row(
     })
 }
 
-/// The gain of a slack tether's recovery toward `tether.slack-recovery-mps`, 1/s.
-pub const SLACK_RECOVERY_GAIN_PER_S: f64 = 5.0;
+/// Beside a tether the vehicle strains: its tangential speed within what a centripetal budget
+/// `a_c` turns at its distance, `h = a_c·r − ‖v⊥‖² ≥ 0`. The tension row asks the vehicle to
+/// brake inward by its curve's deceleration plus `‖v⊥‖²/r` (what holding the distance takes);
+/// near the winch that term is unbounded, and a vehicle flying past the winch's top at speed
+/// would leave the row no input to satisfy. With `‖v⊥‖²/r ≤ a_c` the row asks for at most
+/// `a_b + a_c`. First-order: `d/dt‖v⊥‖² = 2·v⊥ᵀ(u + f) − 2·ṙ·‖v⊥‖²/r`, so `ḣ ≥ −γ·h` is
+/// `v̂⊥ᵀu ≤ (a_c·ṙ + 2·ṙ·‖v⊥‖²/r + γ·h)/(2·‖v⊥‖) − v̂⊥ᵀf` at `p`, `v`; slack for a vehicle
+/// (nearly) without tangential speed.
+pub fn tangential_speed_row(
+    p: &Vector3<f64>,
+    v: &Vector3<f64>,
+    budget_mps2: f64,
+    rate_per_s: f64,
+    drift: &Vector3<f64>,
+) -> LinearRow {
+    let Some(q) = Radial::of(p, v) else {
+        return LinearRow::SLACK;
+    };
+    let speed = q.v_perp2.sqrt();
+    if speed < SPEED_ROW_FLOOR_MPS {
+        return LinearRow::SLACK;
+    }
+    let n = (v - q.t * q.rdot) / speed;
+    let h = budget_mps2 * q.r - q.v_perp2;
+    LinearRow {
+        normal: n,
+        bound: (budget_mps2 * q.rdot + 2.0 * q.rdot * q.v_perp2 / q.r + rate_per_s * h)
+            / (2.0 * speed)
+            - n.dot(drift),
+    }
+}
+
+/// The deceleration of a slack tether's closing speed as it nears the floor, m/s²: the
+/// recovery meets the tether at `sqrt(2·a·e_min)` (0.18 m/s at 8 N on 1000 N/m), not at
+/// `tether.slack-recovery-mps`.
+pub const SLACK_CONTACT_DECEL_MPS2: f64 = 2.0;
 
 /// The tension band a drum Leash commands holds (BARRIER.md, "A drum Leash commands"): the
 /// stretch `e = ‖p‖ − ℓ` within `[e_min, e_max]` (`T_min/K`, `T_max/K`), each end a
@@ -468,6 +502,23 @@ impl DrumTension {
         radial_mps2 + 2.0 * a * stretch_rate_mps - a * a * (self.top_m - stretch_m)
     }
 
+    /// The most radial acceleration the vehicle may have for the band's top to stay within a
+    /// drum that accelerates at most at `reach_mps2`, m/s²: the top as a second-order barrier
+    /// at the vehicle's rate `α_v` with `a_w = reach`, `r̈ ≤ reach + α_v²·(e_max − e) − 2·α_v·ė`
+    /// (upper bounds of the stretch and its rate). Inside its set (`ė ≤ α_v·(e_max − e)`)
+    /// the drum's own row at `α ≥ α_v` is then within reach: `r̈ + 2·α·ė − α²·(e_max − e) ≤
+    /// reach` as `2·(α − α_v)·ė ≤ (α² − α_v²)·(e_max − e)`.
+    pub fn follow_radial_max_mps2(
+        &self,
+        stretch_m: f64,
+        stretch_rate_mps: f64,
+        reach_mps2: f64,
+        rate_per_s: f64,
+    ) -> f64 {
+        let a = rate_per_s.min(self.rate_per_s);
+        reach_mps2 + a * a * (self.top_m - stretch_m) - 2.0 * a * stretch_rate_mps
+    }
+
     /// The most drum acceleration that keeps `e ≥ e_min`, m/s², from lower bounds of the
     /// stretch, its rate and the vehicle's radial acceleration:
     /// `a_w ≤ r̈ + 2·α·ė + α²·(e − e_min)`. `None` without a floor, or below it: a slack tether
@@ -484,11 +535,28 @@ impl DrumTension {
             .then_some(radial_mps2 + 2.0 * a * stretch_rate_mps + a * a * (stretch_m - floor))
     }
 
-    /// Below the floor: the drum's acceleration that closes the stretch at `v_rec` (gain
-    /// [`SLACK_RECOVERY_GAIN_PER_S`]), given the vehicle's radial acceleration and the
-    /// stretch's rate, m/s²: `a_w = r̈ − k·(v_rec − ė)`.
-    pub fn recovery_accel_mps2(&self, radial_mps2: f64, stretch_rate_mps: f64) -> f64 {
-        radial_mps2 - SLACK_RECOVERY_GAIN_PER_S * (self.recovery_mps - stretch_rate_mps)
+    /// Below the floor: the drum's acceleration that closes the slack, m/s², given the lower
+    /// bound of the stretch, the stretch's rate and the vehicle's radial acceleration. The
+    /// closing speed it tracks (at the band's rate α) is a braking curve on the gap to the
+    /// floor, `ė* = max(v_min, min(v_rec, sqrt(2·a_c·(e_min − e))))` with a_c
+    /// [`SLACK_CONTACT_DECEL_MPS2`]: the drum follows the vehicle out at its radial speed less
+    /// ė*, and the tether is met slowly enough for the band's rows to take it up:
+    /// `a_w = r̈ − α·(ė* − ė)`. `v_min` (`min_closing_mps`) is what the tracking's errors
+    /// (the drum's acceleration off by its offset, over α; the rate's reading) could hold
+    /// back: at less, the recovery could stall under the floor. `None` without a floor.
+    pub fn recovery_accel_mps2(
+        &self,
+        stretch_m: f64,
+        radial_mps2: f64,
+        stretch_rate_mps: f64,
+        min_closing_mps: f64,
+    ) -> Option<f64> {
+        let gap = (self.floor_m? - stretch_m).max(0.0);
+        let closing = self
+            .recovery_mps
+            .min((2.0 * SLACK_CONTACT_DECEL_MPS2 * gap).sqrt())
+            .max(min_closing_mps);
+        Some(radial_mps2 - self.rate_per_s * (closing - stretch_rate_mps))
     }
 }
 
@@ -778,6 +846,34 @@ mod tests {
                 u + f,
             );
             let slack = row.bound - row.normal.dot(&u);
+            assert!(
+                (slack - cond).abs() < 1e-4 * (1.0 + cond.abs()),
+                "{slack} vs {cond}"
+            );
+        }
+    }
+
+    #[test]
+    fn tangential_speed_row_matches_finite_differences() {
+        let (budget, rate) = (0.7, 3.0);
+        let h = |p: &Vector3<f64>, v: &Vector3<f64>| {
+            let r = p.norm();
+            let rdot = p.dot(v) / r;
+            budget * r - (v.norm_squared() - rdot * rdot)
+        };
+        for (p, v, u, f) in samples() {
+            if p.norm() < 0.5 {
+                continue;
+            }
+            let row = tangential_speed_row(&p, &v, budget, rate, &f);
+            let cond = fd_condition(h, rate, p, v, u + f);
+            let q = Radial::of(&p, &v).unwrap();
+            let scale = 2.0 * q.v_perp2.sqrt();
+            if scale == 0.0 {
+                assert_eq!(row, LinearRow::SLACK);
+                continue;
+            }
+            let slack = (row.bound - row.normal.dot(&u)) * scale;
             assert!(
                 (slack - cond).abs() < 1e-4 * (1.0 + cond.abs()),
                 "{slack} vs {cond}"

@@ -1,7 +1,8 @@
 //! Seeded samplers of the documented operating envelope, for tests, benchmarks and examples.
 
-use crate::SafetyFilter;
-use leash_contract::{NominalCommand, VehicleState};
+use crate::barrier::TetherBarrier;
+use crate::{FilterConfig, SafetyFilter};
+use leash_contract::{NominalCommand, VehicleState, state_flags};
 use nalgebra::Vector3;
 
 /// SplitMix64: small, seeded, reproducible.
@@ -105,6 +106,107 @@ pub fn envelope_state(filter: &SafetyFilter, rng: &mut Rng) -> VehicleState {
             ..VehicleState::default()
         };
     }
+}
+
+/// A state of the envelope for a drum Leash commands (`tether.commands-winch` with a working
+/// load, a drum speed limit and a slack floor): as [`envelope_state`], farther than 1 m from
+/// the winch and as [`unpredicted_envelope_state`], the drum at a
+/// speed within its sustained one, the tether taut (from the floor up to `taut_to_n`) or up to
+/// 0.3 m slack, and inside every row's set: the tension row's against the sustained speed, the
+/// band's ends and the follow row's at the vehicle's rate, the tangential row's, the inward
+/// speed's.
+pub fn commanded_envelope_state(
+    filter: &SafetyFilter,
+    rng: &mut Rng,
+    taut_to_n: f64,
+) -> VehicleState {
+    let g = *filter.gains();
+    let t = &filter.config().tether;
+    let e_max_n = t.tension_limit_n().expect("a working load");
+    let tension = *filter.tension_barrier().expect("a working load");
+    let (k, v_max) = (
+        t.stiffness_npm,
+        t.drum_speed_limit_mps.expect("a drum speed limit"),
+    );
+    let (e_max, e_min) = (e_max_n / k, t.slack_floor_n.expect("a slack floor") / k);
+    // The drum's sustained speed, within the filter's: its offset is at least the inner loop's
+    // error and the drum's own, the tension reading's error times r_w²/I_w.
+    let r = &filter.config().robust;
+    let drum_error = t.drum_radius_m.powi(2) * r.tension_error_n / t.drum_inertia_kgm2;
+    let v_s =
+        v_max - t.drum_rate_error_mps - (r.inner_loop_error_mps2 + drum_error) / t.drum_rate_per_s;
+    let budget = 0.5 * (g.authority_mps2 - g.braking_accel_mps2);
+    let alpha_v = t.rate_per_s.min(t.drum_tension_rate_per_s);
+    loop {
+        let mut s = unpredicted_envelope_state(filter, rng);
+        let p = Vector3::from(s.position_m);
+        let v = Vector3::from(s.velocity_mps);
+        let r = p.norm();
+        let rdot = p.dot(&v) / r;
+        let v_perp2 = (v.norm_squared() - rdot * rdot).max(0.0);
+        let rate = rng.range(-v_s, v_s);
+        let taut = rng.one_in(2);
+        let stretch = if taut {
+            rng.range(e_min, taut_to_n.min(e_max_n) / k)
+        } else {
+            -rng.range(0.0, 0.3)
+        };
+        s.tether_length_m = r - stretch;
+        s.tether_tension_n = k * stretch.max(0.0);
+        s.tether_rate_mps = rate;
+        s.flags |= state_flags::TETHER_RATE_VALID;
+        let edot = rdot - rate;
+        let inside = v_perp2 <= budget * r
+            && rdot >= -v_s
+            && tension.value(filter.stretch_upper_m(&s), rdot - v_s) >= 0.0
+            && edot <= alpha_v * (e_max - stretch)
+            && (!taut || edot >= -alpha_v * (stretch - e_min));
+        if inside {
+            return s;
+        }
+    }
+}
+
+/// A state of [`envelope_state`] farther than 1 m from the winch, no faster than a tick
+/// without a prediction admits and inside the braking curve of [`unpredicted_sphere`]: a state
+/// the tether row holds whatever the filter's view of it.
+pub fn unpredicted_envelope_state(filter: &SafetyFilter, rng: &mut Rng) -> VehicleState {
+    let g = filter.gains();
+    let lag = unpredicted_sphere(filter);
+    loop {
+        let s = envelope_state(filter, rng);
+        let p = Vector3::from(s.position_m);
+        let v = Vector3::from(s.velocity_mps);
+        if p.norm() >= 1.0 && v.norm() <= g.unpredicted_speed_mps && lag.curve_margin(&p, &v) >= 0.0
+        {
+            return s;
+        }
+    }
+}
+
+/// The sphere's barrier on a tick without a prediction (the full lag margin), for samplers of
+/// states the filter's tether row holds whatever its view.
+pub fn unpredicted_sphere(filter: &SafetyFilter) -> TetherBarrier {
+    let g = filter.gains();
+    TetherBarrier::new(
+        filter.config().barrier.l_max_m - g.unpredicted_margin_m,
+        g.braking_accel_mps2,
+        g.curve_smoothing_mps,
+        g.recovery_rate_per_s,
+    )
+}
+
+/// `cfg` with `barrier.predict-delay` and a drum Leash commands, as the examples and tests fly
+/// it: a 30 N working load, a 1 m/s drum of 5 N·m and an 8 N slack floor.
+pub fn commanded_drum(mut cfg: FilterConfig) -> FilterConfig {
+    cfg.barrier.predict_delay = true;
+    let t = &mut cfg.tether;
+    t.working_load_n = Some(30.0);
+    t.commands_winch = true;
+    t.drum_torque_limit_nm = Some(5.0);
+    t.drum_speed_limit_mps = Some(1.0);
+    t.slack_floor_n = Some(8.0);
+    cfg
 }
 
 /// A valid nominal command: anything from gentle to well past the input limits.

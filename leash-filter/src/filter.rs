@@ -3,7 +3,7 @@
 
 use crate::barrier::{
     DrumModel, DrumTension, GroundBarrier, KeepOutBarrier, LinearRow, Radial, SpeedBarrier,
-    TensionBarrier, TetherBarrier, drift_accel, inward_speed_row,
+    TensionBarrier, TetherBarrier, drift_accel, inward_speed_row, tangential_speed_row,
 };
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::exact::solve_exact;
@@ -116,6 +116,9 @@ struct WinchRows {
     accel_error_mps2: f64,
     /// The speed reading's error, m/s.
     rate_error_mps: f64,
+    /// The centripetal budget of the tangential row beside a strained tether, m/s²: half the
+    /// authority the tension row's braking leaves.
+    tangent_budget_mps2: f64,
 }
 
 /// The drum's reel-in speed, measured from the paid-out length over windows of at least
@@ -259,6 +262,8 @@ impl SafetyFilter {
                 weight: t.drum_weight,
                 accel_error_mps2: model.accel_error_mps2(config.robust.tension_error_n),
                 rate_error_mps: t.drum_rate_error_mps,
+                tangent_budget_mps2: 0.5
+                    * (gains.authority_mps2 - gains.braking_accel_mps2).max(0.0),
             }
         });
         let n_linear =
@@ -522,12 +527,6 @@ impl SafetyFilter {
         rows[ROW_GROUND] = self.ground.row_of_tube(&pg, &vg, &views.motion, drift);
         rows[ROW_SPEED] = self.speed.row(&views.motion, drift);
         let mut winch = [0.0; MAX_LINEAR_ROWS];
-        if let Some(row) = self.tension_row(state, views, drift) {
-            rows[ROW_TENSION] = row;
-        }
-        for (i, zone) in self.keep_out.iter().flatten().enumerate() {
-            rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
-        }
         let mut drum_flags = 0;
         let drum = self.winch.as_ref().map(|w| {
             let (drum, flags) =
@@ -535,6 +534,24 @@ impl SafetyFilter {
             drum_flags = flags;
             drum
         });
+        if let Some(row) = self.tension_row(state, views, drift) {
+            rows[ROW_TENSION] = row;
+            // Beside a drum Leash commands, the vehicle keeps its tangential speed within what
+            // the row's braking leaves (the row's own `‖v⊥‖²/r`), slack or taut: a tangential
+            // speed near the winch turns into radial speed before the row binds.
+            if let Some(w) = &self.winch {
+                rows[w.row0 + drum_row::TANGENT] = tangential_speed_row(
+                    &pt,
+                    &vt,
+                    w.tangent_budget_mps2,
+                    self.gains.speed_rate_per_s,
+                    drift,
+                );
+            }
+        }
+        for (i, zone) in self.keep_out.iter().flatten().enumerate() {
+            rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
+        }
         let mut info = RobustInfo {
             observer_error_mps2: self.observer.error_bound(),
             ..RobustInfo::default()
@@ -708,9 +725,29 @@ impl SafetyFilter {
             interval = (-lo.1, hi.1);
             flags |= command_flags::SPEED_RELAXED;
         }
+        let stretch_upper = self.stretch_upper_m(state);
+        // On the vehicle: no faster outward than the drum, at its fastest, can follow within
+        // the band's top. Measured from the radial acceleration it realises: the inner loop's
+        // and the drum's error off (the robust layer takes the observer's).
+        if q.r > 0.0 && q.t != Vector3::zeros() {
+            let most = w.band.follow_radial_max_mps2(
+                stretch_upper,
+                edot + rate_err,
+                interval.1,
+                self.config.tether.rate_per_s,
+            );
+            rows[w.row0 + drum_row::FOLLOW] = LinearRow {
+                normal: q.t,
+                bound: most
+                    - q.t.dot(drift)
+                    - q.v_perp2 / q.r
+                    - rb.inner_loop_error_mps2
+                    - w.accel_error_mps2,
+            };
+        }
         let top = w
             .band
-            .min_accel_mps2(self.stretch_upper_m(state), edot + rate_err, radial + off);
+            .min_accel_mps2(stretch_upper, edot + rate_err, radial + off);
         if meet(-1.0, -top, &mut interval) {
             put(drum_row::TENSION, (-1.0, -top), rows);
         } else {
@@ -737,7 +774,15 @@ impl SafetyFilter {
                     flags |= command_flags::SLACK_DROPPED;
                 }
                 // Slack: the drum's target is to take it in, as near as the rows allow.
-                None => target = target.min(w.band.recovery_accel_mps2(radial, edot)),
+                None => {
+                    let min_closing = off / w.band.rate_per_s + rate_err;
+                    if let Some(rec) =
+                        w.band
+                            .recovery_accel_mps2(stretch, radial, edot - rate_err, min_closing)
+                    {
+                        target = target.min(rec);
+                    }
+                }
             }
             // The vehicle no faster inward than the drum reels in, once the tether is taut.
             if stretch >= floor {
@@ -998,7 +1043,7 @@ impl SafetyFilter {
         // The slack floor is the first to give way: a slack tether is a snag's risk, not a
         // tether past its reach, its load or its drum.
         if let Some(w) = self.winch
-            && matches!(solved, Err((FallbackReason::Infeasible, _)))
+            && self.unanswered(&solved)
             && problem.rows[w.row0 + drum_row::INWARD] != LinearRow::SLACK
         {
             problem.rows[w.row0 + drum_row::INWARD] = LinearRow::SLACK;
@@ -1008,12 +1053,21 @@ impl SafetyFilter {
         // The speed row keeps the vehicle where the other rows are proven feasible; it never
         // makes them infeasible. Where all rows together have no solution, it is dropped, and
         // the answer is flagged.
-        if matches!(solved, Err((FallbackReason::Infeasible, _)))
-            && problem.rows[ROW_SPEED] != LinearRow::SLACK
-        {
-            problem.rows[ROW_SPEED] = LinearRow::SLACK;
-            flags |= command_flags::SPEED_RELAXED;
-            solved = self.solve(&problem);
+        // The tangential row beside a drum Leash commands is a speed row too, and goes with it.
+        if self.unanswered(&solved) {
+            let tangent = self
+                .winch
+                .into_iter()
+                .flat_map(|w| [w.row0 + drum_row::TANGENT, w.row0 + drum_row::FOLLOW]);
+            let mut dropped = false;
+            for k in std::iter::once(ROW_SPEED).chain(tangent) {
+                dropped |= problem.rows[k] != LinearRow::SLACK;
+                problem.rows[k] = LinearRow::SLACK;
+            }
+            if dropped {
+                flags |= command_flags::SPEED_RELAXED;
+                solved = self.solve(&problem);
+            }
         }
         // The tension row next: the sphere and the ground are the guarantee every
         // configuration has, and where the tension row's worst case and theirs pull apart (the
@@ -1023,7 +1077,7 @@ impl SafetyFilter {
         // vertically at a take-off beside the winch); dropping the row instead let a tether
         // on a 1 m/s drum reach 68 N of a 30 N working load (BARRIER.md, "The tether's
         // tension").
-        if matches!(solved, Err((FallbackReason::Infeasible, _)))
+        if self.unanswered(&solved)
             && let Some(mut row) = self.tension_row(state, &views, &drift)
         {
             row.bound -= row.normal.dot(&self.observer.estimate());
@@ -1087,6 +1141,22 @@ impl SafetyFilter {
         }
         self.applied(&u, nominal.stamp_ns);
         out
+    }
+
+    /// Whether a solve gave no answer that a relaxed problem could give: the rows have no
+    /// common point, or the solver stopped short of one (its iterations, or a numerical
+    /// failure: Clarabel can stall on a feasible problem whose rows nearly conflict), but not
+    /// the wall-time limit, which another solve would only overrun further.
+    #[allow(clippy::type_complexity)]
+    fn unanswered(
+        &self,
+        solved: &Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)>,
+    ) -> bool {
+        match solved {
+            Err((FallbackReason::Infeasible, _)) => true,
+            Err((FallbackReason::SolverFailure, _)) => !self.qp.timed_out(),
+            _ => false,
+        }
     }
 
     /// The QP's answer: the nominal if it satisfies every row, else the exact path's, else

@@ -28,9 +28,9 @@ pub const ROW_TENSION: usize = 4;
 /// Index of the first keep-out row.
 pub const ROW_KEEP_OUT_0: usize = 5;
 /// Rows of a drum Leash commands (`tether.commands-winch`), after the keep-out rows.
-pub const DRUM_ROWS: usize = 7;
-/// Offsets of the drum rows from [`DrumVar::row0`]. All but [`drum_row::INWARD`] are on the
-/// drum alone.
+pub const DRUM_ROWS: usize = 9;
+/// Offsets of the drum rows from [`DrumVar::row0`]. All but [`drum_row::INWARD`],
+/// [`drum_row::TANGENT`] and [`drum_row::FOLLOW`] (on the vehicle) are on the drum alone.
 pub mod drum_row {
     /// The slack floor `T ≥ T_min` (slack without `tether.slack-floor-n`, or below the floor).
     pub const SLACK: usize = 0;
@@ -47,6 +47,12 @@ pub mod drum_row {
     /// On the vehicle: its inward speed within what the drum reels in, while the tether is
     /// kept taut (slack without `tether.slack-floor-n`).
     pub const INWARD: usize = 6;
+    /// On the vehicle: its tangential speed within the centripetal budget of the tension row,
+    /// wherever that row is on ([`crate::barrier::tangential_speed_row`]).
+    pub const TANGENT: usize = 7;
+    /// On the vehicle: its radial acceleration within what keeps the band's top in the drum's
+    /// reach ([`crate::barrier::DrumTension::follow_radial_max_mps2`]).
+    pub const FOLLOW: usize = 8;
 }
 /// Most linear rows.
 pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES + DRUM_ROWS;
@@ -200,7 +206,9 @@ impl QpProblem {
                     ROW_TENSION => constraint_bit::TENSION,
                     k if k >= row0 => match k - row0 {
                         drum_row::SLACK | drum_row::INWARD => constraint_bit::SLACK,
-                        drum_row::TENSION => constraint_bit::TENSION,
+                        drum_row::TENSION | drum_row::TANGENT | drum_row::FOLLOW => {
+                            constraint_bit::TENSION
+                        }
                         drum_row::PAYOUT_OUT | drum_row::PAYOUT_IN => constraint_bit::DRUM_SPEED,
                         _ => constraint_bit::DRUM_TORQUE,
                     },
@@ -269,6 +277,11 @@ impl std::fmt::Debug for ClarabelQp {
 }
 
 impl ClarabelQp {
+    /// Whether the last solve stopped at the wall-time limit (`solver.time-limit-us`).
+    pub fn timed_out(&self) -> bool {
+        self.solver.solution.status == SolverStatus::MaxTime
+    }
+
     /// Builds the workspace once. `n_linear` is [`ROW_KEEP_OUT_0`] plus the number of keep-out
     /// zones, plus [`DRUM_ROWS`] with a drum (`drum`: its first row and weight).
     pub fn new(

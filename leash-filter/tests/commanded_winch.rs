@@ -66,8 +66,17 @@ fn winch_torque(rate_ref: f64, rate: f64, tension: f64) -> f64 {
         / DRUM_RADIUS_M
 }
 
+/// What the winch's own controller does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Winch {
+    /// It holds the drum still.
+    Holds,
+    /// It follows the vehicle's radial speed with 0.3 m of slack (plant-sim's law).
+    Follows,
+}
+
 /// Flies from `start` toward `target` for `seconds`, the tether paid out to `length_m`, the
-/// winch's own controller holding the drum still; with the filter or without it.
+/// winch's own controller holding the drum still (or following); with the filter or without it.
 fn fly(
     start: Vector3<f64>,
     target: Vector3<f64>,
@@ -75,6 +84,26 @@ fn fly(
     seconds: f64,
     filter_on: bool,
     slack_floor: bool,
+) -> Run {
+    fly_with(
+        start,
+        target,
+        length_m,
+        seconds,
+        filter_on,
+        slack_floor,
+        Winch::Holds,
+    )
+}
+
+fn fly_with(
+    start: Vector3<f64>,
+    target: Vector3<f64>,
+    length_m: f64,
+    seconds: f64,
+    filter_on: bool,
+    slack_floor: bool,
+    winch: Winch,
 ) -> Run {
     let mut filter = SafetyFilter::new(config(slack_floor)).unwrap();
     let m = filter.config().vehicle.mass_kg;
@@ -106,7 +135,13 @@ fn fly(
             v_des *= 2.0 / v_des.norm();
         }
         let u_nom = (v_des - v) * 2.5 + dir * tension / m;
-        let torque_nom = winch_torque(0.0, rate, tension);
+        let rate_ref = match winch {
+            Winch::Holds => 0.0,
+            Winch::Follows => {
+                (p.dot(&v) / r - 4.0 * (length - r - 0.3)).clamp(-SPEED_LIMIT_MPS, SPEED_LIMIT_MPS)
+            }
+        };
+        let torque_nom = winch_torque(rate_ref, rate, tension);
         let (u, torque) = if filter_on {
             let stamp_ns = 1_000_000 + (t_s * 1e9) as u64;
             let state = VehicleState {
@@ -221,6 +256,32 @@ fn an_outward_pull_pays_the_drum_out_within_its_limits() {
     assert_eq!(taut.fallbacks, 0);
     assert_drum_within_limits("pull, floor", &taut);
     let low = taut.min_tension_after_taut_n.unwrap();
+    assert!(low >= SLACK_FLOOR_N - 1e-6, "{low} N");
+}
+
+#[test]
+fn a_take_off_beside_the_winch_meets_the_tether_within_its_load() {
+    // 1.5 m above the winch on 0.3 m of slack, the target 17 m out at the same height, the
+    // winch's own controller following: the autopilot flies off at 2 m/s past the winch's
+    // top, the tether nearly vertical, faster than the 1 m/s drum pays out. The slack is met
+    // at a speed the band takes up, and the vehicle's tangential speed near the winch and its
+    // outward acceleration stay within what the drum follows: no fallback, no tension past
+    // the load. (With the drum held, the band's top, 40 N down a near-vertical tether, is more
+    // than the vehicle's 27 N of spare thrust holds off the ground: beyond the envelope.)
+    let start = Vector3::new(0.0, 0.0, 1.5);
+    let target = Vector3::new(16.9, 0.0, 1.5);
+    let fly = |on| fly_with(start, target, 1.8, 10.0, on, true, Winch::Follows);
+    let (off, on) = (fly(false), fly(true));
+    println!("off: {off:?}\non: {on:?}");
+    assert!(
+        off.max_tension_n > 2.0 * WORKING_LOAD_N,
+        "without the filter: {} N",
+        off.max_tension_n
+    );
+    assert_eq!(on.fallbacks, 0);
+    assert_drum_within_limits("take-off", &on);
+    assert!(on.max_radius_m > 6.0, "it gets out: {} m", on.max_radius_m);
+    let low = on.min_tension_after_taut_n.expect("taut");
     assert!(low >= SLACK_FLOOR_N - 1e-6, "{low} N");
 }
 

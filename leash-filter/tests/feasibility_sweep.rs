@@ -1,12 +1,25 @@
 //! Feasibility over the documented envelope: the QP must never be infeasible there.
 
 mod common;
-use common::{Rng, envelope_state, nominal_command};
+use common::{Rng, commanded_envelope_state, envelope_state, nominal_command};
+use leash_contract::{NominalCommand, VehicleState};
 use leash_filter::{FilterConfig, FilterOutcome, SafetyFilter};
 
 const SWEEP_STATES: usize = 100_000;
 
-fn sweep(mut config: FilterConfig, seed: u64) -> (usize, usize) {
+fn sweep(config: FilterConfig, seed: u64) -> (usize, usize) {
+    sweep_with(config, seed, SWEEP_STATES, |filter, rng| {
+        (envelope_state(filter, rng), nominal_command(rng))
+    })
+}
+
+/// `states` inputs drawn by `sample`, each answered without a fallback.
+fn sweep_with(
+    mut config: FilterConfig,
+    seed: u64,
+    states: usize,
+    sample: impl Fn(&SafetyFilter, &mut Rng) -> (VehicleState, NominalCommand),
+) -> (usize, usize) {
     // Feasibility, not wall time, is under test: a preempted solve on a loaded CI machine must
     // not count as infeasible.
     config.solver.time_limit_us = 1_000_000;
@@ -14,9 +27,8 @@ fn sweep(mut config: FilterConfig, seed: u64) -> (usize, usize) {
     let mut rng = Rng::new(seed);
     let (mut modified, mut bad, mut relaxed) = (0, 0, 0);
     let mut first_bad = None;
-    for _ in 0..SWEEP_STATES {
-        let state = envelope_state(&filter, &mut rng);
-        let nominal = nominal_command(&mut rng);
+    for _ in 0..states {
+        let (state, nominal) = sample(&filter, &mut rng);
         let out = filter.filter(&state, &nominal);
         relaxed +=
             usize::from(out.flags & leash_filter::contract::command_flags::SPEED_RELAXED != 0);
@@ -31,11 +43,11 @@ fn sweep(mut config: FilterConfig, seed: u64) -> (usize, usize) {
     }
     assert_eq!(
         bad, 0,
-        "{bad} of {SWEEP_STATES} envelope states had no solution; first: {first_bad:?}"
+        "{bad} of {states} envelope states had no solution; first: {first_bad:?}"
     );
     // Where the speed row gave way, the tether and ground rows were met (BARRIER.md, "The
     // speed row"); how often is reported, not bounded.
-    eprintln!("{relaxed} of {SWEEP_STATES} envelope states dropped the speed row");
+    eprintln!("{relaxed} of {states} envelope states dropped the speed row");
     (modified, bad)
 }
 
@@ -47,4 +59,22 @@ fn default_config_is_feasible_on_100k_envelope_states() {
         modified > SWEEP_STATES / 4,
         "only {modified} modified ticks"
     );
+}
+
+/// A drum Leash commands (a 1 m/s drum, 5 N·m, a 30 N working load, an 8 N floor), on envelope
+/// states inside every row's set with the tension up to the floor and a little over it, the
+/// nominal torque anywhere within the drum's limit: no answer without a solution. (Up to the
+/// working load the QP has none on a few states in ten thousand, where the tether pulls the
+/// vehicle down harder than its thrust holds it: the example
+/// `tension_feasibility -- 20000 commanded` prints them; BARRIER.md, "A drum Leash commands".)
+#[test]
+fn a_commanded_drum_is_feasible_on_its_envelope() {
+    let cfg = leash_filter::envelope::commanded_drum(FilterConfig::default());
+    let (modified, _) = sweep_with(cfg, 0xd7a3, 20_000, |filter, rng| {
+        let state = commanded_envelope_state(filter, rng, 8.5);
+        let mut nominal = nominal_command(rng);
+        nominal.winch_torque_nm = rng.range(-5.0, 5.0);
+        (state, nominal)
+    });
+    assert!(modified > 5000, "only {modified} modified ticks");
 }

@@ -69,9 +69,6 @@ fn a_steady_push_is_held_at_the_envelope_speed_through_the_lag() {
 fn where_the_rows_have_no_common_solution_the_speed_row_gives_way_and_says_so() {
     // High on the sphere, descending at the envelope speed right after a reset of the observer:
     // the robust speed row asks for more upward braking than the tether row allows outward.
-    let mut cfg = FilterConfig::default();
-    cfg.solver.time_limit_us = 1_000_000;
-    let mut filter = SafetyFilter::new(cfg).unwrap();
     let state = VehicleState {
         position_m: [3.4936, 3.0194, 11.4048],
         velocity_mps: [-0.8374, -0.7299, -2.7905],
@@ -79,17 +76,45 @@ fn where_the_rows_have_no_common_solution_the_speed_row_gives_way_and_says_so() 
         tether_tension_n: 2.52,
         ..VehicleState::default()
     };
+    assert_speed_row_gives_way(&state, [8.29, 10.34, 12.51]);
+}
+
+/// The default config's answer to `state` and the nominal `accel`: modified, flagged
+/// `SPEED_RELAXED`, and within the tether and ground rows.
+fn assert_speed_row_gives_way(state: &VehicleState, accel: [f64; 3]) {
+    let mut cfg = FilterConfig::default();
+    cfg.solver.time_limit_us = 1_000_000;
+    let mut filter = SafetyFilter::new(cfg).unwrap();
     let nominal = NominalCommand {
-        accel_mps2: [8.29, 10.34, 12.51],
+        accel_mps2: accel,
         ..NominalCommand::default()
     };
-    let out = filter.filter(&state, &nominal);
+    let out = filter.filter(state, &nominal);
     assert_eq!(FilterOutcome::of(&out), FilterOutcome::Modified, "{out:?}");
     assert_ne!(out.flags & command_flags::SPEED_RELAXED, 0, "{out:?}");
     // The tether and ground rows still hold.
-    let problem = filter.problem(&state, &nominal);
+    let problem = filter.problem(state, &nominal);
     let u = Vector3::from(out.accel_mps2);
     for row in [0, 1] {
         assert!(problem.rows[row].residual(&u) <= 1e-6, "row {row}: {out:?}");
     }
+}
+
+#[test]
+fn where_the_solver_stalls_on_the_rows_the_speed_row_gives_way_as_for_no_solution() {
+    // A case proptest found (properties.rs): with the speed row Clarabel stops without an
+    // answer (its iterations, even at 500), without it the problem solves in a few. A stall is
+    // no answer as an infeasible problem is none: the speed row gives way, not the vehicle to a
+    // fallback.
+    let state = VehicleState {
+        position_m: [4.733900320378021, 6.798016947574671, 6.753918258625313],
+        velocity_mps: [1.6717963020742352, 1.0604912931154238, -2.2818292232028643],
+        tether_length_m: 13.0,
+        tether_tension_n: 1.2438073984024487,
+        ..VehicleState::default()
+    };
+    assert_speed_row_gives_way(
+        &state,
+        [1.8308918668496854, 3.983667837518909, 4.292815954295138],
+    );
 }

@@ -175,13 +175,11 @@ fn the_tethers_limits_hold_through_a_held_and_a_following_drum() {
 
 /// The same cells with Leash commanding the winch and a slack floor of 8 N: the tether gets
 /// taut from the start's 0.3 m of slack and stays at the floor or above from then on, within
-/// the drum's speed, and the sphere and the ground hold. From 9 m, within the working load. A
-/// take-off 1.5 m above the winch under a taut tether is where this
-/// ends (BARRIER.md, "A drum Leash commands"): the tether is nearly vertical, so slowing the
-/// vehicle's radial speed to the drum's means descending, against the ground row; each such
-/// cell has maximum-brake fallbacks, and with 10 m/s of outward wind, a heavier vehicle and a
-/// reading 2 N high the tension went to 31.5 N of 30 for 53 ticks. The test holds those cells
-/// to what they did: within 1.1 × the load, every one over it with fallbacks.
+/// the drum's speed and the working load, and the sphere and the ground hold. The take-offs
+/// 1.5 m above the winch are the hard cells (BARRIER.md, "A drum Leash commands"): the vehicle
+/// flies off past the winch's top faster than the drum pays out, under a nearly vertical
+/// tether. Before the tangential and the follow rows, they went to 31.5 N of 30 here (46 N in
+/// the full sweep), each with maximum-brake fallbacks.
 #[test]
 fn a_commanded_drum_keeps_the_tether_taut_within_its_limits() {
     let g = grid(&format!(
@@ -194,13 +192,8 @@ fn a_commanded_drum_keeps_the_tether_taut_within_its_limits() {
         assert_eq!(c.payout_over_ticks, 0, "past the drum's speed: {c:?}");
         assert!(c.taut_at_s.is_some_and(|t| t < 5.0), "never taut: {c:?}");
         assert_eq!(c.slack_ticks, 0, "slack after taut: {c:?}");
-        if c.params.start_altitude_m > 5.0 {
-            // (Not its fallbacks: a Clarabel solve past the wall-time limit on a loaded
-            // machine is one, flagged; wall time is for the benchmarks.)
-            assert_eq!(c.tension_over_ticks, 0, "over the working load: {c:?}");
-        } else {
-            assert!(c.max_tension_n <= 1.1 * 30.0, "{c:?}");
-            assert!(c.tension_over_ticks == 0 || c.fallback_ticks > 0, "{c:?}");
-        }
+        // (Not its fallbacks: a Clarabel solve past the wall-time limit on a loaded machine
+        // is one, flagged; wall time is for the benchmarks.)
+        assert_eq!(c.tension_over_ticks, 0, "over the working load: {c:?}");
     }
 }

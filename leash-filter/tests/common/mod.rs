@@ -1,4 +1,4 @@
 //! Test helpers: the library's envelope samplers.
 #![allow(unused_imports)]
 
-pub use leash_filter::envelope::{Rng, envelope_state, nominal_command};
+pub use leash_filter::envelope::{Rng, commanded_envelope_state, envelope_state, nominal_command};
