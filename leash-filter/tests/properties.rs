@@ -3,8 +3,9 @@
 //! solver (Dykstra's alternating projections, which shares no code with the filter's QP).
 
 use leash_contract::prelude::*;
+use leash_filter::barrier::LinearRow;
 use leash_filter::exact::solve_exact;
-use leash_filter::qp::{QpOutcome, QpProblem};
+use leash_filter::qp::{QpOutcome, QpProblem, ROW_SPEED};
 use leash_filter::validated::Validated;
 use leash_filter::{FilterConfig, FilterOutcome, SafetyFilter};
 use nalgebra::Vector3;
@@ -134,7 +135,17 @@ proptest! {
         let outcome = FilterOutcome::of(&out);
         prop_assert!(matches!(outcome, FilterOutcome::Passthrough | FilterOutcome::Modified), "{outcome:?}");
         let u = Vector3::from(out.accel_mps2);
-        let problem = f.problem(&state, &nom);
+        let mut problem = f.problem(&state, &nom);
+        // The speed row gives way, flagged, only where the full problem has no answer (near
+        // the envelope speed on the sphere's top, descending, it and the tether row can
+        // conflict; BARRIER.md, "The speed row"): the answer is then the problem's without it.
+        if out.flags & command_flags::SPEED_RELAXED != 0 {
+            prop_assert!(
+                !matches!(f.solve_clarabel(&problem), QpOutcome::Solved { .. }),
+                "the speed row relaxed where the full problem has an answer"
+            );
+            problem.rows[ROW_SPEED] = LinearRow::SLACK;
+        }
         prop_assert!(problem.max_violation(&u, f.cones()) <= 1e-6, "violation {}", problem.max_violation(&u, f.cones()));
         // Two independent references: Dykstra's alternating projections, and a fresh
         // interior-point solve. Where the feasible set is a thin sliver (the observer's
