@@ -101,12 +101,15 @@ while [ -z "$leader" ]; do
     [ -n "$leader" ] || sleep 0.1
 done
 inside() { nsenter -t "$leader" -a "$@"; }
-# Until its manager answers (its socket comes a moment after PID 1), then until it settles.
+journal() { inside journalctl -b --no-pager -o short-monotonic "$@"; }
+# Until its manager answers (its socket comes a moment after PID 1; before that systemctl says
+# "offline" or cannot connect: a CI run on a busy host failed on the first), then until it
+# settles.
 i=0
 while :; do
     state=$(inside systemctl is-system-running --wait 2>&1 || true)
     case "$state" in
-        *"Failed to connect"*|"") ;;
+        *"Failed to connect"*|offline|"") ;;
         *) break ;;
     esac
     i=$((i + 1))
@@ -117,7 +120,6 @@ case "$state" in
     running|degraded) say "booted ($state), PID 1 is host PID $leader" ;;
     *) cat "$log"; fail "the container did not boot: $state" ;;
 esac
-journal() { inside journalctl -b --no-pager -o short-monotonic "$@"; }
 inside env CARGO_TARGET_DIR=/leash/target /leash/deploy/install.sh --no-build > "$work/install.log" 2>&1 \
     || { cat "$work/install.log"; fail "deploy/install.sh in the container"; }
 say "installed by deploy/install.sh: $(tail -1 "$work/install.log")"
