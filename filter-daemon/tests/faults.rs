@@ -166,10 +166,18 @@ fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(Duration::from_millis(150));
         // Census of what the client holds, taken while it runs: its node and its ports, and the
-        // files that carry their ids (which shows the census can see them).
-        let ids = iceoryx2_ids_of(child.id(), &services);
+        // files that carry their ids (which shows the census can see them). The child needs a
+        // moment to start and connect: 150 ms was not always enough on a busy CI host, so the
+        // census is retaken until it is complete, for up to 10 s.
+        let started = Instant::now();
+        let ids = loop {
+            std::thread::sleep(Duration::from_millis(50));
+            let ids = iceoryx2_ids_of(child.id(), &services);
+            if ids.len() >= 7 || started.elapsed() > Duration::from_secs(10) {
+                break ids;
+            }
+        };
         assert!(
             ids.len() >= 7,
             "round {round}: the client's node and its 6 ports, found {ids:?}"
