@@ -167,8 +167,17 @@ def test_the_event_wait_and_the_hybrid_spin_both_answer(daemon, vehicle):
     for spin_s in (0.0, 50e-6):
         with Client(vehicle, deadline_s=0.05, spin_s=spin_s) as c:
             assert c.wait_connected(10.0)
+            passed = 0
             for _ in range(50):
                 cmd = c.filter(hover(), NominalCommand())
-                assert cmd.status == CommandStatus.PASSTHROUGH, (spin_s, cmd.reason_name())
+                # Every call is answered: with the passthrough, or, on a host too busy to
+                # deliver the state within the daemon's state-age limit (20 ms), with its
+                # defined reaction to that, the stale-state brake (a CI run had one).
+                assert (
+                    cmd.status == CommandStatus.PASSTHROUGH
+                    or cmd.reason_name() == "stale-state"
+                ), (spin_s, cmd.reason_name())
+                passed += cmd.status == CommandStatus.PASSTHROUGH
+            assert passed > 0, spin_s
     with pytest.raises(ValueError):
         Client(vehicle, deadline_s=0.01, spin_s=0.02)
