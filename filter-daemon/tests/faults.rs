@@ -51,6 +51,18 @@ fn fds(pid: u32) -> usize {
         .unwrap_or(0)
 }
 
+/// What each of process `pid`'s descriptors points at, for a failure message.
+fn fd_targets(pid: u32) -> Vec<String> {
+    std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|d| {
+            d.flatten()
+                .filter_map(|e| std::fs::read_link(e.path()).ok())
+                .map(|t| t.display().to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// The iceoryx2 ids (decimal, as iceoryx2 spells them in file names) of the nodes of process
 /// `pid` and of every port they hold on the vehicle's services.
 fn iceoryx2_ids_of(pid: u32, svc: &VehicleServices) -> BTreeSet<String> {
@@ -225,11 +237,18 @@ fn twenty_client_kills_leave_the_daemon_serving_without_leaks() {
         stale_files.is_empty(),
         "leaked iceoryx2 files of killed clients: {stale_files:?}"
     );
+    // The daemon lets go of the last client's segments when it next sees that client's ports
+    // gone, which a busy host can put off past the 300 ms above: a leak is descriptors that stay,
+    // so the count is retaken for up to 10 s before it is judged.
+    let settled = Instant::now();
+    while fds(daemon.pid()) > fds_before && settled.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let fds_after = fds(daemon.pid());
     assert!(
-        fds(daemon.pid()) <= fds_before,
-        "daemon descriptors grew: {} → {}",
-        fds_before,
-        fds(daemon.pid())
+        fds_after <= fds_before,
+        "daemon descriptors grew: {fds_before} → {fds_after}, held 10 s after the last kill: {:?}",
+        fd_targets(daemon.pid())
     );
 }
 
