@@ -42,7 +42,7 @@ fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogra
         let ns = t.elapsed().as_nanos() as u64;
         let path = match (out.status(), out.iterations) {
             (Some(CommandStatus::Passthrough), _) => 1,
-            (Some(CommandStatus::Modified), 0) => 2,
+            (Some(CommandStatus::Modified), 0) => 2, // closed forms or the dual path
             _ => 3,
         };
         hist[0].saturating_record(ns.max(1));
@@ -96,17 +96,17 @@ fn main() {
     let commanded = measure(Setup::Commanded, &drum_inputs);
     row("all, fast path on", &with[0]);
     row("  passthrough", &with[1]);
-    row("  exact closed form", &with[2]);
+    row("  closed form or dual path", &with[2]);
     row("  Clarabel", &with[3]);
     row("all, Clarabel only (baseline)", &without[0]);
     row("predict-delay (baseline)", &predicted[0]);
     row("predict-delay + tension row", &tension[0]);
     row("  passthrough", &tension[1]);
-    row("  exact closed form", &tension[2]);
+    row("  closed form or dual path", &tension[2]);
     row("  Clarabel", &tension[3]);
     row("commanded drum", &commanded[0]);
     row("  passthrough", &commanded[1]);
-    row("  exact closed form", &commanded[2]);
+    row("  closed form or dual path", &commanded[2]);
     row("  Clarabel", &commanded[3]);
     let ratio =
         without[0].value_at_quantile(0.5) as f64 / with[0].value_at_quantile(0.5).max(1) as f64;

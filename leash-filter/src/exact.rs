@@ -28,22 +28,23 @@ pub fn solve_exact(
     weights: &Vector3<f64>,
     cones: &InputCones,
 ) -> Option<Vector3<f64>> {
-    if let Some(u) = solve_rows_only(problem, weights, cones) {
-        return Some(u);
-    }
-    let isotropic = weights.x == weights.y && weights.y == weights.z;
-    if isotropic {
-        solve_rows_with_cones(problem, cones)
-    } else {
-        None
-    }
+    solve_rows_only(problem, weights, cones)
+        .or_else(|| solve_rows_with_cones(problem, weights, cones))
 }
 
 /// Most rows tried as active in one relaxation search; more means a large active set.
 const MAX_CANDIDATES: usize = 6;
 
-/// Relaxation: the input set kept, one or two rows active.
-fn solve_rows_with_cones(problem: &QpProblem, cones: &InputCones) -> Option<Vector3<f64>> {
+/// Relaxation: the input set kept, one or two rows active (isotropic weights only, else
+/// `None`).
+pub fn solve_rows_with_cones(
+    problem: &QpProblem,
+    weights: &Vector3<f64>,
+    cones: &InputCones,
+) -> Option<Vector3<f64>> {
+    if !(weights.x == weights.y && weights.y == weights.z) {
+        return None;
+    }
     let u0 = problem.nominal;
     let rows = &problem.rows[..problem.n_linear];
     let feasible = |u: &Vector3<f64>| problem.max_violation(u, cones) <= EXACT_TOL;
@@ -190,7 +191,7 @@ fn root_on_pair(
 }
 
 /// The relaxation that drops the cones and keeps one or two rows active (weighted projections).
-fn solve_rows_only(
+pub fn solve_rows_only(
     problem: &QpProblem,
     weights: &Vector3<f64>,
     cones: &InputCones,

@@ -6,7 +6,8 @@ use crate::barrier::{
     TensionBarrier, TetherBarrier, drift_accel, inward_speed_row, tangential_speed_row,
 };
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
-use crate::exact::solve_exact;
+use crate::dual::{DualAnswer, solve_dual};
+use crate::exact::{solve_rows_only, solve_rows_with_cones};
 use crate::gains::{BarrierGains, InputSet, Tube, tether_margin, thrust_factor_range};
 use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::predictor::{CommandHistory, Prediction, PredictionCheck, PredictionStats};
@@ -70,6 +71,9 @@ pub struct SafetyFilter {
     input_set: InputSet,
     weights: Vector3<f64>,
     qp: ClarabelQp,
+    /// The rows of the dual path's last certificate of infeasibility, if the last solve ended
+    /// with one.
+    conflict: Option<u64>,
     observer: DisturbanceObserver,
     /// κ = m_model/m_plant at the ends of the declared mass error.
     thrust_factor: (f64, f64),
@@ -341,6 +345,7 @@ impl SafetyFilter {
             cones,
             weights,
             qp,
+            conflict: None,
         })
     }
 
@@ -1048,7 +1053,7 @@ impl SafetyFilter {
         {
             problem.rows[w.row0 + drum_row::INWARD] = LinearRow::SLACK;
             flags |= command_flags::SLACK_DROPPED;
-            solved = self.solve(&problem);
+            solved = self.resolve(&problem, solved, 1 << (w.row0 + drum_row::INWARD));
         }
         // The speed row keeps the vehicle where the other rows are proven feasible; it never
         // makes them infeasible. Where all rows together have no solution, it is dropped, and
@@ -1059,14 +1064,16 @@ impl SafetyFilter {
                 .winch
                 .into_iter()
                 .flat_map(|w| [w.row0 + drum_row::TANGENT, w.row0 + drum_row::FOLLOW]);
-            let mut dropped = false;
+            let mut dropped = 0u64;
             for k in std::iter::once(ROW_SPEED).chain(tangent) {
-                dropped |= problem.rows[k] != LinearRow::SLACK;
+                if problem.rows[k] != LinearRow::SLACK {
+                    dropped |= 1 << k;
+                }
                 problem.rows[k] = LinearRow::SLACK;
             }
-            if dropped {
+            if dropped != 0 {
                 flags |= command_flags::SPEED_RELAXED;
-                solved = self.solve(&problem);
+                solved = self.resolve(&problem, solved, dropped);
             }
         }
         // The tension row next: the sphere and the ground are the guarantee every
@@ -1083,7 +1090,7 @@ impl SafetyFilter {
             row.bound -= row.normal.dot(&self.observer.estimate());
             problem.rows[ROW_TENSION] = row;
             flags |= command_flags::TENSION_RELAXED;
-            solved = self.solve(&problem);
+            solved = self.resolve(&problem, solved, 1 << ROW_TENSION);
         }
         let (mut status, u, a_w, iterations) = match solved {
             Ok(answer) => answer,
@@ -1159,6 +1166,21 @@ impl SafetyFilter {
         }
     }
 
+    /// The answer once the rows in `changed` (bit `i`: row `i`) are dropped or loosened: the
+    /// `previous` one where the dual path's certificate of infeasibility uses none of them (it
+    /// still holds, so solving again would find the same), else a new solve.
+    #[allow(clippy::type_complexity)]
+    fn resolve(
+        &mut self,
+        problem: &QpProblem,
+        previous: Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)>,
+        changed: u64,
+    ) -> Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)> {
+        let still = matches!(previous, Err((FallbackReason::Infeasible, _)))
+            && self.conflict.is_some_and(|rows| rows & changed == 0);
+        if still { previous } else { self.solve(problem) }
+    }
+
     /// The QP's answer: the nominal if it satisfies every row, else the exact path's, else
     /// Clarabel's, and never a non-finite one; with a drum, its acceleration too (0 without).
     ///
@@ -1171,6 +1193,7 @@ impl SafetyFilter {
         &mut self,
         problem: &QpProblem,
     ) -> Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)> {
+        self.conflict = None;
         let u_nom = problem.nominal;
         // Without a drum the problem is its own slice: no copy, no scan of the rows.
         let sliced;
@@ -1186,15 +1209,33 @@ impl SafetyFilter {
                 (d.nominal_mps2, a_fixed, &sliced)
             }
         };
-        let solved = if a_fixed == a_nom && fixed.max_violation(&u_nom, &self.cones) <= 0.0 {
+        let fast = self.config.solver.fast_path;
+        // The closed forms answer the slice; where a row on the drum too binds at that answer,
+        // it is not the QP's.
+        let closed = |u: &Vector3<f64>| !problem.coupled_row_active(u, a_fixed);
+        let (w, c) = (&{ self.weights }, &{ self.cones });
+        let solved = if a_fixed == a_nom && fixed.max_violation(&u_nom, c) <= 0.0 {
             Ok((CommandStatus::Passthrough, u_nom, a_nom, 0))
-        } else if let Some(u) = self
-            .config
-            .solver
-            .fast_path
-            .then(|| solve_exact(fixed, &self.weights, &self.cones))
+        } else if let Some(u) = fast
+            .then(|| solve_rows_only(fixed, w, c))
             .flatten()
-            .filter(|u| !problem.coupled_row_active(u, a_fixed))
+            .filter(closed)
+        {
+            Ok((CommandStatus::Modified, u, a_fixed, 0))
+        } else if let Some(answer) = fast.then(|| solve_dual(problem, w, c)).flatten() {
+            match answer {
+                DualAnswer::Solved { u, drum_mps2 } => {
+                    Ok((CommandStatus::Modified, u, drum_mps2, 0))
+                }
+                DualAnswer::Infeasible { rows } => {
+                    self.conflict = Some(rows);
+                    Err((FallbackReason::Infeasible, 0))
+                }
+            }
+        } else if let Some(u) = fast
+            .then(|| solve_rows_with_cones(fixed, w, c))
+            .flatten()
+            .filter(closed)
         {
             Ok((CommandStatus::Modified, u, a_fixed, 0))
         } else {

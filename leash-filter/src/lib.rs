@@ -26,6 +26,7 @@
 
 pub mod barrier;
 pub mod config;
+pub mod dual;
 pub mod envelope;
 pub mod exact;
 pub mod filter;

@@ -76,13 +76,12 @@ fn where_the_rows_have_no_common_solution_the_speed_row_gives_way_and_says_so() 
         tether_tension_n: 2.52,
         ..VehicleState::default()
     };
-    assert_speed_row_gives_way(&state, [8.29, 10.34, 12.51]);
+    assert_speed_row_gives_way(FilterConfig::default(), &state, [8.29, 10.34, 12.51]);
 }
 
-/// The default config's answer to `state` and the nominal `accel`: modified, flagged
-/// `SPEED_RELAXED`, and within the tether and ground rows.
-fn assert_speed_row_gives_way(state: &VehicleState, accel: [f64; 3]) {
-    let mut cfg = FilterConfig::default();
+/// `cfg`'s answer to `state` and the nominal `accel`: modified, flagged `SPEED_RELAXED`, and
+/// within the tether and ground rows.
+fn assert_speed_row_gives_way(mut cfg: FilterConfig, state: &VehicleState, accel: [f64; 3]) {
     cfg.solver.time_limit_us = 1_000_000;
     let mut filter = SafetyFilter::new(cfg).unwrap();
     let nominal = NominalCommand {
@@ -105,7 +104,8 @@ fn where_the_solver_stalls_on_the_rows_the_speed_row_gives_way_as_for_no_solutio
     // A case proptest found (properties.rs): with the speed row Clarabel stops without an
     // answer (its iterations, even at 500), without it the problem solves in a few. A stall is
     // no answer as an infeasible problem is none: the speed row gives way, not the vehicle to a
-    // fallback.
+    // fallback. Clarabel alone (the fast path off) is what stalls; the dual path certifies the
+    // problem's answer with every row kept.
     let state = VehicleState {
         position_m: [4.733900320378021, 6.798016947574671, 6.753918258625313],
         velocity_mps: [1.6717963020742352, 1.0604912931154238, -2.2818292232028643],
@@ -113,8 +113,19 @@ fn where_the_solver_stalls_on_the_rows_the_speed_row_gives_way_as_for_no_solutio
         tether_tension_n: 1.2438073984024487,
         ..VehicleState::default()
     };
-    assert_speed_row_gives_way(
-        &state,
-        [1.8308918668496854, 3.983667837518909, 4.292815954295138],
-    );
+    let accel = [1.8308918668496854, 3.983667837518909, 4.292815954295138];
+    let mut clarabel_only = FilterConfig::default();
+    clarabel_only.solver.fast_path = false;
+    assert_speed_row_gives_way(clarabel_only, &state, accel);
+    let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
+    let nominal = NominalCommand {
+        accel_mps2: accel,
+        ..NominalCommand::default()
+    };
+    let out = filter.filter(&state, &nominal);
+    assert_eq!(FilterOutcome::of(&out), FilterOutcome::Modified, "{out:?}");
+    assert_eq!(out.flags & command_flags::SPEED_RELAXED, 0, "{out:?}");
+    let problem = filter.problem(&state, &nominal);
+    let u = Vector3::from(out.accel_mps2);
+    assert!(problem.max_violation(&u, filter.cones()) <= 1e-9, "{out:?}");
 }
