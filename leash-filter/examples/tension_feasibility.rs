@@ -127,6 +127,7 @@ fn commanded(cfg: FilterConfig, states: usize) {
         let (mut none, mut speed, mut relaxed, mut dropped) = (0, 0, 0, 0);
         let mut lowest = f64::INFINITY;
         let mut first = None;
+        let mut conflicts = std::collections::BTreeMap::new();
         for _ in 0..states {
             let state = commanded_envelope_state(&filter, &mut rng, taut_to);
             let mut nominal = nominal_command(&mut rng);
@@ -136,6 +137,9 @@ fn commanded(cfg: FilterConfig, states: usize) {
                 none += 1;
                 lowest = lowest.min(state.position_m[2]);
                 first.get_or_insert((state, nominal, out.reason()));
+                *conflicts
+                    .entry(conflict(&filter, &state, &nominal))
+                    .or_insert(0) += 1;
             }
             speed += usize::from(out.flags & command_flags::SPEED_RELAXED != 0);
             relaxed += usize::from(out.flags & command_flags::TENSION_RELAXED != 0);
@@ -147,5 +151,54 @@ fn commanded(cfg: FilterConfig, states: usize) {
         if let Some(f) = first {
             println!("first without a solution: {f:?}");
         }
+        for (rows, n) in conflicts {
+            println!("  {n} without a solution: {rows}");
+        }
+    }
+}
+
+/// The rows that have no common point, by the dual path's certificate for the problem with the
+/// rows that give way dropped (the speed, tangential and follow rows, the slack floor).
+fn conflict(filter: &SafetyFilter, state: &VehicleState, nominal: &NominalCommand) -> String {
+    use leash_filter::barrier::LinearRow;
+    use leash_filter::dual::{DualAnswer, solve_dual};
+    use leash_filter::qp::{ROW_SPEED, drum_row};
+    let mut p = filter.problem(state, nominal);
+    let row0 = p.drum.map_or(usize::MAX, |d| d.row0);
+    for k in [
+        ROW_SPEED,
+        row0 + drum_row::TANGENT,
+        row0 + drum_row::FOLLOW,
+        row0 + drum_row::INWARD,
+    ] {
+        p.rows[k] = LinearRow::SLACK;
+    }
+    let names = ["tether", "ground", "min thrust", "speed", "tension"];
+    let drum = [
+        "slack",
+        "band top",
+        "payout out",
+        "payout in",
+        "torque hi",
+        "torque lo",
+        "inward",
+        "tangent",
+        "follow",
+    ];
+    match solve_dual(&p, &filter.weights(), filter.cones()) {
+        Some(DualAnswer::Infeasible { rows }) => {
+            (0..p.n_linear)
+                .filter(|i| rows & (1 << i) != 0)
+                .map(|i| match i {
+                    i if i < names.len() => names[i].to_string(),
+                    i if i >= row0 => drum[i - row0].to_string(),
+                    i => format!("keep-out {}", i - names.len()),
+                })
+                .collect::<Vec<_>>()
+                .join(" + ")
+                + " (and the cones)"
+        }
+        Some(DualAnswer::Solved { .. }) => "solvable without the rows that give way".into(),
+        None => "no certificate".into(),
     }
 }
