@@ -26,6 +26,7 @@
 //! ```
 
 use crate::SafetyFilter;
+use crate::dual::solve_dual;
 use crate::exact::solve_exact;
 use leash_contract::{FallbackReason, FilteredCommand, NominalCommand, VehicleState};
 
@@ -155,15 +156,17 @@ impl Supervisor {
         cmd
     }
 
-    /// Builds the last tick's rows and solves them on the exact path, reading the filter's
-    /// data and changing nothing (no observer update, no allocation), so that the code and
-    /// data of a tick are in cache when the expected command comes. A scheduler calls it as
+    /// Builds the last tick's rows and solves them on the exact and dual paths, reading the
+    /// filter's data and changing nothing (no observer update, no allocation), so that the code
+    /// and data of a tick are in cache when the expected command comes. A scheduler calls it as
     /// its wait for the next command ends: after 10 ms asleep the daemon's tick took 22 µs at
     /// the median against 6 µs at 1 kHz, cold caches on a shared host.
     pub fn warm(&self) {
         if let (Some(s), Some(n)) = (self.last_state, self.last_nominal) {
             let p = self.filter.problem(&s, &n);
-            std::hint::black_box(solve_exact(&p, &self.filter.weights(), self.filter.cones()));
+            let (w, c) = (self.filter.weights(), self.filter.cones());
+            std::hint::black_box(solve_exact(&p, &w, c));
+            std::hint::black_box(solve_dual(&p, &w, c));
         }
     }
 
