@@ -11,8 +11,12 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 /// Allocations per `SafetyFilter::filter` call in steady state.
-pub fn filter_allocs_per_tick(inputs: &[(VehicleState, NominalCommand)], restamp: bool) -> f64 {
-    let mut filter = SafetyFilter::new(FilterConfig::default()).expect("default config");
+pub fn filter_allocs_per_tick(
+    config: &FilterConfig,
+    inputs: &[(VehicleState, NominalCommand)],
+    restamp: bool,
+) -> f64 {
+    let mut filter = SafetyFilter::new(config.clone()).expect("a valid config");
     for (k, input) in inputs.iter().enumerate() {
         let (s, n) = stamped(k, input, restamp);
         filter.filter(&s, &n);

@@ -16,6 +16,7 @@ mod workload;
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use leash_filter::config::KeepOutZone;
+use leash_filter::contract::{NominalCommand, VehicleState};
 use leash_filter::{FilterConfig, SafetyFilter};
 use report::Row;
 use roundtrip::Setup;
@@ -37,6 +38,13 @@ struct Cli {
 enum Command {
     /// One configuration through a real filter-daemon, plus the in-process baseline.
     Roundtrip(roundtrip::Args),
+    /// The in-process rows of `all` alone (a recorded flight, envelope samples, a commanded
+    /// drum's envelope; each without and with load), printed.
+    InProcess {
+        /// Measured ticks per row.
+        #[arg(long, default_value_t = 100_000)]
+        ticks: usize,
+    },
     /// Every configuration and peer; writes report.md, report.json, a plot and an interval log.
     All(AllArgs),
     /// Real-time closed loop of daemon and simulator on 2 cores under load; writes soak.json,
@@ -103,6 +111,16 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::All(args) => all(&args),
+        Command::InProcess { ticks } => {
+            let flight = workload::flight_inputs()?;
+            let envelope = workload::envelope_inputs(4096);
+            let rows: Vec<Row> = in_process_rows(&flight, &envelope, ticks)
+                .into_iter()
+                .map(|(r, _)| r)
+                .collect();
+            println!("{}", report::markdown(&rows));
+            Ok(())
+        }
         Command::Soak(args) => {
             let report = soak::run_soak(&args)?;
             println!("{}", serde_json::to_string_pretty(&report)?);
@@ -112,6 +130,31 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// The in-process rows, each without and with load: the recorded flight, the envelope
+/// samples, and the envelope of a drum Leash commands (the tether's rows).
+fn in_process_rows(
+    flight: &[(VehicleState, NominalCommand)],
+    envelope: &[(VehicleState, NominalCommand)],
+    ticks: usize,
+) -> Vec<(Row, Histogram<u64>)> {
+    let default = FilterConfig::default();
+    let (commanded, drum_inputs) = workload::commanded_envelope_inputs(4096);
+    let mut out = Vec::new();
+    for load in [false, true] {
+        let suffix = if load { "+load" } else { "" };
+        for (name, config, inputs, restamp) in [
+            ("in-process", &default, flight, true),
+            ("in-process-envelope", &default, envelope, false),
+            ("in-process-commanded", &commanded, &drum_inputs[..], false),
+        ] {
+            let (mut r, h) = roundtrip::measure_in_process(config, inputs, ticks, load, restamp);
+            r.name = format!("{name}{suffix}");
+            out.push((r, h));
+        }
+    }
+    out
 }
 
 /// Solve time against the number of constraints: k extra keep-out spheres far from the inputs,
@@ -187,13 +230,7 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
         hists.push((row.name.clone(), h));
         rows.push(row);
     };
-    for load in [false, true] {
-        let suffix = if load { "+load" } else { "" };
-        let (mut r, h) = roundtrip::measure_in_process(&flight, free, load, true);
-        r.name = format!("in-process{suffix}");
-        push(&mut rows, (r, h));
-        let (mut r, h) = roundtrip::measure_in_process(&inputs, free, load, false);
-        r.name = format!("in-process-envelope{suffix}");
+    for (r, h) in in_process_rows(&flight, &inputs, free) {
         push(&mut rows, (r, h));
     }
     let setups = [
@@ -322,7 +359,9 @@ fn all(args: &AllArgs) -> anyhow::Result<()> {
 the `gusty-boundary` scenario, stamped 1 ms apart in its own time, the daemon judging ages by those \
 stamps): the filter's disturbance observer sees physics, as in the air;\n\
 - `in-process-envelope` and the keep-out scaling take {} independent operating-envelope states \
-with nominal commands up to 30 m/s² (every QP path; the observer at its worst-case error).\n\n",
+with nominal commands up to 30 m/s² (every QP path; the observer at its worst-case error);\n\
+- `in-process-commanded` takes 4096 states of a commanded drum's envelope (the tether's rows: a 30 N \
+working load, an 8 N floor, a 1 m/s drum of 5 N·m), with a nominal torque each.\n\n",
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         if rt { "with --rt" } else { "without --rt" },
         flight.len(),

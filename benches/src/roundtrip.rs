@@ -326,14 +326,15 @@ fn wait_counts_since(
 /// keeps its stamp (independent samples: the envelope set, stamp 0, exercises every QP path
 /// with the observer at its worst-case error).
 pub fn measure_in_process(
+    config: &FilterConfig,
     inputs: &[(VehicleState, NominalCommand)],
     ticks: usize,
     load: bool,
     restamp: bool,
 ) -> (Row, Histogram<u64>) {
     // Counted before any load thread allocates.
-    let allocs = crate::alloc_count::filter_allocs_per_tick(inputs, restamp);
-    let mut filter = SafetyFilter::new(FilterConfig::default()).expect("default config");
+    let allocs = crate::alloc_count::filter_allocs_per_tick(config, inputs, restamp);
+    let mut filter = SafetyFilter::new(config.clone()).expect("a valid config");
     let _load = load.then(|| Load::start(2));
     let mut hist = histogram();
     for i in 0..ticks + 2000 {
@@ -534,9 +535,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         &daemon_binary(args.daemon.as_deref())?,
         "round trip",
     )?;
-    let (mut env, _) = measure_in_process(&inputs, args.ticks.min(100_000), args.load, false);
+    let default = FilterConfig::default();
+    let (mut env, _) =
+        measure_in_process(&default, &inputs, args.ticks.min(100_000), args.load, false);
     env.name = "in-process, envelope samples".into();
-    let (mut ip, _) = measure_in_process(&flight, args.ticks.min(100_000), args.load, true);
+    let (mut ip, _) =
+        measure_in_process(&default, &flight, args.ticks.min(100_000), args.load, true);
     ip.name = "in-process, flight".into();
     let note = row.note.clone();
     println!("{}", crate::report::markdown(&[ip, env, row]));

@@ -2,7 +2,9 @@
 //! envelope states, a flown scenario), how they are stamped, and how a tick is paced.
 
 use client_sdk::prelude::*;
-use leash_filter::envelope::{Rng, envelope_state, nominal_command};
+use leash_filter::envelope::{
+    Rng, commanded_drum, commanded_envelope_state, envelope_state, nominal_command,
+};
 use leash_filter::{FilterConfig, SafetyFilter};
 use std::time::{Duration, Instant};
 
@@ -52,6 +54,26 @@ pub fn envelope_inputs(n: usize) -> Vec<(VehicleState, NominalCommand)> {
     (0..n)
         .map(|_| (envelope_state(&filter, &mut rng), nominal_command(&mut rng)))
         .collect()
+}
+
+/// The benchmark inputs with the tether's rows: a drum Leash commands
+/// ([`commanded_drum`]: 30 N working load, 8 N slack floor, 1 m/s, 5 N·m), states of its
+/// envelope (taut up to the working load or slack, the drum at any speed it sustains),
+/// nominal commands up to 30 m/s² with a nominal torque up to the drum's limit. Returns the
+/// configuration with them.
+pub fn commanded_envelope_inputs(n: usize) -> (FilterConfig, Vec<(VehicleState, NominalCommand)>) {
+    let config = commanded_drum(FilterConfig::default());
+    let filter = SafetyFilter::new(config.clone()).expect("the commanded drum's config is valid");
+    let mut rng = Rng::new(2025);
+    let inputs = (0..n)
+        .map(|_| {
+            let s = commanded_envelope_state(&filter, &mut rng, 30.0);
+            let mut c = nominal_command(&mut rng);
+            c.winch_torque_nm = rng.range(-5.0, 5.0);
+            (s, c)
+        })
+        .collect();
+    (config, inputs)
 }
 
 /// A flight: the states and nominal commands of the `gusty-boundary` scenario flown in process
