@@ -38,6 +38,9 @@ const BACKTRACKS: usize = 30;
 /// many times their largest residual.
 const EAGER: f64 = 10.0;
 
+/// The rows of a certificate are bits of a `u64`.
+const _: () = assert!(MAX_LINEAR_ROWS <= 64);
+
 /// Most rows active at once: the dimension of `z`.
 const MAX_ACTIVE: usize = 4;
 
@@ -175,7 +178,11 @@ pub fn solve_dual(
         lifted.m[i] = Vector4::new(row.normal.x, row.normal.y, row.normal.z, c / k);
         lifted.b[i] = row.bound;
     }
-    if !lifted.z0.iter().all(|x| x.is_finite()) {
+    // A row that is not finite is met by no comparison: no certificate rests on it.
+    let finite = |v: &Vector4<f64>| v.iter().all(|x| x.is_finite());
+    if !finite(&lifted.z0)
+        || !(0..lifted.n).all(|i| finite(&lifted.m[i]) && lifted.b[i].is_finite())
+    {
         return None;
     }
     newton(&lifted).map(|answer| match answer {
@@ -365,7 +372,7 @@ fn certified(
     }
     for (i, &l) in lambda.iter().enumerate().take(p.n) {
         let g = p.residual(i, z);
-        if g > DUAL_TOL {
+        if g.is_nan() || g > DUAL_TOL {
             return None;
         }
         if l.is_nan() || l < 0.0 || (l > 0.0 && (g < -DUAL_TOL || !w.contains(&i))) {
@@ -567,5 +574,19 @@ mod tests {
             "{} against {best}",
             (u - u0).norm()
         );
+    }
+
+    #[test]
+    fn a_row_that_is_not_finite_gets_no_certificate() {
+        let c = cones();
+        for bad in [f64::NAN, f64::INFINITY] {
+            let p = problem(
+                Vector3::new(3.0, 0.0, 0.0),
+                &[(Vector3::new(bad, 0.0, 0.0), 1.0)],
+            );
+            assert_eq!(solve_dual(&p, &Vector3::repeat(1.0), &c), None);
+            let p = problem(Vector3::new(3.0, 0.0, 0.0), &[(Vector3::x(), bad)]);
+            assert_eq!(solve_dual(&p, &Vector3::repeat(1.0), &c), None);
+        }
     }
 }

@@ -1181,13 +1181,14 @@ impl SafetyFilter {
         if still { previous } else { self.solve(problem) }
     }
 
-    /// The QP's answer: the nominal if it satisfies every row, else the exact path's, else
-    /// Clarabel's, and never a non-finite one; with a drum, its acceleration too (0 without).
+    /// The QP's answer: the nominal if it satisfies every row, else the closed forms' or the
+    /// dual path's (`dual.rs`, certified), else Clarabel's, and never a non-finite one; with a
+    /// drum, its acceleration too (0 without).
     ///
     /// With a drum the exact path solves the problem in `u` with the drum's acceleration fixed
     /// at its nominal, brought within the rows on the drum alone; where no row on both the
     /// vehicle and the drum binds at that answer, it is the QP's (its conditions of optimality
-    /// hold with those rows' multipliers zero), else Clarabel solves for both.
+    /// hold with those rows' multipliers zero), else the dual path or Clarabel solves for both.
     #[allow(clippy::type_complexity)]
     fn solve(
         &mut self,
