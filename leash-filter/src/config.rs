@@ -214,6 +214,19 @@ pub struct RobustParams {
 }
 
 impl RobustParams {
+    /// The commands' spread beyond which [`RobustParams::inner_loop_error_at`] no longer
+    /// grows, m/s² (`None`: it never depends on the spread, without a steady error): a search
+    /// for the spread may stop there.
+    pub fn inner_loop_spread_cap(&self) -> Option<f64> {
+        self.inner_loop_steady_error_mps2.map(|steady| {
+            if self.inner_loop_error_per_step > 0.0 {
+                ((self.inner_loop_error_mps2 - steady) / self.inner_loop_error_per_step).max(0.0)
+            } else {
+                0.0
+            }
+        })
+    }
+
     /// The inner loop's error against the dead-time reading (`ε`, m/s²) when the commands sent
     /// over the settle window spread by `spread` m/s² (`None`: the history does not reach
     /// back over it): `min(ε_max, ε_steady + ρ·spread)`.

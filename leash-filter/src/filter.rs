@@ -484,9 +484,11 @@ impl SafetyFilter {
         // The inner loop's error, from how far the commands it is still answering spread.
         let r = &self.config.robust;
         let settle_ns = (r.inner_loop_settle_s * 1e9) as u64;
-        let spread = self
-            .history
-            .spread(state.stamp_ns.saturating_sub(settle_ns), stamp_ns);
+        // Only a steady error makes the error depend on the spread, and only up to its cap.
+        let spread = r.inner_loop_spread_cap().and_then(|cap| {
+            self.history
+                .spread_up_to(state.stamp_ns.saturating_sub(settle_ns), stamp_ns, cap)
+        });
         let w = self.observer.error_bound() + r.inner_loop_error_at(spread);
         let out = if pr.p.norm() > 1e-9 {
             pr.p.normalize()

@@ -88,6 +88,23 @@ impl CommandHistory {
         self.ring[(self.head + i) % HISTORY]
     }
 
+    /// The newest entry in force at `t_ns` (at or before it), by bisection: the stamps
+    /// increase strictly ([`CommandHistory::record`]). A scan from the newest cost a few µs at
+    /// 1 kHz with a quarter-second delay.
+    fn in_force_at(&self, t_ns: u64) -> Option<usize> {
+        // The first entry after t_ns; the one before it is in force.
+        let (mut lo, mut hi) = (0, self.len);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if self.at(mid).0 <= t_ns {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        lo.checked_sub(1)
+    }
+
     /// Records `u`, in force from `at_ns`. A time before the newest entry's counts as the
     /// newest's (the newer command replaces it from then); a non-finite command is ignored.
     pub fn record(&mut self, u: &Vector3<f64>, at_ns: u64) {
@@ -113,20 +130,27 @@ impl CommandHistory {
     /// one of them from the one in force at `to_ns`, m/s². `None` when the history does not
     /// reach back to `from_ns` (or the window is empty).
     pub fn spread(&self, from_ns: u64, to_ns: u64) -> Option<f64> {
+        self.spread_up_to(from_ns, to_ns, f64::INFINITY)
+    }
+
+    /// [`CommandHistory::spread`], or a distance at least `cap` once one reaches it: the
+    /// search stops there (a window of a second at 1 kHz is a thousand commands).
+    pub fn spread_up_to(&self, from_ns: u64, to_ns: u64, cap: f64) -> Option<f64> {
         if self.len == 0 || to_ns < from_ns {
             return None;
         }
-        let first = (0..self.len).rev().find(|&i| self.at(i).0 <= from_ns)?;
-        let last = (first..self.len)
-            .rev()
-            .find(|&i| self.at(i).0 <= to_ns)
-            .unwrap_or(first);
+        let first = self.in_force_at(from_ns)?;
+        let last = self.in_force_at(to_ns).unwrap_or(first).max(first);
         let newest = self.at(last).1;
-        Some(
-            (first..last)
-                .map(|i| (self.at(i).1 - newest).norm())
-                .fold(0.0, f64::max),
-        )
+        let cap2 = cap * cap;
+        let mut widest = 0.0f64;
+        for i in first..last {
+            widest = widest.max((self.at(i).1 - newest).norm_squared());
+            if widest >= cap2 {
+                break;
+            }
+        }
+        Some(widest.sqrt())
     }
 
     /// The state at `until_ns` from the state `(p, v)` sampled at `state_ns`, when the
@@ -150,7 +174,7 @@ impl CommandHistory {
         let to = until_ns.checked_sub(dead_ns)?;
         let horizon = (until_ns - state_ns) as f64 * 1e-9;
         // The command in force at `from`: the newest entry at or before it.
-        let first = (0..self.len).rev().find(|&i| self.at(i).0 <= from)?;
+        let first = self.in_force_at(from)?;
         let (mut dp, mut dv) = (Vector3::zeros(), Vector3::zeros());
         let mut t = from;
         for i in first..self.len {
@@ -272,10 +296,14 @@ impl PredictionCheck {
             {
                 let err = (v - pr.v).norm() / h;
                 let settle_ns = (robust.inner_loop_settle_s * 1e9) as u64;
-                let declared = robust.inner_loop_error_at(history.spread(
-                    t0.saturating_sub(settle_ns),
-                    stamp_ns.saturating_sub(dead_ns),
-                ));
+                let declared =
+                    robust.inner_loop_error_at(robust.inner_loop_spread_cap().and_then(|cap| {
+                        history.spread_up_to(
+                            t0.saturating_sub(settle_ns),
+                            stamp_ns.saturating_sub(dead_ns),
+                            cap,
+                        )
+                    }));
                 if err.is_finite() {
                     self.checks += 1;
                     self.peak_mps2 = self.peak_mps2.max(err);
@@ -421,6 +449,11 @@ mod tests {
         // Before the oldest command the history knows nothing.
         assert_eq!(h.spread(900 * MS, 2000 * MS), None);
         assert_eq!(h.spread(1300 * MS, 1200 * MS), None);
+        // Capped, the search may stop at the first distance past the cap, never below it.
+        let capped = h.spread_up_to(1000 * MS, 2000 * MS, 1.2).unwrap();
+        assert!((1.2..=1.5).contains(&capped), "{capped}");
+        assert_eq!(h.spread_up_to(1000 * MS, 2000 * MS, 2.0), Some(1.5));
+        assert_eq!(h.spread_up_to(900 * MS, 2000 * MS, 1.0), None);
     }
 
     #[test]
