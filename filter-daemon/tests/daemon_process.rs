@@ -992,26 +992,38 @@ fn the_state_age_limit_follows_the_measured_state_period() {
         stamp_ns: monotonic_ns() - age_ms * 1_000_000,
         ..hover_state()
     };
-    let first = c
-        .filter(&aged(35), &NominalCommand::default(), DEADLINE)
-        .unwrap();
+    let s0 = aged(35);
+    let first = c.filter(&s0, &NominalCommand::default(), DEADLINE).unwrap();
     assert_eq!(
         first.reason(),
         Some(FallbackReason::StaleState),
         "no period yet"
     );
     let mut fresh = 0;
+    // The daemon measures the period from the stamps, as a peak: a busy host that stretches
+    // one 40 ms sleep stretches the limit with it, so the state that must be stale is older
+    // than 1.5 times the widest interval these stamps had (75 ms when none was stretched).
+    let mut last_stamp = s0.stamp_ns;
+    let mut widest_ns = 0;
     for _ in 0..10 {
         std::thread::sleep(Duration::from_millis(40));
+        let state = aged(35);
+        widest_ns = widest_ns.max(state.stamp_ns.saturating_sub(last_stamp));
+        last_stamp = state.stamp_ns;
         let cmd = c
-            .filter(&aged(35), &NominalCommand::default(), DEADLINE)
+            .filter(&state, &NominalCommand::default(), DEADLINE)
             .unwrap();
         fresh += usize::from(!cmd.is_fallback());
     }
     assert!(fresh >= 9, "{fresh} of 10 filtered");
     std::thread::sleep(Duration::from_millis(40));
+    let too_old_ms = 75.max(widest_ns * 3 / 2 / 1_000_000 + 15);
     let cmd = c
-        .filter(&aged(75), &NominalCommand::default(), DEADLINE)
+        .filter(&aged(too_old_ms), &NominalCommand::default(), DEADLINE)
         .unwrap();
-    assert_eq!(cmd.reason(), Some(FallbackReason::StaleState));
+    assert_eq!(
+        cmd.reason(),
+        Some(FallbackReason::StaleState),
+        "{too_old_ms} ms old, the widest interval {widest_ns} ns"
+    );
 }
