@@ -54,6 +54,11 @@ pub mod drum_row {
     /// reach ([`crate::barrier::DrumTension::follow_radial_max_mps2`]).
     pub const FOLLOW: usize = 8;
 }
+/// The bound an unused row is given in Clarabel's problem, `−u_z ≤ 100` m/s²: never met (the
+/// thrust cone keeps `−u_z ≤ g + thrust_max`, 29.4 m/s² on the defaults), and on the scale of
+/// the problem's other data, which Clarabel's equilibration prefers (at 1000 one of
+/// `tests/dual_path.rs`'s answers stopped 9e-7 outside a row).
+const UNUSED_ROW_BOUND_MPS2: f64 = 100.0;
 /// Most linear rows.
 pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES + DRUM_ROWS;
 
@@ -398,10 +403,20 @@ impl ClarabelQp {
             self.q[3] = -d.weight * d.nominal_mps2;
         }
         for (r, row) in problem.rows[..self.n_linear].iter().enumerate() {
+            // A row no `u` can violate (an unused slot, `LinearRow::SLACK`) goes to Clarabel as
+            // a row it never meets: a row of zeros upsets its equilibration, and a problem whose
+            // nominal command met every row strictly ran out of iterations
+            // (`tests/properties.rs`, a case kept in its regressions).
+            let unused = row.normal == Vector3::zeros() && problem.winch[r] == 0.0;
+            let (normal, bound) = if unused {
+                (-Vector3::z(), UNUSED_ROW_BOUND_MPS2)
+            } else {
+                (row.normal, row.bound)
+            };
             for col in 0..3 {
                 let idx = self.a_index[col][r];
                 if idx != usize::MAX {
-                    self.a_values[idx] = row.normal[col];
+                    self.a_values[idx] = normal[col];
                 }
             }
             if let Some(index) = &self.drum_index {
@@ -411,7 +426,7 @@ impl ClarabelQp {
                     debug_assert_eq!(problem.winch[r], 0.0, "row {r} has no drum entry");
                 }
             }
-            self.b[r] = row.bound;
+            self.b[r] = bound;
         }
         let updated = self
             .solver

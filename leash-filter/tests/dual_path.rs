@@ -121,7 +121,8 @@ fn compare(config: FilterConfig, seed: u64, n: usize, commanded: bool) -> Tally 
                     let (cd, cc) = (cost(&p, &u, drum_mps2), cost(&p, &uc, ac));
                     assert!(
                         cd <= cc + 1e-7 * (1.0 + cc),
-                        "dual cost {cd} above Clarabel's {cc}\n{p:?}"
+                        "dual cost {cd} above Clarabel's {cc} (Clarabel's violation {})\n{p:?}",
+                        p.slice(ac).max_violation(&uc, f.cones())
                     );
                     // The cost is strongly convex (unit weights on u): the two answers lie
                     // apart by no more than Clarabel's excess cost explains, or its tolerance.

@@ -100,12 +100,11 @@ fn assert_speed_row_gives_way(mut cfg: FilterConfig, state: &VehicleState, accel
 }
 
 #[test]
-fn where_the_solver_stalls_on_the_rows_the_speed_row_gives_way_as_for_no_solution() {
-    // A case proptest found (properties.rs): with the speed row Clarabel stops without an
-    // answer (its iterations, even at 500), without it the problem solves in a few. A stall is
-    // no answer as an infeasible problem is none: the speed row gives way, not the vehicle to a
-    // fallback. Clarabel alone (the fast path off) is what stalls; the dual path certifies the
-    // problem's answer with every row kept.
+fn where_the_solver_stalls_the_speed_row_gives_way_and_a_stall_is_never_passed_through() {
+    // A case proptest found (properties.rs): Clarabel alone (the fast path off) stopped without
+    // an answer on it, even at 500 iterations. The stall came from the unused rows, written to
+    // Clarabel as rows of zeros, which upset its equilibration; they go as rows it never meets
+    // now (`qp.rs`), and it answers with every row kept, as the dual path does.
     let state = VehicleState {
         position_m: [4.733900320378021, 6.798016947574671, 6.753918258625313],
         velocity_mps: [1.6717963020742352, 1.0604912931154238, -2.2818292232028643],
@@ -113,19 +112,48 @@ fn where_the_solver_stalls_on_the_rows_the_speed_row_gives_way_as_for_no_solutio
         tether_tension_n: 1.2438073984024487,
         ..VehicleState::default()
     };
-    let accel = [1.8308918668496854, 3.983667837518909, 4.292815954295138];
-    let mut clarabel_only = FilterConfig::default();
-    clarabel_only.solver.fast_path = false;
-    assert_speed_row_gives_way(clarabel_only, &state, accel);
-    let mut filter = SafetyFilter::new(FilterConfig::default()).unwrap();
     let nominal = NominalCommand {
-        accel_mps2: accel,
+        accel_mps2: [1.8308918668496854, 3.983667837518909, 4.292815954295138],
         ..NominalCommand::default()
     };
-    let out = filter.filter(&state, &nominal);
-    assert_eq!(FilterOutcome::of(&out), FilterOutcome::Modified, "{out:?}");
-    assert_eq!(out.flags & command_flags::SPEED_RELAXED, 0, "{out:?}");
-    let problem = filter.problem(&state, &nominal);
-    let u = Vector3::from(out.accel_mps2);
-    assert!(problem.max_violation(&u, filter.cones()) <= 1e-9, "{out:?}");
+    let answer = |cfg: FilterConfig| {
+        let mut filter = SafetyFilter::new(cfg).unwrap();
+        let out = filter.filter(&state, &nominal);
+        let problem = filter.problem(&state, &nominal);
+        (
+            out,
+            problem.max_violation(&Vector3::from(out.accel_mps2), filter.cones()),
+        )
+    };
+    let mut clarabel_only = FilterConfig::default();
+    clarabel_only.solver.fast_path = false;
+    clarabel_only.solver.time_limit_us = 1_000_000;
+    let (alone, _) = answer(clarabel_only.clone());
+    let (default, violation) = answer(FilterConfig::default());
+    for out in [&alone, &default] {
+        assert_eq!(FilterOutcome::of(out), FilterOutcome::Modified, "{out:?}");
+        assert_eq!(out.flags & command_flags::SPEED_RELAXED, 0, "{out:?}");
+    }
+    assert!(violation <= 1e-9, "{default:?}");
+    let apart = (Vector3::from(alone.accel_mps2) - Vector3::from(default.accel_mps2)).norm();
+    assert!(
+        apart < 1e-3,
+        "Clarabel and the dual path {apart} m/s² apart"
+    );
+    // A stall is no answer, as an infeasible problem is none: held to 5 iterations, Clarabel
+    // stops short with the speed row and without it, and the answer is the solver's fallback
+    // (the maximum brake), with the speed row's giving way tried and said.
+    clarabel_only.solver.max_iter = 5;
+    let (stalled, _) = answer(clarabel_only);
+    assert_eq!(
+        FilterOutcome::of(&stalled),
+        FilterOutcome::Fallback(FallbackReason::SolverFailure),
+        "{stalled:?}"
+    );
+    assert_ne!(
+        stalled.flags & command_flags::SPEED_RELAXED,
+        0,
+        "{stalled:?}"
+    );
+    assert_ne!(stalled.flags & command_flags::MAX_BRAKE, 0, "{stalled:?}");
 }
