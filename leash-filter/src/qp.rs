@@ -54,11 +54,37 @@ pub mod drum_row {
     /// reach ([`crate::barrier::DrumTension::follow_radial_max_mps2`]).
     pub const FOLLOW: usize = 8;
 }
-/// The bound an unused row is given in Clarabel's problem, `−u_z ≤ 100` m/s²: never met (the
-/// thrust cone keeps `−u_z ≤ g + thrust_max`, 29.4 m/s² on the defaults), and on the scale of
-/// the problem's other data, which Clarabel's equilibration prefers (at 1000 one of
+/// The bound an unused row is given in Clarabel's problem, m/s²: `nᵀu ≤ 100` is never met
+/// (the thrust cone keeps `‖u‖ ≤ g + thrust_max`, 29.4 m/s² on the defaults), and on the
+/// scale of the problem's other data, which Clarabel's equilibration prefers (at 1000 one of
 /// `tests/dual_path.rs`'s answers stopped 9e-7 outside a row).
 const UNUSED_ROW_BOUND_MPS2: f64 = 100.0;
+
+/// The normal an unused row `r` is given in Clarabel's problem: a vertex of the icosahedron,
+/// a different one for each of twelve rows in a row. Two unused rows with one normal are the
+/// same row twice, and with two (the tension row and the tangential row unused on the
+/// defaults) Clarabel ran out of iterations projecting a nominal onto the tilt cone
+/// (`tests/properties.rs`, a case kept in its regressions).
+fn unused_row_normal(r: usize) -> Vector3<f64> {
+    const PHI: f64 = 1.618_033_988_749_895;
+    let (a, b) = (
+        if r & 1 == 0 { 1.0 } else { -1.0 },
+        if r & 2 == 0 { PHI } else { -PHI },
+    );
+    let v = match (r / 4) % 3 {
+        0 => Vector3::new(0.0, a, b),
+        1 => Vector3::new(a, b, 0.0),
+        _ => Vector3::new(b, 0.0, a),
+    };
+    v.normalize()
+}
+
+/// The fraction of the step to the cones' boundary Clarabel takes, 0.95 rather than its
+/// default 0.99: at 0.99, projections of a nominal far outside onto the tilt cone fell into a
+/// cycle of three steps whose gap never closed (`κ/τ` stuck near 2, out of iterations even at
+/// 200; `tests/properties.rs`, cases kept in its regressions, 3 runs in 20 of that test
+/// failing), and at 0.95 they solve in under ten.
+const MAX_STEP_FRACTION: f64 = 0.95;
 /// Most linear rows.
 pub const MAX_LINEAR_ROWS: usize = ROW_KEEP_OUT_0 + MAX_KEEP_OUT_ZONES + DRUM_ROWS;
 
@@ -359,6 +385,7 @@ impl ClarabelQp {
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
             .max_iter(max_iter)
+            .max_step_fraction(MAX_STEP_FRACTION)
             .build()
             .map_err(|e| e.to_string())?;
         let q = vec![0.0; n];
@@ -409,7 +436,7 @@ impl ClarabelQp {
             // (`tests/properties.rs`, a case kept in its regressions).
             let unused = row.normal == Vector3::zeros() && problem.winch[r] == 0.0;
             let (normal, bound) = if unused {
-                (-Vector3::z(), UNUSED_ROW_BOUND_MPS2)
+                (unused_row_normal(r), UNUSED_ROW_BOUND_MPS2)
             } else {
                 (row.normal, row.bound)
             };
