@@ -353,7 +353,7 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
         r.observer_bandwidth_per_s, g.observer_error_mps2, g.observer_initial_error_mps2
     );
     println!(
-        "  envelope               ‖v‖ ≤ {:.2} m/s (proof admits {:.2}), tension ≤ {:.2} N, tether weight {:.2} N",
+        "  envelope               ‖v‖ ≤ {:.2} m/s (proof admits {:.2}), the tension's pull down the tether (T·z/‖p‖) ≤ {:.2} N, tether weight {:.2} N",
         g.envelope_speed_mps, g.max_envelope_speed_mps, g.envelope_tension_n, g.tether_weight_n
     );
     println!(
@@ -374,6 +374,17 @@ fn print_summary(path: &Path, cfg: &DaemonConfig) {
             f.tether.rate_per_s
         ),
         None => println!("  tether tension         not guarded (no tether.working-load-n)"),
+    }
+    if f.tether.commands_winch {
+        println!(
+            "  commanded drum's top   where its pull down the tether would pass {:.2} N, down to {}",
+            g.envelope_tension_n,
+            filter
+                .lowest_band_top_n()
+                .map_or("the pull's".to_owned(), |n| format!(
+                    "{n:.1} N (the floor and the band its rows need)"
+                ))
+        );
     }
     println!(
         "  solver                 ≤ {} iterations, ≤ {} µs, fast path {}",

@@ -14,49 +14,37 @@
 //! `cargo run --release -p leash-filter --example tension_feasibility -- [states] [commanded]`
 
 use leash_filter::envelope::{
-    Rng, commanded_drum, commanded_envelope_state, nominal_command, unpredicted_envelope_state,
+    Rng, commanded_band_state, commanded_drum, commanded_envelope_state,
+    commanded_pull_envelope_state, envelope_tension_at, inside_tangent_set, nominal_command,
+    tension_envelope_state,
 };
 use leash_filter::prelude::*;
-use nalgebra::Vector3;
 
 /// Where a state lies, for the tally.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Part {
-    /// The centripetal demand `‖v⊥‖²/r` within what the authority leaves after the row's
-    /// braking and the reading's error, `A − a − ε/m`.
-    Turnable,
-    /// Past it: a held, taut tether cannot turn the vehicle's tangential speed within the cones.
-    TooFastAround,
+    /// Inside the tangential row's set, `‖v⊥‖² ≤ a_c·r`: the envelope the filter keeps.
+    InsideTangent,
+    /// Past it (the filter brings the vehicle back at the speed row's rate): the tangential
+    /// speed the tension row's braking leaves no authority to turn on a taut, held tether.
+    OutsideTangent,
 }
 
 fn sample(filter: &SafetyFilter, rng: &mut Rng, taut_to_n: f64) -> (VehicleState, Part) {
-    let g = *filter.gains();
-    let cfg = filter.config();
-    let tension = *filter.tension_barrier().expect("a working load");
-    let budget =
-        g.authority_mps2 - tension.braking_mps2 - cfg.robust.tension_error_n / cfg.vehicle.mass_kg;
-    loop {
-        let mut s = unpredicted_envelope_state(filter, rng);
-        let p = Vector3::from(s.position_m);
-        let v = Vector3::from(s.velocity_mps);
-        let r = p.norm();
-        if rng.one_in(2) {
-            let t = rng.range(0.0, taut_to_n);
-            s.tether_tension_n = t;
-            s.tether_length_m = r - t / tension.stiffness_npm;
-        }
-        let rdot = p.dot(&v) / r;
-        if tension.value(filter.stretch_upper_m(&s), rdot) < 0.0 {
-            continue;
-        }
-        let centripetal = (v.norm_squared() - rdot * rdot).max(0.0) / r;
-        let part = if centripetal <= budget {
-            Part::Turnable
+    // Infinite: up to what the envelope admits at the vehicle's position.
+    let s = tension_envelope_state(filter, rng, |p| {
+        if taut_to_n.is_finite() {
+            taut_to_n
         } else {
-            Part::TooFastAround
-        };
-        return (s, part);
-    }
+            envelope_tension_at(filter, p)
+        }
+    });
+    let part = if inside_tangent_set(filter, &s) {
+        Part::InsideTangent
+    } else {
+        Part::OutsideTangent
+    };
+    (s, part)
 }
 
 fn main() {
@@ -79,17 +67,21 @@ fn main() {
         g.envelope_tension_n
     );
     println!(
-        "| taut up to [N] | part | states | tension row relaxed | no solution even then | tension row bound | lowest altitude of those relaxed [m] |"
+        "| taut up to [N] | part | states | tension row relaxed | no solution even then | tension or tangential row bound | lowest altitude of those relaxed [m] |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for taut_to in [g.envelope_tension_n, 30.0] {
+    // Infinite: up to the envelope's tension at the vehicle's position, its pull down the
+    // tether within the envelope tension.
+    for taut_to in [g.envelope_tension_n, f64::INFINITY, 30.0] {
         let mut rng = Rng::new(0x7e45);
         // (states, the tension row relaxed, without a solution, binding, lowest z of those
         // relaxed) per part.
         let mut tally = [(0usize, 0usize, 0usize, 0usize, f64::INFINITY); 2];
+        let mut conflicts = std::collections::BTreeMap::new();
         for _ in 0..states {
             let (state, part) = sample(&filter, &mut rng, taut_to);
-            let out = filter.filter(&state, &nominal_command(&mut rng));
+            let nominal = nominal_command(&mut rng);
+            let out = filter.filter(&state, &nominal);
             let t = &mut tally[part as usize];
             t.0 += 1;
             t.3 += usize::from(out.active_constraints & constraint_bit::TENSION != 0);
@@ -97,16 +89,24 @@ fn main() {
                 t.1 += 1;
                 t.4 = t.4.min(state.position_m[2]);
             }
-            t.2 += usize::from(matches!(
-                FilterOutcome::of(&out),
-                FilterOutcome::Fallback(_)
-            ));
+            if matches!(FilterOutcome::of(&out), FilterOutcome::Fallback(_)) {
+                t.2 += 1;
+                *conflicts
+                    .entry((part, conflict(&filter, &state, &nominal)))
+                    .or_insert(0) += 1;
+            }
         }
-        for (part, t) in [Part::Turnable, Part::TooFastAround].iter().zip(tally) {
+        for (part, t) in [Part::InsideTangent, Part::OutsideTangent]
+            .iter()
+            .zip(tally)
+        {
             println!(
                 "| {taut_to:.2} | {part:?} | {} | {} | {} | {} | {:.2} |",
                 t.0, t.1, t.2, t.3, t.4
             );
+        }
+        for ((part, rows), n) in conflicts {
+            println!("  {n} {part:?} without a solution: {rows}");
         }
     }
 }
@@ -122,14 +122,22 @@ fn commanded(cfg: FilterConfig, states: usize) {
         "| taut up to [N] | states | no solution | speed rows dropped | tension relaxed | slack dropped | lowest altitude without a solution [m] |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for taut_to in [g.envelope_tension_n.max(8.5), 30.0] {
+    // Infinite: up to what the envelope admits at the vehicle's position (slack where that is
+    // under the floor); NaN: up to the band's top the filter holds there.
+    for taut_to in [g.envelope_tension_n.max(8.5), f64::INFINITY, f64::NAN, 30.0] {
         let mut rng = Rng::new(0xd7a3);
         let (mut none, mut speed, mut relaxed, mut dropped) = (0, 0, 0, 0);
         let mut lowest = f64::INFINITY;
         let mut first = None;
         let mut conflicts = std::collections::BTreeMap::new();
         for _ in 0..states {
-            let state = commanded_envelope_state(&filter, &mut rng, taut_to);
+            let state = if taut_to.is_nan() {
+                commanded_band_state(&filter, &mut rng)
+            } else if taut_to.is_finite() {
+                commanded_envelope_state(&filter, &mut rng, taut_to)
+            } else {
+                commanded_pull_envelope_state(&filter, &mut rng)
+            };
             let mut nominal = nominal_command(&mut rng);
             nominal.winch_torque_nm = rng.range(-5.0, 5.0);
             let out = filter.filter(&state, &nominal);
@@ -162,18 +170,25 @@ fn commanded(cfg: FilterConfig, states: usize) {
 fn conflict(filter: &SafetyFilter, state: &VehicleState, nominal: &NominalCommand) -> String {
     use leash_filter::barrier::LinearRow;
     use leash_filter::dual::{DualAnswer, solve_dual};
-    use leash_filter::qp::{ROW_SPEED, drum_row};
+    use leash_filter::qp::{ROW_SPEED, ROW_TANGENT, drum_row};
     let mut p = filter.problem(state, nominal);
     let row0 = p.drum.map_or(usize::MAX, |d| d.row0);
     for k in [
         ROW_SPEED,
-        row0 + drum_row::TANGENT,
+        ROW_TANGENT,
         row0 + drum_row::FOLLOW,
         row0 + drum_row::INWARD,
     ] {
         p.rows[k] = LinearRow::SLACK;
     }
-    let names = ["tether", "ground", "min thrust", "speed", "tension"];
+    let names = [
+        "tether",
+        "ground",
+        "min thrust",
+        "speed",
+        "tension",
+        "tangent",
+    ];
     let drum = [
         "slack",
         "band top",
@@ -182,7 +197,6 @@ fn conflict(filter: &SafetyFilter, state: &VehicleState, nominal: &NominalComman
         "torque hi",
         "torque lo",
         "inward",
-        "tangent",
         "follow",
     ];
     match solve_dual(&p, &filter.weights(), filter.cones()) {

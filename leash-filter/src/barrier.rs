@@ -474,6 +474,36 @@ pub fn tangential_speed_row(
 /// `tether.slack-recovery-mps`.
 pub const SLACK_CONTACT_DECEL_MPS2: f64 = 2.0;
 
+/// The band's top where it follows the vehicle: the stretch, its rate and its acceleration,
+/// lower bounds, m, m/s and m/s² ([`DrumTension::pull_top`]). A top that does not move has
+/// rate and acceleration 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BandTop {
+    /// The top's stretch `e_top`, m.
+    pub stretch_m: f64,
+    /// Its rate `ė_top`, m/s.
+    pub rate_mps: f64,
+    /// Its acceleration `ë_top`, m/s².
+    pub accel_mps2: f64,
+}
+
+/// The pull cap on a band's top ([`DrumTension::pull_top`]): the pull down the tether the
+/// ground row is proven to absorb, the lowest the top may go, and the errors of the estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PullCap {
+    /// The envelope tension `T_env` over the stiffness: the stretch whose tension pulls the
+    /// vehicle down by `T_env` on a vertical tether, m.
+    pub pull_m: f64,
+    /// The lowest top, m: the slack floor plus the band the floor needs, or 0 without one.
+    pub lowest_m: f64,
+    /// The position's error, m.
+    pub position_error_m: f64,
+    /// The velocity's error, m/s.
+    pub velocity_error_mps: f64,
+    /// The acceleration's error: how far what the vehicle realises may be from `accel`, m/s².
+    pub accel_error_mps2: f64,
+}
+
 /// The tension band a drum Leash commands holds (BARRIER.md, "A drum Leash commands"): the
 /// stretch `e = ‖p‖ − ℓ` within `[e_min, e_max]` (`T_min/K`, `T_max/K`), each end a
 /// second-order barrier on the drum's acceleration alone, `ḧ + 2·α·ḣ + α²·h ≥ 0` with
@@ -494,6 +524,55 @@ pub struct DrumTension {
 }
 
 impl DrumTension {
+    /// The band's top at a vehicle at `p` moving at `v` and accelerating at `accel`, capped so
+    /// that its pull down the tether stays within what the ground row is proven to absorb
+    /// (BARRIER.md, "The pull on the vehicle"): `T·z/r ≤ T_env`, the top
+    /// `e_top = min(e_max, max(c·r/z, e_lowest))` with `c = T_env/K`. Where the pull's piece
+    /// is the least, it moves with the vehicle: with `f = r/z`,
+    /// `ḟ = (ṙ·z − r·ż)/z²` and `f̈ = (r̈·z − r·z̈)/z² − 2·ż·ḟ/z`; the errors of the position,
+    /// the velocity and the acceleration lower each (a lower top, rate or acceleration asks
+    /// more of the drum). Elsewhere, and within [`ROW_SCALE_FLOOR_M`] of the winch or below
+    /// it, the top stands still.
+    pub fn pull_top(
+        &self,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+        accel: &Vector3<f64>,
+        cap: &PullCap,
+    ) -> BandTop {
+        let still = |stretch_m: f64| BandTop {
+            stretch_m,
+            rate_mps: 0.0,
+            accel_mps2: 0.0,
+        };
+        let Some(q) = Radial::of(p, v) else {
+            return still(self.top_m);
+        };
+        let z = p.z + cap.position_error_m;
+        if p.z <= cap.position_error_m {
+            return still(self.top_m);
+        }
+        let f = (q.r - cap.position_error_m).max(0.0) / z;
+        let top = cap.pull_m * f;
+        if top >= self.top_m {
+            return still(self.top_m);
+        }
+        if top <= cap.lowest_m {
+            return still(cap.lowest_m.min(self.top_m));
+        }
+        let z = p.z;
+        // |∂ḟ/∂v| = |∂f̈/∂p̈| = |t̂·z − r·ẑ|/z² = (horizontal distance)/z².
+        let lever = (q.r * q.r - z * z).max(0.0).sqrt() / (z * z);
+        let f_dot = (q.rdot * z - q.r * v.z) / (z * z);
+        let r_ddot = q.t.dot(accel) + q.v_perp2 / q.r;
+        let f_ddot = (r_ddot * z - q.r * accel.z) / (z * z) - 2.0 * v.z * f_dot / z;
+        BandTop {
+            stretch_m: top,
+            rate_mps: cap.pull_m * (f_dot - lever * cap.velocity_error_mps),
+            accel_mps2: cap.pull_m * (f_ddot - lever * cap.accel_error_mps2),
+        }
+    }
+
     /// The least drum acceleration that keeps `e ≤ e_max`, m/s², from upper bounds of the
     /// stretch, its rate and the vehicle's radial acceleration:
     /// `a_w ≥ r̈ + 2·α·ė − α²·(e_max − e)`.
@@ -879,6 +958,80 @@ mod tests {
                 "{slack} vs {cond}"
             );
         }
+    }
+
+    #[test]
+    fn pull_top_moves_as_its_pull_and_its_bounds_are_lower() {
+        let band = DrumTension {
+            top_m: 0.06,
+            floor_m: Some(0.008),
+            rate_per_s: 40.0,
+            recovery_mps: 0.5,
+        };
+        let exact = PullCap {
+            pull_m: 0.00342,
+            lowest_m: 0.0213,
+            position_error_m: 0.0,
+            velocity_error_mps: 0.0,
+            accel_error_mps2: 0.0,
+        };
+        let top = |p: &Vector3<f64>| {
+            let f = p.norm() / p.z;
+            (exact.pull_m * f).clamp(exact.lowest_m, band.top_m)
+        };
+        let mut moving = 0;
+        let mut rng = crate::envelope::Rng::new(0x9a11);
+        for _ in 0..2000 {
+            // A vehicle above the ground, off the winch.
+            let mut p = rng.in_ball(13.0);
+            p.z = p.z.abs() + 0.5;
+            let (v, u) = (rng.in_ball(3.0), rng.in_ball(6.0));
+            let t = band.pull_top(&p, &v, &u, &exact);
+            assert!((t.stretch_m - top(&p)).abs() < 1e-12);
+            let at = |s: f64| top(&(p + v * s + 0.5 * u * s * s));
+            let dt = 1e-4;
+            let (fd_rate, fd_accel) = (
+                (at(dt) - at(-dt)) / (2.0 * dt),
+                (at(dt) - 2.0 * at(0.0) + at(-dt)) / (dt * dt),
+            );
+            let pull = exact.pull_m * p.norm() / p.z;
+            if pull <= exact.lowest_m || pull >= band.top_m {
+                assert_eq!((t.rate_mps, t.accel_mps2), (0.0, 0.0));
+                continue;
+            }
+            // Off the kinks: the whole stencil on the moving piece.
+            let inside = |s: f64| {
+                let q = p + v * s + 0.5 * u * s * s;
+                let pull = exact.pull_m * q.norm() / q.z;
+                pull > exact.lowest_m && pull < band.top_m
+            };
+            if inside(dt) && inside(-dt) {
+                moving += 1;
+                assert!(
+                    (t.rate_mps - fd_rate).abs() < 1e-6 * (1.0 + fd_rate.abs()),
+                    "{} vs {fd_rate} at {p:?} {v:?} pull {pull}",
+                    t.rate_mps
+                );
+                assert!(
+                    (t.accel_mps2 - fd_accel).abs() < 1e-3 * (1.0 + fd_accel.abs()),
+                    "{} vs {fd_accel}",
+                    t.accel_mps2
+                );
+            }
+            // With the estimate's errors, every bound is lower.
+            let rough = PullCap {
+                position_error_m: 0.05,
+                velocity_error_mps: 0.1,
+                accel_error_mps2: 2.0,
+                ..exact
+            };
+            let b = band.pull_top(&p, &v, &u, &rough);
+            assert!(b.stretch_m <= t.stretch_m);
+            if b.stretch_m > rough.lowest_m && b.stretch_m < band.top_m {
+                assert!(b.rate_mps <= t.rate_mps && b.accel_mps2 <= t.accel_mps2);
+            }
+        }
+        assert!(moving > 100, "only {moving} samples on the moving piece");
     }
 
     #[test]

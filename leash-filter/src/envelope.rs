@@ -54,8 +54,30 @@ impl Rng {
     }
 }
 
+/// The most tension the envelope admits at `p`, N: the tension whose pull down the tether,
+/// `T·z/‖p‖`, is the envelope tension (what the ground row is proven to absorb, BARRIER.md,
+/// "The operating envelope"), within the working load where one is declared and within
+/// [`ENVELOPE_TENSION_CAP_N`] otherwise.
+pub fn envelope_tension_at(filter: &SafetyFilter, p: &Vector3<f64>) -> f64 {
+    let pull = filter.gains().envelope_tension_n;
+    let cap = filter
+        .config()
+        .tether
+        .tension_limit_n()
+        .unwrap_or(ENVELOPE_TENSION_CAP_N);
+    if p.z <= 0.0 {
+        return cap;
+    }
+    (pull * p.norm() / p.z).min(cap)
+}
+
+/// The highest tension the samplers draw without a working load, N: past any tether the plant
+/// flies (its scenarios' working loads are 30 and 60 N).
+pub const ENVELOPE_TENSION_CAP_N: f64 = 100.0;
+
 /// A state of the documented operating envelope: inside the tether sphere less margin, above the
-/// ground barrier, speed ≤ envelope speed, both ψ1 ≥ 0, tension within the envelope tension.
+/// ground barrier, speed ≤ envelope speed, both ψ1 ≥ 0, the tension's pull down the tether
+/// within the envelope tension ([`envelope_tension_at`]).
 /// Half of the samples are drawn within 1 m of the sphere or the ground, where feasibility is hardest.
 /// Draws one state; see the module doc.
 pub fn envelope_state(filter: &SafetyFilter, rng: &mut Rng) -> VehicleState {
@@ -86,7 +108,7 @@ pub fn envelope_state(filter: &SafetyFilter, rng: &mut Rng) -> VehicleState {
         let tension = if rng.one_in(2) {
             0.0
         } else {
-            rng.range(0.0, g.envelope_tension_n)
+            rng.range(0.0, envelope_tension_at(filter, &p))
         };
         return VehicleState {
             position_m: p.into(),
@@ -120,7 +142,31 @@ pub fn commanded_envelope_state(
     rng: &mut Rng,
     taut_to_n: f64,
 ) -> VehicleState {
-    let g = *filter.gains();
+    commanded_state_taut_to(filter, rng, |_| taut_to_n)
+}
+
+/// As [`commanded_envelope_state`], the tether taut up to what the envelope admits at the
+/// vehicle's position ([`envelope_tension_at`]: the pull down the tether within the envelope
+/// tension), and slack where that is under the floor.
+pub fn commanded_pull_envelope_state(filter: &SafetyFilter, rng: &mut Rng) -> VehicleState {
+    commanded_state_taut_to(filter, rng, |p| envelope_tension_at(filter, p))
+}
+
+/// As [`commanded_envelope_state`], the tether taut up to the band's top the filter holds at
+/// the vehicle's position: what the envelope admits there, or the lowest top where that is
+/// more (the floor and the band its rows need, [`SafetyFilter::lowest_band_top_n`]). Past
+/// [`commanded_pull_envelope_state`] where the tether is steep: the floor's band is flown at
+/// any height.
+pub fn commanded_band_state(filter: &SafetyFilter, rng: &mut Rng) -> VehicleState {
+    let lowest = filter.lowest_band_top_n().expect("a slack floor");
+    commanded_state_taut_to(filter, rng, |p| envelope_tension_at(filter, p).max(lowest))
+}
+
+fn commanded_state_taut_to(
+    filter: &SafetyFilter,
+    rng: &mut Rng,
+    taut_to_n: impl Fn(&Vector3<f64>) -> f64,
+) -> VehicleState {
     let t = &filter.config().tether;
     let e_max_n = t.tension_limit_n().expect("a working load");
     let tension = *filter.tension_barrier().expect("a working load");
@@ -135,7 +181,7 @@ pub fn commanded_envelope_state(
     let drum_error = t.drum_radius_m.powi(2) * r.tension_error_n / t.drum_inertia_kgm2;
     let v_s =
         v_max - t.drum_rate_error_mps - (r.inner_loop_error_mps2 + drum_error) / t.drum_rate_per_s;
-    let budget = 0.5 * (g.authority_mps2 - g.braking_accel_mps2);
+    let budget = filter.tangent_budget_mps2();
     let alpha_v = t.rate_per_s.min(t.drum_tension_rate_per_s);
     loop {
         let mut s = unpredicted_envelope_state(filter, rng);
@@ -145,9 +191,11 @@ pub fn commanded_envelope_state(
         let rdot = p.dot(&v) / r;
         let v_perp2 = (v.norm_squared() - rdot * rdot).max(0.0);
         let rate = rng.range(-v_s, v_s);
-        let taut = rng.one_in(2);
+        // Where the top is under the floor, no taut state is in the set: slack only.
+        let top = taut_to_n(&p).min(e_max_n) / k;
+        let taut = top > e_min && rng.one_in(2);
         let stretch = if taut {
-            rng.range(e_min, taut_to_n.min(e_max_n) / k)
+            rng.range(e_min, top)
         } else {
             -rng.range(0.0, 0.3)
         };
@@ -165,6 +213,42 @@ pub fn commanded_envelope_state(
             return s;
         }
     }
+}
+
+/// A state of the envelope for a winch Leash does not command, its tension row on
+/// (`tether.working-load-n`): as [`unpredicted_envelope_state`], half of them on a taut tether
+/// up to `taut_to_n` at the vehicle's position, inside the tension row's set. Whether it is
+/// also inside the tangential row's set is [`inside_tangent_set`].
+pub fn tension_envelope_state(
+    filter: &SafetyFilter,
+    rng: &mut Rng,
+    taut_to_n: impl Fn(&Vector3<f64>) -> f64,
+) -> VehicleState {
+    let tension = *filter.tension_barrier().expect("a working load");
+    loop {
+        let mut s = unpredicted_envelope_state(filter, rng);
+        let p = Vector3::from(s.position_m);
+        let r = p.norm();
+        if rng.one_in(2) {
+            let t = rng.range(0.0, taut_to_n(&p));
+            s.tether_tension_n = t;
+            s.tether_length_m = r - t / tension.stiffness_npm;
+        }
+        let rdot = p.dot(&Vector3::from(s.velocity_mps)) / r;
+        if tension.value(filter.stretch_upper_m(&s), rdot) >= 0.0 {
+            return s;
+        }
+    }
+}
+
+/// Whether `state` is inside the tangential row's set, `‖v⊥‖² ≤ a_c·r`
+/// ([`SafetyFilter::tangent_budget_mps2`]).
+pub fn inside_tangent_set(filter: &SafetyFilter, state: &VehicleState) -> bool {
+    let p = Vector3::from(state.position_m);
+    let v = Vector3::from(state.velocity_mps);
+    let r = p.norm();
+    let rdot = p.dot(&v) / r;
+    (v.norm_squared() - rdot * rdot).max(0.0) <= filter.tangent_budget_mps2() * r
 }
 
 /// A state of [`envelope_state`] farther than 1 m from the winch, no faster than a tick

@@ -2,8 +2,9 @@
 //! allocation after construction.
 
 use crate::barrier::{
-    DrumModel, DrumTension, GroundBarrier, KeepOutBarrier, LinearRow, Radial, SpeedBarrier,
-    TensionBarrier, TetherBarrier, drift_accel, inward_speed_row, tangential_speed_row,
+    DrumModel, DrumTension, GroundBarrier, KeepOutBarrier, LinearRow, PullCap, Radial,
+    SpeedBarrier, TensionBarrier, TetherBarrier, drift_accel, inward_speed_row,
+    tangential_speed_row,
 };
 use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
 use crate::dual::{DualAnswer, solve_dual};
@@ -13,7 +14,7 @@ use crate::observer::{DisturbanceObserver, ObserverStep};
 use crate::predictor::{CommandHistory, Prediction, PredictionCheck, PredictionStats};
 use crate::qp::{
     ClarabelQp, DRUM_ROWS, DrumVar, InputCones, MAX_LINEAR_ROWS, QpOutcome, QpProblem, ROW_GROUND,
-    ROW_KEEP_OUT_0, ROW_MIN_THRUST, ROW_SPEED, ROW_TENSION, ROW_TETHER, drum_row,
+    ROW_KEEP_OUT_0, ROW_MIN_THRUST, ROW_SPEED, ROW_TANGENT, ROW_TENSION, ROW_TETHER, drum_row,
 };
 use crate::validate::{check_nominal, check_state};
 use crate::validated::Validated;
@@ -112,6 +113,9 @@ struct WinchRows {
     model: DrumModel,
     /// The tension band the drum holds.
     band: DrumTension,
+    /// The lowest the band's top goes where it is capped by its pull on the vehicle, m: the
+    /// slack floor plus the band its rows need ([`band_room_m`]), 0 without a floor.
+    lowest_top_m: f64,
     /// Index of the first drum row.
     row0: usize,
     /// Weight of the drum's deviation.
@@ -120,9 +124,20 @@ struct WinchRows {
     accel_error_mps2: f64,
     /// The speed reading's error, m/s.
     rate_error_mps: f64,
-    /// The centripetal budget of the tangential row beside a strained tether, m/s²: half the
-    /// authority the tension row's braking leaves.
-    tangent_budget_mps2: f64,
+}
+
+/// The band a slack floor needs above it, m: the room both of its ends take at rest. The
+/// stretch is known within twice the tension reading's error over the stiffness; each end's
+/// row keeps the steady offset of the stretch's acceleration (the observer's steady error, the
+/// inner loop's, the drum's) and twice the band's rate times the rate's error
+/// (BARRIER.md, "The pull on the vehicle"):
+/// `2·ε_T/K + (2·ε_a + 4·α·ε_ė)/α²`.
+fn band_room_m(config: &FilterConfig, gains: &BarrierGains, accel_error: f64) -> f64 {
+    let (t, r) = (&config.tether, &config.robust);
+    let offset = gains.observer_error_mps2 + r.inner_loop_error_mps2 + accel_error;
+    let rate_error = r.estimate_velocity_error_mps + r.velocity_noise_mps + t.drum_rate_error_mps;
+    let a = t.drum_tension_rate_per_s;
+    2.0 * r.tension_error_n / t.stiffness_npm + (2.0 * offset + 4.0 * a * rate_error) / (a * a)
 }
 
 /// The drum's reel-in speed, measured from the paid-out length over windows of at least
@@ -262,12 +277,18 @@ impl SafetyFilter {
                     rate_per_s: t.drum_tension_rate_per_s,
                     recovery_mps: t.slack_recovery_mps,
                 },
+                lowest_top_m: t.slack_floor_n.map_or(0.0, |floor| {
+                    floor / t.stiffness_npm
+                        + band_room_m(
+                            &config,
+                            &gains,
+                            model.accel_error_mps2(config.robust.tension_error_n),
+                        )
+                }),
                 row0: ROW_KEEP_OUT_0 + config.keep_out.len(),
                 weight: t.drum_weight,
                 accel_error_mps2: model.accel_error_mps2(config.robust.tension_error_n),
                 rate_error_mps: t.drum_rate_error_mps,
-                tangent_budget_mps2: 0.5
-                    * (gains.authority_mps2 - gains.braking_accel_mps2).max(0.0),
             }
         });
         let n_linear =
@@ -543,18 +564,17 @@ impl SafetyFilter {
         });
         if let Some(row) = self.tension_row(state, views, drift) {
             rows[ROW_TENSION] = row;
-            // Beside a drum Leash commands, the vehicle keeps its tangential speed within what
-            // the row's braking leaves (the row's own `‖v⊥‖²/r`), slack or taut: a tangential
-            // speed near the winch turns into radial speed before the row binds.
-            if let Some(w) = &self.winch {
-                rows[w.row0 + drum_row::TANGENT] = tangential_speed_row(
-                    &pt,
-                    &vt,
-                    w.tangent_budget_mps2,
-                    self.gains.speed_rate_per_s,
-                    drift,
-                );
-            }
+            // The vehicle keeps its tangential speed within what the row's braking leaves (the
+            // row's own `‖v⊥‖²/r`), slack or taut, the drum Leash's or not: a tangential speed
+            // near the winch turns into radial speed before the row binds, and on a taut, held
+            // tether the row asks for more than the authority to turn it.
+            rows[ROW_TANGENT] = tangential_speed_row(
+                &pt,
+                &vt,
+                self.tangent_budget_mps2(),
+                self.gains.speed_rate_per_s,
+                drift,
+            );
         }
         for (i, zone) in self.keep_out.iter().flatten().enumerate() {
             rows[ROW_KEEP_OUT_0 + i] = zone.row(&p, &v, drift);
@@ -627,6 +647,21 @@ impl SafetyFilter {
         }
     }
 
+    /// The centripetal budget `a_c` of the tangential row beside a strained tether, m/s²:
+    /// half the authority the tension row's braking leaves, `(A − a_b)/2` (BARRIER.md, "The
+    /// tangential row").
+    pub fn tangent_budget_mps2(&self) -> f64 {
+        0.5 * (self.gains.authority_mps2 - self.gains.braking_accel_mps2).max(0.0)
+    }
+
+    /// With a drum Leash commands and a slack floor, the lowest its band's top goes where the
+    /// top is capped by its pull on the vehicle, N: the floor and the band its rows need.
+    pub fn lowest_band_top_n(&self) -> Option<f64> {
+        let w = self.winch.as_ref()?;
+        w.band.floor_m?;
+        Some(w.lowest_top_m * self.config.tether.stiffness_npm)
+    }
+
     /// The tension row before the robust layer, with `tether.working-load-n`: on the vehicle,
     /// the drum held, or for a drum Leash commands, paying out at the speed it can sustain.
     fn tension_row(
@@ -688,13 +723,30 @@ impl SafetyFilter {
         let rdot = q.rdot;
         // The vehicle's radial acceleration now, as its inner loop realises the commands sent,
         // and how far it may be off; the drum's own error beside it.
-        let radial =
-            q.t.dot(&(self.observer.applied() + drift + self.observer.estimate()))
-                + q.v_perp2 / q.r;
+        let accel = self.observer.applied() + drift + self.observer.estimate();
+        let radial = q.t.dot(&accel) + q.v_perp2 / q.r;
         let off = self.drum_offset_mps2(w);
         let rb = &self.config.robust;
         let rate_err = rb.estimate_velocity_error_mps + rb.velocity_noise_mps + w.rate_error_mps;
         let edot = rdot - rate;
+        // The band's top, capped where its pull down the tether would pass what the ground row
+        // is proven to absorb; it moves with the vehicle there.
+        let band_top = w.band.pull_top(
+            &p,
+            &v,
+            &accel,
+            &PullCap {
+                pull_m: self.gains.envelope_tension_n / self.config.tether.stiffness_npm,
+                lowest_m: w.lowest_top_m,
+                position_error_m: rb.estimate_position_error_m,
+                velocity_error_mps: rb.estimate_velocity_error_mps + rb.velocity_noise_mps,
+                accel_error_mps2: off,
+            },
+        );
+        let band = DrumTension {
+            top_m: band_top.stretch_m,
+            ..w.band
+        };
         let [out, inn, hi, lo] = w
             .model
             .rows(tension, rate, w.rate_error_mps, w.accel_error_mps2);
@@ -737,10 +789,10 @@ impl SafetyFilter {
         // the band's top. Measured from the radial acceleration it realises: the inner loop's
         // and the drum's error off (the robust layer takes the observer's).
         if q.r > 0.0 && q.t != Vector3::zeros() {
-            let most = w.band.follow_radial_max_mps2(
+            let most = band.follow_radial_max_mps2(
                 stretch_upper,
-                edot + rate_err,
-                interval.1,
+                edot + rate_err - band_top.rate_mps,
+                interval.1 + band_top.accel_mps2,
                 self.config.tether.rate_per_s,
             );
             rows[w.row0 + drum_row::FOLLOW] = LinearRow {
@@ -752,9 +804,11 @@ impl SafetyFilter {
                     - w.accel_error_mps2,
             };
         }
-        let top = w
-            .band
-            .min_accel_mps2(stretch_upper, edot + rate_err, radial + off);
+        let top = band.min_accel_mps2(
+            stretch_upper,
+            edot + rate_err - band_top.rate_mps,
+            radial + off - band_top.accel_mps2,
+        );
         if meet(-1.0, -top, &mut interval) {
             put(drum_row::TENSION, (-1.0, -top), rows);
         } else {
@@ -1060,14 +1114,12 @@ impl SafetyFilter {
         // The speed row keeps the vehicle where the other rows are proven feasible; it never
         // makes them infeasible. Where all rows together have no solution, it is dropped, and
         // the answer is flagged.
-        // The tangential row beside a drum Leash commands is a speed row too, and goes with it.
+        // The tangential row and, beside a drum Leash commands, the follow row are speed rows
+        // too, and go with it.
         if self.unanswered(&solved) {
-            let tangent = self
-                .winch
-                .into_iter()
-                .flat_map(|w| [w.row0 + drum_row::TANGENT, w.row0 + drum_row::FOLLOW]);
+            let follow = self.winch.map(|w| w.row0 + drum_row::FOLLOW);
             let mut dropped = 0u64;
-            for k in std::iter::once(ROW_SPEED).chain(tangent) {
+            for k in [ROW_SPEED, ROW_TANGENT].into_iter().chain(follow) {
                 if problem.rows[k] != LinearRow::SLACK {
                     dropped |= 1 << k;
                 }

@@ -134,7 +134,10 @@ pub struct BarrierGains {
     pub envelope_speed_mps: f64,
     /// Largest envelope speed the feasibility check admits with this braking curve, m/s.
     pub max_envelope_speed_mps: f64,
-    /// Largest measured tension for which the ground row is proven feasible, N.
+    /// Largest pull down the tether of the measured tension, `T·z/‖p‖`, for which the ground
+    /// row is proven feasible, N: the upward authority left after the braking curve, drag at
+    /// the envelope speed and the tether's weight, times the mass. A tether straight down
+    /// may carry this much; a shallower one more (`envelope::envelope_tension_at`).
     pub envelope_tension_n: f64,
     /// Largest tether weight on the vehicle the budget allows for (at L_max), N.
     pub tether_weight_n: f64,

@@ -25,12 +25,16 @@ pub const ROW_MIN_THRUST: usize = 2;
 pub const ROW_SPEED: usize = 3;
 /// Index of the tether's tension row (slack without `tether.working-load-n`).
 pub const ROW_TENSION: usize = 4;
+/// Index of the tangential row beside a strained tether: the vehicle's tangential speed within
+/// the centripetal budget of the tension row, wherever that row is on
+/// ([`crate::barrier::tangential_speed_row`]; slack without `tether.working-load-n`).
+pub const ROW_TANGENT: usize = 5;
 /// Index of the first keep-out row.
-pub const ROW_KEEP_OUT_0: usize = 5;
+pub const ROW_KEEP_OUT_0: usize = 6;
 /// Rows of a drum Leash commands (`tether.commands-winch`), after the keep-out rows.
-pub const DRUM_ROWS: usize = 9;
-/// Offsets of the drum rows from [`DrumVar::row0`]. All but [`drum_row::INWARD`],
-/// [`drum_row::TANGENT`] and [`drum_row::FOLLOW`] (on the vehicle) are on the drum alone.
+pub const DRUM_ROWS: usize = 8;
+/// Offsets of the drum rows from [`DrumVar::row0`]. All but [`drum_row::INWARD`] and
+/// [`drum_row::FOLLOW`] (on the vehicle) are on the drum alone.
 pub mod drum_row {
     /// The slack floor `T ≥ T_min` (slack without `tether.slack-floor-n`, or below the floor).
     pub const SLACK: usize = 0;
@@ -47,12 +51,9 @@ pub mod drum_row {
     /// On the vehicle: its inward speed within what the drum reels in, while the tether is
     /// kept taut (slack without `tether.slack-floor-n`).
     pub const INWARD: usize = 6;
-    /// On the vehicle: its tangential speed within the centripetal budget of the tension row,
-    /// wherever that row is on ([`crate::barrier::tangential_speed_row`]).
-    pub const TANGENT: usize = 7;
     /// On the vehicle: its radial acceleration within what keeps the band's top in the drum's
     /// reach ([`crate::barrier::DrumTension::follow_radial_max_mps2`]).
-    pub const FOLLOW: usize = 8;
+    pub const FOLLOW: usize = 7;
 }
 /// The bound an unused row is given in Clarabel's problem, m/s²: `nᵀu ≤ 100` is never met
 /// (the thrust cone keeps `‖u‖ ≤ g + thrust_max`, 29.4 m/s² on the defaults), and on the
@@ -234,12 +235,10 @@ impl QpProblem {
                     ROW_GROUND => constraint_bit::GROUND,
                     ROW_MIN_THRUST => constraint_bit::MIN_THRUST,
                     ROW_SPEED => constraint_bit::SPEED,
-                    ROW_TENSION => constraint_bit::TENSION,
+                    ROW_TENSION | ROW_TANGENT => constraint_bit::TENSION,
                     k if k >= row0 => match k - row0 {
                         drum_row::SLACK | drum_row::INWARD => constraint_bit::SLACK,
-                        drum_row::TENSION | drum_row::TANGENT | drum_row::FOLLOW => {
-                            constraint_bit::TENSION
-                        }
+                        drum_row::TENSION | drum_row::FOLLOW => constraint_bit::TENSION,
                         drum_row::PAYOUT_OUT | drum_row::PAYOUT_IN => constraint_bit::DRUM_SPEED,
                         _ => constraint_bit::DRUM_TORQUE,
                     },

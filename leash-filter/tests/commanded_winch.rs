@@ -56,6 +56,8 @@ struct Run {
     min_at_s: f64,
     fallbacks: usize,
     slack_dropped: usize,
+    /// The most the tension pulled the vehicle down, `T·z/r`, N.
+    max_pull_n: f64,
 }
 
 /// The winch's own controller: drive the drum's speed to `rate_ref` within ~50 ms, cancelling
@@ -119,6 +121,7 @@ fn fly_with(
         run.max_tension_n = run.max_tension_n.max(tension);
         run.max_drum_speed_mps = run.max_drum_speed_mps.max(rate.abs());
         run.max_radius_m = run.max_radius_m.max(r);
+        run.max_pull_n = run.max_pull_n.max(tension * p.z / r);
         if run.taut_at_s.is_none() && tension >= SLACK_FLOOR_N {
             run.taut_at_s = Some(t_s);
         }
@@ -230,26 +233,60 @@ fn a_slack_tether_is_reeled_in_and_kept_above_the_floor() {
 }
 
 #[test]
-fn an_outward_pull_pays_the_drum_out_within_its_limits() {
-    // At rest 7 m out, taut at 10 N, the target 4 m further: the winch's controller holds.
-    let start = Vector3::new(6.0, 0.0, 3.6);
-    let length = start.norm() - 10.0 / STIFFNESS_NPM;
+fn a_held_drum_pays_out_before_its_pull_passes_what_the_ground_row_absorbs() {
+    // At rest on a steep tether (63° up), taut at 3 N, the target 4 m further out along it:
+    // the winch's controller holds. The working load (40 N) would let the drum pull the
+    // vehicle down by 36 N, more than its thrust holds it up under the declared bounds; the
+    // band's top follows the vehicle so that the pull stays within the envelope tension.
+    let pull = SafetyFilter::new(config(false))
+        .unwrap()
+        .gains()
+        .envelope_tension_n;
+    let (off, on) = pull_outward(Vector3::new(3.0, 0.0, 6.0), 3.0, "steep pull");
+    println!("envelope tension {pull} N");
+    assert!(
+        off.max_pull_n > 5.0 * pull,
+        "without the filter: {} N",
+        off.max_pull_n
+    );
+    assert!(
+        on.max_pull_n <= pull + 0.1,
+        "the pull down the tether: {} N of {pull} N",
+        on.max_pull_n
+    );
+}
+
+/// From rest at `start`, taut at `taut_n`, the target 4 m further out along the tether, the
+/// winch's controller holding: the runs without the filter and with it (no floor). With it: no
+/// fallback, the drum within its limits, and the vehicle gets out as the drum pays out.
+fn pull_outward(start: Vector3<f64>, taut_n: f64, label: &str) -> (Run, Run) {
+    let length = start.norm() - taut_n / STIFFNESS_NPM;
     let target = start * (1.0 + 4.0 / start.norm());
     let off = fly(start, target, length, 8.0, false, false);
     let on = fly(start, target, length, 8.0, true, false);
-    println!("off: {off:?}\non: {on:?}");
+    println!("{label}, off: {off:?}\non: {on:?}");
+    assert_eq!(on.fallbacks, 0);
+    assert_drum_within_limits(label, &on);
+    assert!(
+        on.max_radius_m > start.norm() + 2.0,
+        "{label}: the drum pays out, so the vehicle gets out: {} m",
+        on.max_radius_m
+    );
+    (off, on)
+}
+
+#[test]
+fn an_outward_pull_pays_the_drum_out_within_its_limits() {
+    // At rest 7 m out, taut at 10 N, the target 4 m further: the winch's controller holds.
+    let start = Vector3::new(6.0, 0.0, 3.6);
+    let (off, _) = pull_outward(start, 10.0, "pull");
     assert!(
         off.max_tension_n > 2.0 * WORKING_LOAD_N,
         "without the filter: {} N",
         off.max_tension_n
     );
-    assert_eq!(on.fallbacks, 0);
-    assert_drum_within_limits("pull", &on);
-    assert!(
-        on.max_radius_m > start.norm() + 2.0,
-        "the drum pays out, so the vehicle gets out: {} m",
-        on.max_radius_m
-    );
+    let length = start.norm() - 10.0 / STIFFNESS_NPM;
+    let target = start * (1.0 + 4.0 / start.norm());
     // With the slack floor too, the tether stays taut on the way.
     let taut = fly(start, target, length, 8.0, true, true);
     println!("with the floor: {taut:?}");
