@@ -1,15 +1,20 @@
 //! How often the QP has no solution with the tether's tension row (`[tether] working-load-n`),
 //! over envelope states of ticks without a prediction, half of them on a taut tether, all
-//! inside the row's safe set (`h ≥ 0` as the filter sees it). Where it has none, the tension
-//! row takes the disturbance estimate as measured (`TENSION_RELAXED`) and the rest stay robust;
-//! this counts those ticks, and those without a solution even then. A measurement, not a proof: the row's feasibility is not
-//! proven (BARRIER.md, "The tether's tension", where it ends), and this prints where it fails.
+//! inside the row's safe set (`h ≥ 0` as the filter sees it), split by the tangential row's
+//! set. Where it has none, the tension row takes the disturbance estimate as measured
+//! (`TENSION_RELAXED`) and the rest stay robust; this counts those ticks, and those without a
+//! solution even then, with the rows each one's Farkas certificate names. The tether is taut up
+//! to the envelope tension, up to what the envelope admits at the vehicle's position (the pull
+//! down the tether within the envelope tension, `envelope::envelope_tension_at`; `inf` in the
+//! table), and up to the working load whatever the pull (BARRIER.md, "The tether's tension").
 //!
 //! With `commanded`, the same for a drum Leash commands (`tether.commands-winch`, a 1 m/s
 //! drum, 5 N·m, an 8 N floor): states inside every row's set (the tension row's against the
 //! drum's sustained speed, the band's ends, the follow and tangential rows, the inward speed),
-//! the drum at a speed within its limit, taut or slack; it counts the answers without a
-//! solution and the rows that gave way.
+//! the drum at a speed within its limit, taut or slack; taut up to 8.5 N, up to the pull's
+//! rule (`inf`), up to the band's top the filter holds (`NaN`: the floor's band where the
+//! tether is steep), and up to the working load. It counts the answers without a solution and
+//! the rows that gave way.
 //!
 //! `cargo run --release -p leash-filter --example tension_feasibility -- [states] [commanded]`
 
