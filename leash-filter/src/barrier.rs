@@ -548,12 +548,12 @@ impl DrumTension {
         let Some(q) = Radial::of(p, v) else {
             return still(self.top_m);
         };
-        let z = p.z + cap.position_error_m;
         if p.z <= cap.position_error_m {
             return still(self.top_m);
         }
-        let f = (q.r - cap.position_error_m).max(0.0) / z;
-        let top = cap.pull_m * f;
+        // The lowest `r/z` the position's error allows.
+        let f_low = (q.r - cap.position_error_m).max(0.0) / (p.z + cap.position_error_m);
+        let top = cap.pull_m * f_low;
         if top >= self.top_m {
             return still(self.top_m);
         }

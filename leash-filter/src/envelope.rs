@@ -1,6 +1,6 @@
 //! Seeded samplers of the documented operating envelope, for tests, benchmarks and examples.
 
-use crate::barrier::TetherBarrier;
+use crate::barrier::{Radial, TetherBarrier};
 use crate::{FilterConfig, SafetyFilter};
 use leash_contract::{NominalCommand, VehicleState, state_flags};
 use nalgebra::Vector3;
@@ -246,9 +246,7 @@ pub fn tension_envelope_state(
 pub fn inside_tangent_set(filter: &SafetyFilter, state: &VehicleState) -> bool {
     let p = Vector3::from(state.position_m);
     let v = Vector3::from(state.velocity_mps);
-    let r = p.norm();
-    let rdot = p.dot(&v) / r;
-    (v.norm_squared() - rdot * rdot).max(0.0) <= filter.tangent_budget_mps2() * r
+    Radial::of(&p, &v).is_none_or(|q| q.v_perp2 <= filter.tangent_budget_mps2() * q.r)
 }
 
 /// A state of [`envelope_state`] farther than 1 m from the winch, no faster than a tick
