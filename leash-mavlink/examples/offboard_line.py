@@ -57,7 +57,12 @@ def main():
             sys.exit("no heartbeat from the vehicle")
         gcs_heartbeat()
         hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
-        if hb is not None and hb.get_srcSystem() == 255:
+        # Only an autopilot's heartbeat names the vehicle: a bridge in between (leash-mavlink)
+        # introduces itself too, as an onboard controller with no autopilot.
+        if hb is not None and (
+            hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_INVALID
+            or hb.type in (mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+        ):
             hb = None
     target = (hb.get_srcSystem(), hb.get_srcComponent())
 

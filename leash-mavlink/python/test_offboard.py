@@ -152,12 +152,16 @@ def test_a_param_request_list_passes_through_the_bridge(tmp_path):
         m = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{bridge.app}", source_system=255, source_component=190
         )
+        # The bridge's own heartbeat (an onboard controller, no autopilot) may come first; the
+        # vehicle's is the one from an autopilot.
         hb = None
         deadline = time.monotonic() + 10
         while hb is None and time.monotonic() < deadline:
             m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
                                  0, 0, 0)
             hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if hb is not None and hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_INVALID:
+                hb = None
         assert hb is not None and hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
         m.mav.param_request_list_send(1, 1)
         values = {}
