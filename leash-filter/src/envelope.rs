@@ -170,17 +170,13 @@ fn commanded_state_taut_to(
     let t = &filter.config().tether;
     let e_max_n = t.tension_limit_n().expect("a working load");
     let tension = *filter.tension_barrier().expect("a working load");
-    let (k, v_max) = (
-        t.stiffness_npm,
-        t.drum_speed_limit_mps.expect("a drum speed limit"),
-    );
+    let k = t.stiffness_npm;
     let (e_max, e_min) = (e_max_n / k, t.slack_floor_n.expect("a slack floor") / k);
-    // The drum's sustained speed, within the filter's: its offset is at least the inner loop's
-    // error and the drum's own, the tension reading's error times r_w²/I_w.
-    let r = &filter.config().robust;
-    let drum_error = t.drum_radius_m.powi(2) * r.tension_error_n / t.drum_inertia_kgm2;
-    let v_s =
-        v_max - t.drum_rate_error_mps - (r.inner_loop_error_mps2 + drum_error) / t.drum_rate_per_s;
+    // The drum's speed up to what its rows sustain with the observer exact: at least what any
+    // tick's rows allow.
+    let v_s = filter
+        .drum_sustained_bound_mps()
+        .expect("a drum Leash commands");
     let budget = filter.tangent_budget_mps2();
     let alpha_v = t.rate_per_s.min(t.drum_tension_rate_per_s);
     loop {

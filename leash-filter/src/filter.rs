@@ -6,7 +6,7 @@ use crate::barrier::{
     SpeedBarrier, TensionBarrier, TetherBarrier, drift_accel, inward_speed_row,
     tangential_speed_row,
 };
-use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES};
+use crate::config::{ConfigError, FilterConfig, MAX_KEEP_OUT_ZONES, RobustParams};
 use crate::dual::{DualAnswer, solve_dual};
 use crate::exact::{solve_rows_only, solve_rows_with_cones};
 use crate::gains::{BarrierGains, InputSet, Tube, tether_margin, thrust_factor_range};
@@ -114,7 +114,7 @@ struct WinchRows {
     /// The tension band the drum holds.
     band: DrumTension,
     /// The lowest the band's top goes where it is capped by its pull on the vehicle, m: the
-    /// slack floor plus the band its rows need ([`band_room_m`]), 0 without a floor.
+    /// slack floor plus the band its rows need ([`WinchRows::band_room_m`]), 0 without a floor.
     lowest_top_m: f64,
     /// Index of the first drum row.
     row0: usize,
@@ -126,18 +126,35 @@ struct WinchRows {
     rate_error_mps: f64,
 }
 
-/// The band a slack floor needs above it, m: the room both of its ends take at rest. The
-/// stretch is known within twice the tension reading's error over the stiffness; each end's
-/// row keeps the steady offset of the stretch's acceleration (the observer's steady error, the
-/// inner loop's, the drum's) and twice the band's rate times the rate's error
-/// (BARRIER.md, "The pull on the vehicle"):
-/// `2·ε_T/K + (2·ε_a + 4·α·ε_ė)/α²`.
-fn band_room_m(config: &FilterConfig, gains: &BarrierGains, accel_error: f64) -> f64 {
-    let (t, r) = (&config.tether, &config.robust);
-    let offset = gains.observer_error_mps2 + r.inner_loop_error_mps2 + accel_error;
-    let rate_error = r.estimate_velocity_error_mps + r.velocity_noise_mps + t.drum_rate_error_mps;
-    let a = t.drum_tension_rate_per_s;
-    2.0 * r.tension_error_n / t.stiffness_npm + (2.0 * offset + 4.0 * a * rate_error) / (a * a)
+impl WinchRows {
+    /// How far the stretch's acceleration may be from what the drum's rows see, m/s², with
+    /// the observer's error bound `observer_error`: the vehicle's radial acceleration (that
+    /// bound and the inner loop's error) and the drum's own.
+    fn offset_mps2(&self, observer_error: f64, robust: &RobustParams) -> f64 {
+        observer_error + robust.inner_loop_error_mps2 + self.accel_error_mps2
+    }
+
+    /// The speed the drum sustains either way while its band's rows follow the vehicle, m/s,
+    /// with the stretch's acceleration off by up to `offset`: its limit less the reading's
+    /// error and what its speed rows keep back for the offset (`ℓ̈ ≤ α·(v_max − ℓ̇ − ε)`, so
+    /// following an acceleration off by that needs that much over α of speed in hand).
+    fn sustained_mps(&self, offset: f64) -> f64 {
+        (self.model.speed_limit_mps - self.rate_error_mps - offset / self.model.rate_per_s).max(0.0)
+    }
+
+    /// The band a slack floor needs above it, m: the room both of its ends take at rest. The
+    /// stretch is known within twice the tension reading's error over the stiffness; each
+    /// end's row keeps the steady offset of the stretch's acceleration ([`Self::offset_mps2`]
+    /// with the observer's steady error) and twice the band's rate times the rate's error
+    /// (BARRIER.md, "The pull on the vehicle"): `2·ε_T/K + (2·ε_a + 4·α·ε_ė)/α²`.
+    fn band_room_m(&self, config: &FilterConfig, gains: &BarrierGains) -> f64 {
+        let (t, r) = (&config.tether, &config.robust);
+        let offset = self.offset_mps2(gains.observer_error_mps2, r);
+        let rate_error =
+            r.estimate_velocity_error_mps + r.velocity_noise_mps + t.drum_rate_error_mps;
+        let a = t.drum_tension_rate_per_s;
+        2.0 * r.tension_error_n / t.stiffness_npm + (2.0 * offset + 4.0 * a * rate_error) / (a * a)
+    }
 }
 
 /// The drum's reel-in speed, measured from the paid-out length over windows of at least
@@ -269,7 +286,7 @@ impl SafetyFilter {
                 speed_limit_mps: t.drum_speed_limit_mps.unwrap_or(0.0),
                 rate_per_s: t.drum_rate_per_s,
             };
-            WinchRows {
+            let mut rows = WinchRows {
                 model,
                 band: DrumTension {
                     top_m: t.tension_limit_n().unwrap_or(f64::INFINITY) / t.stiffness_npm,
@@ -277,19 +294,16 @@ impl SafetyFilter {
                     rate_per_s: t.drum_tension_rate_per_s,
                     recovery_mps: t.slack_recovery_mps,
                 },
-                lowest_top_m: t.slack_floor_n.map_or(0.0, |floor| {
-                    floor / t.stiffness_npm
-                        + band_room_m(
-                            &config,
-                            &gains,
-                            model.accel_error_mps2(config.robust.tension_error_n),
-                        )
-                }),
+                lowest_top_m: 0.0,
                 row0: ROW_KEEP_OUT_0 + config.keep_out.len(),
                 weight: t.drum_weight,
                 accel_error_mps2: model.accel_error_mps2(config.robust.tension_error_n),
                 rate_error_mps: t.drum_rate_error_mps,
+            };
+            if let Some(floor) = t.slack_floor_n {
+                rows.lowest_top_m = floor / t.stiffness_npm + rows.band_room_m(&config, &gains);
             }
+            rows
         });
         let n_linear =
             ROW_KEEP_OUT_0 + config.keep_out.len() + if winch.is_some() { DRUM_ROWS } else { 0 };
@@ -866,20 +880,24 @@ impl SafetyFilter {
         (drum, flags)
     }
 
-    /// How far the stretch's acceleration may be from what the drum's rows see, m/s²: the
-    /// vehicle's radial acceleration (the observer's and the inner loop's error) and the drum's
-    /// own.
+    /// How far the stretch's acceleration may be from what the drum's rows see, m/s²
+    /// ([`WinchRows::offset_mps2`] with the observer's current error bound).
     fn drum_offset_mps2(&self, w: &WinchRows) -> f64 {
-        self.observer.error_bound() + self.config.robust.inner_loop_error_mps2 + w.accel_error_mps2
+        w.offset_mps2(self.observer.error_bound(), &self.config.robust)
     }
 
     /// The speed a drum Leash commands sustains either way while its band's rows follow the
-    /// vehicle, m/s: its limit less the reading's error and what its speed rows keep back for
-    /// [`SafetyFilter::drum_offset_mps2`] (`ℓ̈ ≤ α·(v_max − ℓ̇ − ε)`, so following an
-    /// acceleration off by that needs that much over α of speed in hand).
+    /// vehicle, m/s ([`WinchRows::sustained_mps`] with [`SafetyFilter::drum_offset_mps2`]).
     fn drum_sustained_mps(&self, w: &WinchRows) -> f64 {
-        (w.model.speed_limit_mps - w.rate_error_mps - self.drum_offset_mps2(w) / w.model.rate_per_s)
-            .max(0.0)
+        w.sustained_mps(self.drum_offset_mps2(w))
+    }
+
+    /// With a drum Leash commands, the most speed it sustains either way while its band's
+    /// rows follow the vehicle, m/s: [`SafetyFilter::drum_sustained_mps`] with the observer
+    /// exact, an upper bound on what any tick's rows allow.
+    pub fn drum_sustained_bound_mps(&self) -> Option<f64> {
+        let w = self.winch.as_ref()?;
+        Some(w.sustained_mps(w.offset_mps2(0.0, &self.config.robust)))
     }
 
     /// The drum's reel-in speed as the paid-out lengths show it.
