@@ -18,7 +18,7 @@
 //! with the projection's Jacobian) only proposes; the checks decide, and anything unchecked
 //! goes to Clarabel.
 
-use crate::qp::{InputCones, MAX_LINEAR_ROWS, QpProblem};
+use crate::qp::{InputCones, MAX_LINEAR_ROWS, QpProblem, TiltRegime};
 use nalgebra::{Cholesky, Matrix3, Matrix4, U4, Vector3, Vector4};
 
 /// An answer is accepted when no row is violated and no active row is off binding by more
@@ -394,23 +394,21 @@ impl InputCones {
     /// after it where both bind; zero at the apex.
     pub fn projection_jacobian(&self, u: &Vector3<f64>) -> Matrix3<f64> {
         let x = u + Vector3::z() * self.gravity_mps2;
-        let (h, s) = (x.xy().norm(), x.z);
-        let (q, jc) = if h <= self.tan_tilt * s {
-            (x, Matrix3::identity())
-        } else {
-            let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
-            let sin = self.tan_tilt * cos;
-            let along = h * sin + s * cos;
-            if along <= 0.0 || h <= 0.0 {
-                return Matrix3::zeros();
+        let (q, jc) = match self.tilt_regime(&x) {
+            TiltRegime::Inside => (x, Matrix3::identity()),
+            TiltRegime::Side {
+                generator: d,
+                along,
+                h,
+                sin,
+            } => {
+                let e = Vector3::new(-x.y / h, x.x / h, 0.0);
+                (
+                    d * along,
+                    d * d.transpose() + e * e.transpose() * (along * sin / h),
+                )
             }
-            let radial = x.xy() / h;
-            let d = Vector3::new(radial.x * sin, radial.y * sin, cos);
-            let e = Vector3::new(-radial.y, radial.x, 0.0);
-            (
-                d * along,
-                d * d.transpose() + e * e.transpose() * (along * sin / h),
-            )
+            TiltRegime::Apex => return Matrix3::zeros(),
         };
         let r = q.norm();
         if r > self.thrust_max_mps2 {
@@ -430,8 +428,7 @@ impl InputCones {
         if h <= self.tan_tilt * s {
             return apex + self.thrust_max_mps2 * y.norm();
         }
-        let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
-        let sin = self.tan_tilt * cos;
+        let (cos, sin) = self.tilt_cos_sin();
         apex + self.thrust_max_mps2 * (h * sin + s * cos).max(0.0)
     }
 }

@@ -129,8 +129,35 @@ impl InputCones {
 
     /// Violation of the tilt cone as a distance (positive: violated), m/s².
     pub fn tilt_residual(&self, u: &Vector3<f64>) -> f64 {
-        let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
+        let (cos, _) = self.tilt_cos_sin();
         (u.xy().norm() - self.tan_tilt * (u.z + self.gravity_mps2)) * cos
+    }
+
+    /// The cosine and sine of the tilt limit.
+    pub(crate) fn tilt_cos_sin(&self) -> (f64, f64) {
+        let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
+        (cos, self.tan_tilt * cos)
+    }
+
+    /// Where the thrust acceleration `x = u + g·e3` lies against the tilt cone, with what its
+    /// projection onto the cone needs: [`InputCones::project`] and its Jacobian share it.
+    pub(crate) fn tilt_regime(&self, x: &Vector3<f64>) -> TiltRegime {
+        let (h, s) = (x.xy().norm(), x.z);
+        if h <= self.tan_tilt * s {
+            return TiltRegime::Inside;
+        }
+        let (cos, sin) = self.tilt_cos_sin();
+        let along = h * sin + s * cos;
+        if along <= 0.0 || h <= 0.0 {
+            return TiltRegime::Apex;
+        }
+        let radial = x.xy() / h;
+        TiltRegime::Side {
+            generator: Vector3::new(radial.x * sin, radial.y * sin, cos),
+            along,
+            h,
+            sin,
+        }
     }
 
     /// Euclidean projection onto the input set (thrust ball ∩ tilt cone), closed form. Both share
@@ -139,19 +166,12 @@ impl InputCones {
     pub fn project(&self, u: &Vector3<f64>) -> Vector3<f64> {
         let apex = Vector3::new(0.0, 0.0, -self.gravity_mps2);
         let x = u - apex;
-        let (h, s) = (x.xy().norm(), x.z);
-        let in_cone = if h <= self.tan_tilt * s {
-            x
-        } else {
-            let cos = 1.0 / (1.0 + self.tan_tilt * self.tan_tilt).sqrt();
-            let sin = self.tan_tilt * cos;
-            let along = h * sin + s * cos;
-            if along <= 0.0 {
-                Vector3::zeros()
-            } else {
-                let radial = x.xy() / h;
-                Vector3::new(radial.x * sin, radial.y * sin, cos) * along
-            }
+        let in_cone = match self.tilt_regime(&x) {
+            TiltRegime::Inside => x,
+            TiltRegime::Side {
+                generator, along, ..
+            } => generator * along,
+            TiltRegime::Apex => Vector3::zeros(),
         };
         let r = in_cone.norm();
         let in_set = if r > self.thrust_max_mps2 {
@@ -161,6 +181,26 @@ impl InputCones {
         };
         apex + in_set
     }
+}
+
+/// Where a thrust acceleration lies against the tilt cone ([`InputCones::tilt_regime`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum TiltRegime {
+    /// Inside the cone: the projection is the point itself.
+    Inside,
+    /// Outside, projected onto the side: `generator · along`.
+    Side {
+        /// The cone's unit generator in the point's azimuth.
+        generator: Vector3<f64>,
+        /// The point's component along it.
+        along: f64,
+        /// The point's horizontal distance from the axis.
+        h: f64,
+        /// The sine of the tilt limit.
+        sin: f64,
+    },
+    /// Behind the apex: the projection is the apex.
+    Apex,
 }
 
 /// The rows of one tick. Unused keep-out slots hold [`LinearRow::SLACK`].
