@@ -110,6 +110,10 @@ pub const ACTIVE_TOL: f64 = 1e-6;
 /// A solver answer is accepted when no constraint is violated by more than this, m/s².
 pub const VERIFY_TOL: f64 = 1e-6;
 
+/// How far Clarabel's answer may lie outside the input set and still be taken, projected
+/// into it, m/s² (ten times [`VERIFY_TOL`]).
+const CONE_POLISH_TOL: f64 = 1e-5;
+
 /// Thrust and tilt limits as cones on the thrust acceleration `a = u + g·e3`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct InputCones {
@@ -510,9 +514,16 @@ impl ClarabelQp {
         match self.solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 let x = &self.solver.solution.x;
-                let u = Vector3::new(x[0], x[1], x[2]);
+                // Clarabel's residuals are relative to the problem's scale: where the thrust
+                // ball binds, its answer was seen 1.4e-6 m/s² outside the ball
+                // (`tests/properties.rs`, a case kept in its regressions). The closed-form
+                // projection onto the input set moves it by about that, into the set itself;
+                // an answer it would move further is not taken, and the rows are checked after.
+                let raw = Vector3::new(x[0], x[1], x[2]);
+                let u = cones.project(&raw);
                 let drum_mps2 = if problem.drum.is_some() { x[3] } else { 0.0 };
                 if u.iter().all(|c| c.is_finite())
+                    && (u - raw).norm() <= CONE_POLISH_TOL
                     && drum_mps2.is_finite()
                     && problem.slice(drum_mps2).max_violation(&u, cones) <= VERIFY_TOL
                 {
