@@ -20,7 +20,7 @@ enum Setup {
     Commanded,
 }
 
-fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogram<u64>; 4] {
+fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogram<u64>; 5] {
     let mut cfg = FilterConfig::default();
     match setup {
         Setup::Default { fast_path } => cfg.solver.fast_path = fast_path,
@@ -32,7 +32,7 @@ fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogra
     }
     let mut filter = SafetyFilter::new(cfg).unwrap();
     let new = || Histogram::<u64>::new_with_bounds(1, 10_000_000, 3).unwrap();
-    let mut hist = [new(), new(), new(), new()]; // all, passthrough, exact, clarabel
+    let mut hist = [new(), new(), new(), new(), new()]; // all, passthrough, exact, clarabel, fallback
     for (s, n) in inputs.iter().take(2000) {
         std::hint::black_box(filter.filter(s, n));
     }
@@ -43,7 +43,8 @@ fn measure(setup: Setup, inputs: &[(VehicleState, NominalCommand)]) -> [Histogra
         let path = match (out.status(), out.iterations) {
             (Some(CommandStatus::Passthrough), _) => 1,
             (Some(CommandStatus::Modified), 0) => 2, // closed forms or the dual path
-            _ => 3,
+            (Some(CommandStatus::Modified), _) => 3,
+            _ => 4, // a fallback, after every stage the filter tries
         };
         hist[0].saturating_record(ns.max(1));
         hist[path].saturating_record(ns.max(1));
@@ -98,16 +99,19 @@ fn main() {
     row("  passthrough", &with[1]);
     row("  closed form or dual path", &with[2]);
     row("  Clarabel", &with[3]);
+    row("  fallback", &with[4]);
     row("all, Clarabel only (baseline)", &without[0]);
     row("predict-delay (baseline)", &predicted[0]);
     row("predict-delay + tension row", &tension[0]);
     row("  passthrough", &tension[1]);
     row("  closed form or dual path", &tension[2]);
     row("  Clarabel", &tension[3]);
+    row("  fallback", &tension[4]);
     row("commanded drum", &commanded[0]);
     row("  passthrough", &commanded[1]);
     row("  closed form or dual path", &commanded[2]);
     row("  Clarabel", &commanded[3]);
+    row("  fallback", &commanded[4]);
     let ratio =
         without[0].value_at_quantile(0.5) as f64 / with[0].value_at_quantile(0.5).max(1) as f64;
     println!("\nmedian speed-up of the fast path over Clarabel-only, same inputs: {ratio:.2}x");

@@ -273,7 +273,40 @@ fn newton(p: &Lifted) -> Option<DualAnswer> {
         else {
             // Rows the projection cannot move apart: a null direction of G with multipliers of
             // one sign, pushed far, is the candidate Farkas certificate.
-            return farkas_along_null(p, &lambda, &w[..n_w], &g);
+            let v = null_direction(&g);
+            if let Some(infeasible) = farkas_along_null(p, &lambda, &w[..n_w], &v) {
+                return Some(infeasible);
+            }
+            // Otherwise the active rows depend on each other where the point is (more rows
+            // than the set leaves directions, as four rows with the drum's variable fixed):
+            // along the null direction the point stays and the dual rises with the rows'
+            // residuals, until a multiplier reaches zero and its row leaves the active ones.
+            let d_now = p.dual_value(&lambda, &w[..n_w], &z);
+            let ascent: f64 = (0..n_w).map(|a| v[a] * rhs[a]).sum();
+            let sign = if ascent >= 0.0 { 1.0 } else { -1.0 };
+            let mut t_max = f64::INFINITY;
+            let mut blocking = None;
+            for a in 0..n_w {
+                let va = sign * v[a];
+                if va < 0.0 && lambda[w[a]] / -va < t_max {
+                    t_max = lambda[w[a]] / -va;
+                    blocking = Some(a);
+                }
+            }
+            let b = blocking?;
+            let mut trial = lambda;
+            for a in 0..n_w {
+                trial[w[a]] = (lambda[w[a]] + t_max * sign * v[a]).max(0.0);
+            }
+            trial[w[b]] = 0.0;
+            let (y_t, z_t) = p.point(&trial, &w[..n_w]);
+            if p.dual_value(&trial, &w[..n_w], &z_t) < d_now - 1e-13 * (1.0 + d_now.abs()) {
+                return None;
+            }
+            (lambda, y, z) = (trial, y_t, z_t);
+            w[b] = w[n_w - 1];
+            n_w -= 1;
+            continue;
         };
         let mut t_max = 1.0;
         let mut blocking = None;
@@ -325,17 +358,8 @@ fn well_conditioned(g: &Matrix4<f64>, n_w: usize) -> Option<Cholesky<f64, U4>> {
     })
 }
 
-/// Tries the eigenvector of `g`'s smallest eigenvalue, with one sign on the active rows, as
-/// the direction of a Farkas certificate, alone and added far to `lambda`.
-fn farkas_along_null(
-    p: &Lifted,
-    lambda: &[f64; MAX_LINEAR_ROWS],
-    w: &[usize],
-    g: &Matrix4<f64>,
-) -> Option<DualAnswer> {
-    if w.is_empty() {
-        return None;
-    }
+/// The eigenvector of `g`'s smallest eigenvalue (`g` symmetric: the active rows' matrix).
+fn null_direction(g: &Matrix4<f64>) -> Vector4<f64> {
     let eig = g.symmetric_eigen();
     let (mut k_min, mut e_min) = (0, f64::INFINITY);
     for (k, &e) in eig.eigenvalues.iter().enumerate() {
@@ -343,7 +367,20 @@ fn farkas_along_null(
             (k_min, e_min) = (k, e);
         }
     }
-    let v = eig.eigenvectors.column(k_min);
+    eig.eigenvectors.column(k_min).into_owned()
+}
+
+/// Tries `v` (a null direction of the active rows' matrix), with one sign on the active rows,
+/// as the direction of a Farkas certificate, alone and added far to `lambda`.
+fn farkas_along_null(
+    p: &Lifted,
+    lambda: &[f64; MAX_LINEAR_ROWS],
+    w: &[usize],
+    v: &Vector4<f64>,
+) -> Option<DualAnswer> {
+    if w.is_empty() {
+        return None;
+    }
     let sign = if v.iter().take(w.len()).sum::<f64>() >= 0.0 {
         1.0
     } else {

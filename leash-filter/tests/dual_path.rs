@@ -5,7 +5,8 @@
 
 use leash_filter::dual::{DualAnswer, solve_dual};
 use leash_filter::envelope::{
-    Rng, commanded_drum, commanded_envelope_state, envelope_state, nominal_command,
+    Rng, commanded_drum, commanded_envelope_state, envelope_state, envelope_tension_at,
+    nominal_command, tension_envelope_state,
 };
 use leash_filter::exact::solve_exact;
 use leash_filter::prelude::*;
@@ -38,19 +39,20 @@ struct Tally {
     missed_solved: usize,
 }
 
-fn compare(config: FilterConfig, seed: u64, n: usize, commanded: bool) -> Tally {
+fn compare(
+    config: FilterConfig,
+    seed: u64,
+    n: usize,
+    state_of: impl Fn(&SafetyFilter, &mut Rng) -> VehicleState,
+) -> Tally {
     let mut config = config;
     config.solver.time_limit_us = 1_000_000;
     let mut f = SafetyFilter::new(config).unwrap();
     let mut rng = Rng::new(seed);
     let mut t = Tally::default();
     for k in 0..n {
-        let (state, mut nominal) = if commanded {
-            let s = commanded_envelope_state(&f, &mut rng, 30.0);
-            (s, nominal_command(&mut rng))
-        } else {
-            (envelope_state(&f, &mut rng), nominal_command(&mut rng))
-        };
+        let state = state_of(&f, &mut rng);
+        let mut nominal = nominal_command(&mut rng);
         nominal.winch_torque_nm = ((k % 11) as f64 - 5.0) * 1.2;
         // The filter's own problem, and the problems of its relaxation stages: the speed row
         // dropped (the row sets every stage reaches).
@@ -119,10 +121,15 @@ fn compare(config: FilterConfig, seed: u64, n: usize, commanded: bool) -> Tally 
                         }
                     };
                     let (cd, cc) = (cost(&p, &u, drum_mps2), cost(&p, &uc, ac));
+                    // Clarabel's answer may cross its rows by its tolerance (up to
+                    // `VERIFY_TOL`), and is then cheaper by about that much times the cost's
+                    // slope, twice over where it crosses two rows at an angle.
+                    let crossed = p.slice(ac).max_violation(&uc, f.cones()).max(0.0);
+                    let drum_slope = p.drum.map_or(0.0, |d| d.weight * (ac - d.nominal_mps2));
+                    let slope = (uc - p.nominal).norm().hypot(drum_slope);
                     assert!(
-                        cd <= cc + 1e-7 * (1.0 + cc),
-                        "dual cost {cd} above Clarabel's {cc} (Clarabel's violation {})\n{p:?}",
-                        p.slice(ac).max_violation(&uc, f.cones())
+                        cd <= cc + 1e-7 * (1.0 + cc) + 2.0 * slope * crossed,
+                        "dual cost {cd} above Clarabel's {cc} (Clarabel's violation {crossed})\n{p:?}"
                     );
                     // The cost is strongly convex (unit weights on u): the two answers lie
                     // apart by no more than Clarabel's excess cost explains, or its tolerance.
@@ -140,16 +147,18 @@ fn compare(config: FilterConfig, seed: u64, n: usize, commanded: bool) -> Tally 
 
 #[test]
 fn the_dual_path_agrees_with_clarabel_on_envelope_problems() {
-    let t = compare(FilterConfig::default(), 7, 4000, false);
+    let t = compare(FilterConfig::default(), 7, 4000, envelope_state);
     eprintln!("default: {t:?}");
     assert_covers(&t, 50);
 }
 
-/// The dual path answers at least 95 % of what the closed forms leave to Clarabel, and misses
-/// fewer than 1 % of all the problems the nominal does not satisfy.
+/// The dual path answers at least 95 % of what the closed forms leave to Clarabel, leaves
+/// fewer than 1 % of those with a solution to Clarabel, and misses fewer than 1 % of all the
+/// problems the nominal does not satisfy.
 fn assert_covers(t: &Tally, at_least_left: usize) {
     assert!(t.left_by_exact > at_least_left, "{t:?}");
     assert!(t.dual_answered * 100 >= t.left_by_exact * 95, "{t:?}");
+    assert!(t.missed_solved * 100 < t.left_by_exact, "{t:?}");
     assert!(
         (t.missed_solved + t.missed_infeasible) * 100 < t.not_trivial,
         "{t:?}"
@@ -158,9 +167,29 @@ fn assert_covers(t: &Tally, at_least_left: usize) {
 
 #[test]
 fn the_dual_path_agrees_with_clarabel_with_a_commanded_drum() {
-    let t = compare(commanded_drum(FilterConfig::default()), 11, 4000, true);
+    let t = compare(
+        commanded_drum(FilterConfig::default()),
+        11,
+        4000,
+        |f, rng| commanded_envelope_state(f, rng, 30.0),
+    );
     eprintln!("commanded: {t:?}");
     assert_covers(&t, 200);
     // The relaxation stages' problems include infeasible ones, and the path certifies them.
     assert!(t.dual_infeasible > 100, "{t:?}");
+}
+
+/// With the tension row of a drum Leash does not command, the tension, tangential, sphere and
+/// ground rows can all bind at once, more rows than the vehicle's three directions: the path
+/// leaves the dependent one and still answers.
+#[test]
+fn the_dual_path_agrees_with_clarabel_with_the_tension_row() {
+    let mut config = FilterConfig::default();
+    config.barrier.predict_delay = true;
+    config.tether.working_load_n = Some(30.0);
+    let t = compare(config, 13, 4000, |f, rng| {
+        tension_envelope_state(f, rng, |p| envelope_tension_at(f, p))
+    });
+    eprintln!("tension row: {t:?}");
+    assert_covers(&t, 50);
 }
