@@ -50,7 +50,8 @@
 
 /*
  `FilteredCommand.flags`: the tension row took the estimate as measured (robust, the rows had
- no solution).
+ no solution), and was loosened by the least amount that lets the others be met where even
+ that had none.
  */
 #define LEASH_COMMAND_FLAG_TENSION_RELAXED 32
 
@@ -610,7 +611,7 @@ typedef struct {
    */
   uint64_t speed_relaxed;
   /*
-   Answers whose tension row took the disturbance estimate as measured
+   Answers whose tension row took the disturbance estimate as measured, or was made soft
    (`command_flags::TENSION_RELAXED`).
    */
   uint64_t tension_relaxed;

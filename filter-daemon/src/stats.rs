@@ -70,8 +70,8 @@ pub struct VehicleStats {
     pub max_brake: u64,
     /// Ticks whose speed row was dropped (the other rows had no common solution with it).
     pub speed_relaxed: u64,
-    /// Ticks whose tension row took the disturbance estimate as measured (BARRIER.md, "The
-    /// tether's tension").
+    /// Ticks whose tension row took the disturbance estimate as measured, or was made soft
+    /// (BARRIER.md, "The tether's tension").
     pub tension_relaxed: u64,
     /// The measured command period, ms.
     pub command_period_ms: f64,

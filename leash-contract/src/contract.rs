@@ -364,7 +364,8 @@ pub mod command_flags {
     /// not its worst case within the declared bounds: robust, the rows had no common solution
     /// (its worst case and the ground's or the sphere's pull apart, as after a reset near the
     /// winch). The tether and ground rows still hold robustly; the tension row only for the
-    /// estimated disturbance.
+    /// estimated disturbance, and where even that left no common solution, loosened by the
+    /// least amount that lets the others be met.
     pub const TENSION_RELAXED: u16 = 1 << 5;
     /// The rows had no common solution with the slack floor (`tether.slack-floor-n`), which was
     /// dropped for this tick: the tether may go slack. The others still hold.
@@ -567,7 +568,7 @@ pub struct Diagnostics {
     pub spin_ns: u64,
     /// Answers whose speed row was dropped (`command_flags::SPEED_RELAXED`).
     pub speed_relaxed: u64,
-    /// Answers whose tension row took the disturbance estimate as measured
+    /// Answers whose tension row took the disturbance estimate as measured, or was made soft
     /// (`command_flags::TENSION_RELAXED`).
     pub tension_relaxed: u64,
 }

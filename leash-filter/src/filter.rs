@@ -157,6 +157,13 @@ impl WinchRows {
     }
 }
 
+/// What a soft row's loosening costs against the vehicle's deviation from its nominal
+/// ([`SafetyFilter::soft_row`]): a loosening of 0.1 m/s² as much as a deviation of 1 m/s².
+/// Made far larger, the answer runs to the end of the sliver the least loosening leaves:
+/// beside the winch the tension row's normal is nearly vertical, and its last thousandth
+/// sideways moved the answer 16 m/s² horizontally between ticks.
+const SOFT_ROW_WEIGHT: f64 = 100.0;
+
 /// The drum's reel-in speed, measured from the paid-out length over windows of at least
 /// [`DrumWatch::WINDOW_NS`] (a single tick's difference is mostly the length sensor's noise).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -1163,6 +1170,17 @@ impl SafetyFilter {
             problem.rows[ROW_TENSION] = row;
             flags |= command_flags::TENSION_RELAXED;
             solved = self.resolve(&problem, solved, 1 << ROW_TENSION);
+            // Where even the estimate's row pulls apart from the sphere's and the ground's
+            // (the first ticks after a reset beside the winch), it is made soft: loosened near
+            // the least that lets them be met. The maximum brake there weighed rows that are
+            // each within reach alone by their bounds' thousandths, and swung between full
+            // thrust up and nearly full down from one tick to the next.
+            if self.unanswered(&solved)
+                && let Some((u, loosened)) = self.soft_row(&problem, ROW_TENSION)
+            {
+                problem.rows[ROW_TENSION].bound += loosened;
+                solved = Ok((CommandStatus::Modified, u, 0.0, 0));
+            }
         }
         let (mut status, u, a_w, iterations) = match solved {
             Ok(answer) => answer,
@@ -1267,52 +1285,13 @@ impl SafetyFilter {
         problem: &QpProblem,
     ) -> Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)> {
         self.conflict = None;
-        let u_nom = problem.nominal;
-        // Without a drum the problem is its own slice: no copy, no scan of the rows.
-        let sliced;
-        let (a_nom, a_fixed, fixed) = match problem.drum {
-            None => (0.0, 0.0, problem),
-            Some(d) => {
-                let (lo, hi) = d.interval_mps2;
-                if lo > hi {
-                    return Err((FallbackReason::Infeasible, 0));
-                }
-                let a_fixed = d.nominal_mps2.clamp(lo, hi);
-                sliced = problem.slice(a_fixed);
-                (d.nominal_mps2, a_fixed, &sliced)
+        let solved = match self.solve_fast(problem, self.config.solver.fast_path) {
+            Some(Ok(answer)) => Ok(answer),
+            Some(Err(conflict)) => {
+                self.conflict = conflict;
+                Err((FallbackReason::Infeasible, 0))
             }
-        };
-        let fast = self.config.solver.fast_path;
-        // The closed forms answer the slice; where a row on the drum too binds at that answer,
-        // it is not the QP's.
-        let closed = |u: &Vector3<f64>| !problem.coupled_row_active(u, a_fixed);
-        let (w, c) = (&{ self.weights }, &{ self.cones });
-        let solved = if a_fixed == a_nom && fixed.max_violation(&u_nom, c) <= 0.0 {
-            Ok((CommandStatus::Passthrough, u_nom, a_nom, 0))
-        } else if let Some(u) = fast
-            .then(|| solve_rows_only(fixed, w, c))
-            .flatten()
-            .filter(closed)
-        {
-            Ok((CommandStatus::Modified, u, a_fixed, 0))
-        } else if let Some(answer) = fast.then(|| solve_dual(problem, w, c)).flatten() {
-            match answer {
-                DualAnswer::Solved { u, drum_mps2 } => {
-                    Ok((CommandStatus::Modified, u, drum_mps2, 0))
-                }
-                DualAnswer::Infeasible { rows } => {
-                    self.conflict = Some(rows);
-                    Err((FallbackReason::Infeasible, 0))
-                }
-            }
-        } else if let Some(u) = fast
-            .then(|| solve_rows_with_cones(fixed, w, c))
-            .flatten()
-            .filter(closed)
-        {
-            Ok((CommandStatus::Modified, u, a_fixed, 0))
-        } else {
-            match self.qp.solve(problem, &self.weights, &self.cones) {
+            None => match self.qp.solve(problem, &self.weights, &self.cones) {
                 QpOutcome::Solved {
                     u,
                     drum_mps2,
@@ -1324,7 +1303,7 @@ impl SafetyFilter {
                 QpOutcome::Failed { iterations } => {
                     Err((FallbackReason::SolverFailure, iterations))
                 }
-            }
+            },
         };
         // A non-finite answer is a solver failure like any other.
         solved.and_then(|(status, u, a_w, iterations)| {
@@ -1334,6 +1313,92 @@ impl SafetyFilter {
                 Err((FallbackReason::SolverFailure, iterations))
             }
         })
+    }
+
+    /// What the nominal, the closed forms and the dual path (with `fast`) certify: an answer,
+    /// or no common point (with the rows of the dual path's certificate where it found it), or
+    /// `None` where none of them does and Clarabel decides.
+    #[allow(clippy::type_complexity)]
+    fn solve_fast(
+        &self,
+        problem: &QpProblem,
+        fast: bool,
+    ) -> Option<Result<(CommandStatus, Vector3<f64>, f64, u32), Option<u64>>> {
+        let u_nom = problem.nominal;
+        // Without a drum the problem is its own slice: no copy, no scan of the rows.
+        let sliced;
+        let (a_nom, a_fixed, fixed) = match problem.drum {
+            None => (0.0, 0.0, problem),
+            Some(d) => {
+                let (lo, hi) = d.interval_mps2;
+                if lo > hi {
+                    return Some(Err(None));
+                }
+                let a_fixed = d.nominal_mps2.clamp(lo, hi);
+                sliced = problem.slice(a_fixed);
+                (d.nominal_mps2, a_fixed, &sliced)
+            }
+        };
+        // The closed forms answer the slice; where a row on the drum too binds at that answer,
+        // it is not the QP's.
+        let closed = |u: &Vector3<f64>| !problem.coupled_row_active(u, a_fixed);
+        let (w, c) = (&self.weights, &self.cones);
+        if a_fixed == a_nom && fixed.max_violation(&u_nom, c) <= 0.0 {
+            Some(Ok((CommandStatus::Passthrough, u_nom, a_nom, 0)))
+        } else if let Some(u) = fast
+            .then(|| solve_rows_only(fixed, w, c))
+            .flatten()
+            .filter(closed)
+        {
+            Some(Ok((CommandStatus::Modified, u, a_fixed, 0)))
+        } else if let Some(answer) = fast.then(|| solve_dual(problem, w, c)).flatten() {
+            Some(match answer {
+                DualAnswer::Solved { u, drum_mps2 } => {
+                    Ok((CommandStatus::Modified, u, drum_mps2, 0))
+                }
+                DualAnswer::Infeasible { rows } => Err(Some(rows)),
+            })
+        } else {
+            fast.then(|| solve_rows_with_cones(fixed, w, c))
+                .flatten()
+                .filter(closed)
+                .map(|u| Ok((CommandStatus::Modified, u, a_fixed, 0)))
+        }
+    }
+
+    /// With the vehicle's rows alone (no drum variable), row `k` made soft: the answer of
+    /// `min ½‖u − u_nom‖² + ½·ρ·s²` over the input set and every other row, with row `k`
+    /// loosened by `s ≥ 0` (`nᵀu − s ≤ b`), `ρ` = [`SOFT_ROW_WEIGHT`] times the vehicle's
+    /// weight. The loosening is a fourth variable as a drum's acceleration is, so the dual path
+    /// answers it and certifies its answer; the answer and the loosening move continuously
+    /// with the data, near the least loosening that lets the other rows be met. `None` where
+    /// the dual path certifies no answer (the other rows have no common point, or it gives
+    /// up: this problem has no Clarabel workspace).
+    fn soft_row(&self, problem: &QpProblem, k: usize) -> Option<(Vector3<f64>, f64)> {
+        let row = problem.rows[k];
+        // Beyond this loosening every input meets the row.
+        let reach = self.cones.support(&row.normal) - row.bound;
+        if problem.drum.is_some()
+            || row.normal == Vector3::zeros()
+            || !reach.is_finite()
+            || reach <= 0.0
+        {
+            return None;
+        }
+        let mut soft = *problem;
+        soft.winch[k] = -1.0;
+        soft.drum = Some(DrumVar {
+            row0: problem.n_linear,
+            nominal_mps2: 0.0,
+            weight: SOFT_ROW_WEIGHT * self.weights.x,
+            interval_mps2: (0.0, reach),
+        });
+        match solve_dual(&soft, &self.weights, &self.cones)? {
+            DualAnswer::Solved { u, drum_mps2 } if u.iter().all(|x| x.is_finite()) => {
+                Some((u, drum_mps2))
+            }
+            _ => None,
+        }
     }
 
     fn flags(&self, info: &RobustInfo) -> u16 {

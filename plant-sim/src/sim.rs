@@ -125,8 +125,8 @@ pub struct RunSummary {
     pub bound_exceeded_ticks: u64,
     /// Control ticks answered with the maximum-authority brake.
     pub max_brake_ticks: u64,
-    /// Control ticks whose tension row took the disturbance estimate as measured
-    /// (`TENSION_RELAXED`: robust, the rows had no common solution).
+    /// Control ticks whose tension row took the disturbance estimate as measured, or was made
+    /// soft (`TENSION_RELAXED`: robust, the rows had no common solution).
     pub tension_relaxed_ticks: u64,
     /// ‖p − r‖ at the end, m.
     pub final_tracking_error_m: f64,

@@ -191,7 +191,8 @@ pub struct Cell {
     pub fallback_ticks: u64,
     /// Control ticks flagged beyond the declared bounds.
     pub bound_exceeded_ticks: u64,
-    /// Control ticks whose tension row took the estimate as measured (`TENSION_RELAXED`).
+    /// Control ticks whose tension row took the estimate as measured, or was made soft
+    /// (`TENSION_RELAXED`).
     pub tension_relaxed_ticks: u64,
     /// Largest tether tension, N.
     pub max_tension_n: f64,

@@ -151,7 +151,11 @@ winch = ["follows", "holds"]
 /// The tether's own limits (plant-sim/sweeps/tether.toml, reduced): a drum that pays out at
 /// 1 m/s and a 30 N working load, the winch following the vehicle or braking its drum, the
 /// tension reading biased both ways. No tick over the working load or the drum's speed, none
-/// outside the sphere or below the ground.
+/// outside the sphere or below the ground. The take-offs 1.5 m above the winch, right after
+/// the observer's reset, have the tension row and the ground row pull apart even with the
+/// estimate as measured: the tension row is made soft there (flagged `TENSION_RELAXED`), and
+/// no tick is the maximum brake (before, every one of these cells had some, 4 to 85 in the
+/// full sweep).
 #[test]
 fn the_tethers_limits_hold_through_a_held_and_a_following_drum() {
     let g = grid(&format!("name = \"reduced-tether\"\n{REDUCED_TETHER}"));
@@ -162,6 +166,16 @@ fn the_tethers_limits_hold_through_a_held_and_a_following_drum() {
         assert_cell_held(c);
         assert_eq!(c.tension_over_ticks, 0, "over the working load: {c:?}");
         assert_eq!(c.payout_over_ticks, 0, "past the drum's speed: {c:?}");
+        if c.params.start_altitude_m < 2.0 {
+            assert!(
+                c.tension_relaxed_ticks > 0,
+                "the rows pull apart here: {c:?}"
+            );
+            assert_eq!(
+                c.fallback_ticks, 0,
+                "the maximum brake at a take-off: {c:?}"
+            );
+        }
         if c.params.tether.unwrap().winch == plant_sim::sweep::WinchCase::Holds {
             held_peak = held_peak.max(c.max_tension_n);
         }

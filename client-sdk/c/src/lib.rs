@@ -41,7 +41,8 @@ pub const LEASH_COMMAND_FLAG_MAX_BRAKE: u16 = 8;
 /// `FilteredCommand.flags`: the speed row was dropped (with it the rows had no solution).
 pub const LEASH_COMMAND_FLAG_SPEED_RELAXED: u16 = 16;
 /// `FilteredCommand.flags`: the tension row took the estimate as measured (robust, the rows had
-/// no solution).
+/// no solution), and was loosened by the least amount that lets the others be met where even
+/// that had none.
 pub const LEASH_COMMAND_FLAG_TENSION_RELAXED: u16 = 32;
 /// `FilteredCommand.flags`: the slack floor was dropped (with it the rows had no solution).
 pub const LEASH_COMMAND_FLAG_SLACK_DROPPED: u16 = 64;

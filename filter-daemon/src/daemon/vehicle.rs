@@ -41,7 +41,7 @@ pub struct Counters {
     pub max_brake: u64,
     /// Commands whose speed row was dropped.
     pub speed_relaxed: u64,
-    /// Commands whose tension row took the disturbance estimate as measured.
+    /// Commands whose tension row took the disturbance estimate as measured, or was made soft.
     pub tension_relaxed: u64,
 }
 
