@@ -1285,7 +1285,7 @@ impl SafetyFilter {
         problem: &QpProblem,
     ) -> Result<(CommandStatus, Vector3<f64>, f64, u32), (FallbackReason, u32)> {
         self.conflict = None;
-        let solved = match self.solve_fast(problem, self.config.solver.fast_path) {
+        let solved = match self.solve_fast(problem) {
             Some(Ok(answer)) => Ok(answer),
             Some(Err(conflict)) => {
                 self.conflict = conflict;
@@ -1315,15 +1315,15 @@ impl SafetyFilter {
         })
     }
 
-    /// What the nominal, the closed forms and the dual path (with `fast`) certify: an answer,
-    /// or no common point (with the rows of the dual path's certificate where it found it), or
-    /// `None` where none of them does and Clarabel decides.
+    /// What the nominal and, with `solver.fast-path`, the closed forms and the dual path
+    /// certify: an answer, or no common point (with the rows of the dual path's certificate
+    /// where it found it), or `None` where none of them does and Clarabel decides.
     #[allow(clippy::type_complexity)]
     fn solve_fast(
         &self,
         problem: &QpProblem,
-        fast: bool,
     ) -> Option<Result<(CommandStatus, Vector3<f64>, f64, u32), Option<u64>>> {
+        let fast = self.config.solver.fast_path;
         let u_nom = problem.nominal;
         // Without a drum the problem is its own slice: no copy, no scan of the rows.
         let sliced;
